@@ -1,0 +1,288 @@
+//! Sans-IO wire dialects of motion platform controllers.
+//!
+//! Every dialect in this crate is a state machine that holds no socket, no thread and no clock:
+//! the driver passes in the time ([`Instant`]), the bytes it received and the latest state of
+//! the simulated machine ([`PlantState`]); it polls out the bytes to send ([`Transmit`]), the
+//! setpoint for the physics ([`Demand`]), the next time the dialect wants to be woken
+//! ([`Dialect::poll_timeout`]) and what happened ([`Event`]) for logs, the recorder and the host
+//! conformance report.
+//!
+//! The specification of each dialect is in `protocol/<dialect>.md`; the conformance vectors in
+//! `protocol/vectors/`.
+//!
+//! Conventions shared by all dialects (the vmp frame, see `reference-platforms.md`): SI units,
+//! world z up, x forward, y left; a pose is (surge x, sway y, heave z, roll, pitch, yaw) of the
+//! plate relative to home, rotation R = Rz(yaw)·Ry(pitch)·Rx(roll). Dialects whose wire uses
+//! another frame (Moog: z down, y right) convert at their edge.
+
+use std::fmt;
+use std::net::SocketAddr;
+
+pub mod moog;
+pub mod smc3;
+pub mod vmp;
+
+/// Monotonic time since the driver started, in nanoseconds. Never read from a clock in this
+/// crate: always passed in.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Instant(pub u64);
+
+impl Instant {
+    pub const ZERO: Instant = Instant(0);
+
+    pub fn from_secs_f64(s: f64) -> Instant {
+        if s.is_finite() && s > 0.0 {
+            Instant((s * 1e9).round() as u64)
+        } else {
+            Instant(0)
+        }
+    }
+    pub fn from_millis(ms: u64) -> Instant {
+        Instant(ms.saturating_mul(1_000_000))
+    }
+    pub fn as_secs_f64(self) -> f64 {
+        self.0 as f64 * 1e-9
+    }
+    pub fn nanos(self) -> u64 {
+        self.0
+    }
+    /// `self + d` nanoseconds, saturating.
+    pub fn add_nanos(self, d: u64) -> Instant {
+        Instant(self.0.saturating_add(d))
+    }
+    /// Nanoseconds from `earlier` to `self` (0 if `earlier` is later).
+    pub fn since(self, earlier: Instant) -> u64 {
+        self.0.saturating_sub(earlier.0)
+    }
+}
+
+impl fmt::Display for Instant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:.6} s", self.as_secs_f64())
+    }
+}
+
+/// Who sent bytes, or where bytes go. A TCP connection is identified by its remote address; a
+/// serial line (pseudo-terminal) by the driver's index for it.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Peer {
+    Udp(SocketAddr),
+    Tcp(SocketAddr),
+    Serial(u32),
+}
+
+impl Peer {
+    /// The remote IP address, where the transport has one (for allow lists).
+    pub fn ip(&self) -> Option<std::net::IpAddr> {
+        match self {
+            Peer::Udp(a) | Peer::Tcp(a) => Some(a.ip()),
+            Peer::Serial(_) => None,
+        }
+    }
+    /// True for byte-stream transports (TCP, serial), false for datagrams.
+    pub fn is_stream(&self) -> bool {
+        !matches!(self, Peer::Udp(_))
+    }
+}
+
+impl fmt::Display for Peer {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Peer::Udp(a) => write!(f, "udp:{a}"),
+            Peer::Tcp(a) => write!(f, "tcp:{a}"),
+            Peer::Serial(i) => write!(f, "serial:{i}"),
+        }
+    }
+}
+
+/// Bytes to send to one peer. For a datagram peer, one datagram; for a stream peer, bytes to
+/// append to the stream.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Transmit {
+    pub peer: Peer,
+    pub payload: Vec<u8>,
+}
+
+/// A plate pose relative to home in the vmp frame: [x, y, z, roll, pitch, yaw] (m, rad).
+pub type Pose = [f64; 6];
+
+/// What kind of joint an actuator drives.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum ActuatorKind {
+    /// A crank: position in rad.
+    Rotary,
+    /// A linear (ball-screw) actuator: position is its length in m.
+    Linear,
+}
+
+/// One actuator, as the dialects see it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActuatorInfo {
+    pub kind: ActuatorKind,
+    /// Lowest and highest position the controller will command (rad or m).
+    pub min: f64,
+    pub max: f64,
+    /// No-load speed (rad/s or m/s).
+    pub max_speed: f64,
+    /// Peak torque (N·m) or force (N).
+    pub max_effort: f64,
+}
+
+/// What a dialect knows of the machine behind it. Built by the daemon from the platform config.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlatformInfo {
+    pub name: String,
+    /// Degrees of freedom of the plate (3 or 6).
+    pub dof: u8,
+    /// Which pose axes [x, y, z, roll, pitch, yaw] the platform can move.
+    pub free_axes: [bool; 6],
+    pub actuators: Vec<ActuatorInfo>,
+    /// Actuator positions at neutral (the home pose).
+    pub neutral: Vec<f64>,
+    /// Actuator positions when parked (settled, lowest).
+    pub park: Vec<f64>,
+    /// Plate pose when parked, relative to home.
+    pub park_pose: Pose,
+    /// Controller (physics) rate, Hz.
+    pub controller_rate_hz: f64,
+    /// Reach from home along one axis at a time, [min, max] per pose axis (m, rad).
+    pub reach: [[f64; 2]; 6],
+}
+
+/// Why a pose or a set of actuator targets cannot be commanded.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ReachError {
+    #[error("value {index} is not finite")]
+    NotFinite { index: usize },
+    #[error("axis {axis} is not free on this platform (asked {value})")]
+    AxisNotFree { axis: usize, value: f64 },
+    #[error("actuator {actuator} cannot reach: {why}")]
+    Actuator { actuator: usize, why: String },
+    #[error("expected {expected} values, got {got}")]
+    Count { expected: usize, got: usize },
+}
+
+/// The kinematics of the machine, as a pure function the dialects may call (inverse kinematics
+/// and limit checks). Implemented by the daemon with the platform's real IK.
+pub trait Reach: Send {
+    /// Actuator targets that put the plate at `pose` (relative to home, vmp frame).
+    fn inverse(&self, pose: &Pose) -> Result<Vec<f64>, ReachError>;
+    /// Check actuator targets against the actuators' limits.
+    fn check_targets(&self, targets: &[f64]) -> Result<(), ReachError>;
+}
+
+/// Flags of one actuator in a snapshot.
+pub mod actuator_flags {
+    pub const TORQUE_SATURATED: u8 = 0x01;
+    pub const SPEED_LIMITED: u8 = 0x02;
+    pub const AT_END_STOP: u8 = 0x04;
+}
+
+/// The latest state of the simulated machine, handed to the dialect by the driver.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct PlantState {
+    /// Simulated time, s.
+    pub time: f64,
+    /// Per actuator: measured position (encoder), speed, applied torque or force.
+    pub measured: Vec<f64>,
+    pub speed: Vec<f64>,
+    pub effort: Vec<f64>,
+    /// Per actuator: [`actuator_flags`].
+    pub flags: Vec<u8>,
+    /// Plate pose relative to home (vmp frame) and twist (linear m/s in world, angular rad/s in
+    /// world).
+    pub pose: Pose,
+    pub twist: [f64; 6],
+    /// Specific force (m/s², accelerometer reading: a − g, in the sensor frame) and angular
+    /// velocity (rad/s, sensor frame) at the configured sensing point.
+    pub specific_force: [f64; 3],
+    pub angular_velocity: [f64; 3],
+}
+
+/// The setpoint a dialect asks the physics to follow: actuator targets (rad or m), applied from
+/// the next controller tick. The latest demand wins.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demand {
+    pub targets: Vec<f64>,
+}
+
+/// Something that happened, for logs, counters, the recorder and the conformance report.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// A host command was accepted (for the recorder: what the host sent, as numbers).
+    HostCommand {
+        at: Instant,
+        peer: Peer,
+        /// Short name of the command ("targets", "pose", "engage", …).
+        kind: &'static str,
+        values: Vec<f64>,
+    },
+    /// The controller state changed.
+    State {
+        at: Instant,
+        from: &'static str,
+        to: &'static str,
+    },
+    /// A fault was latched.
+    Fault {
+        at: Instant,
+        name: &'static str,
+        detail: String,
+    },
+    /// Input that could not be decoded or was refused (counted; log rate-limited by the driver).
+    Rejected {
+        at: Instant,
+        peer: Peer,
+        reason: String,
+    },
+    /// A rule of the host conformance report was broken.
+    Violation {
+        at: Instant,
+        peer: Peer,
+        rule: &'static str,
+        detail: String,
+        bytes: Vec<u8>,
+    },
+}
+
+/// Counters every dialect keeps.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub packets_in: u64,
+    pub packets_out: u64,
+    pub decode_errors: u64,
+    pub refused_commands: u64,
+    pub ignored_peers: u64,
+    pub violations: u64,
+}
+
+/// The interface between a dialect and its driver.
+///
+/// The driver's loop: feed input with `handle_*`, keep the plant state fresh with
+/// [`Dialect::handle_plant`], call [`Dialect::handle_timeout`] when [`Dialect::poll_timeout`]
+/// is due, then drain [`Dialect::poll_transmit`], [`Dialect::poll_demand`] and
+/// [`Dialect::poll_event`].
+pub trait Dialect: Send {
+    /// Name of the dialect ("vmp", "moog-6dof2000e", "smc3").
+    fn name(&self) -> &'static str;
+    /// One datagram from `peer`.
+    fn handle_datagram(&mut self, now: Instant, peer: Peer, data: &[u8]);
+    /// Bytes from a stream peer (TCP connection or serial line), in arrival order.
+    fn handle_stream(&mut self, now: Instant, peer: Peer, data: &[u8]);
+    /// A stream peer went away.
+    fn handle_disconnect(&mut self, now: Instant, peer: Peer);
+    /// The latest snapshot of the machine.
+    fn handle_plant(&mut self, now: Instant, plant: &PlantState);
+    /// Time has reached (or passed) [`Dialect::poll_timeout`].
+    fn handle_timeout(&mut self, now: Instant);
+    /// The next instant the dialect wants [`Dialect::handle_timeout`] called.
+    fn poll_timeout(&self) -> Option<Instant>;
+    fn poll_transmit(&mut self) -> Option<Transmit>;
+    fn poll_demand(&mut self) -> Option<Demand>;
+    fn poll_event(&mut self) -> Option<Event>;
+    /// The daemon is shutting down: park the platform (demands follow as usual).
+    fn shutdown(&mut self, now: Instant);
+    /// True once the platform is parked (or was never engaged) after [`Dialect::shutdown`].
+    fn is_parked(&self) -> bool;
+    fn stats(&self) -> Stats;
+}

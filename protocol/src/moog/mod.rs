@@ -1,0 +1,1 @@
+//! The `moog` dialect (see `protocol/moog*.md`).

@@ -1,0 +1,1 @@
+//! The `smc3` dialect (see `protocol/smc3*.md`).

@@ -1,0 +1,1 @@
+//! The `vmp` dialect (see `protocol/vmp*.md`).

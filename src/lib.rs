@@ -1,0 +1,13 @@
+//! vmp: a virtual motion platform.
+//!
+//! - [`config`]: TOML → validated platform, controller and server settings.
+//! - [`kinematics`]: closed-form inverse and Newton forward kinematics.
+//! - [`sim`]: the rapier world, the actuator model and the fixed-step worker.
+//! - [`batch`]: `vmp run`, `vmp sweep` and `vmp compare`, without a clock.
+//! - [`server`]: the real-time daemon (`vmp serve`).
+
+pub mod batch;
+pub mod config;
+pub mod kinematics;
+pub mod server;
+pub mod sim;
