@@ -204,6 +204,9 @@ pub struct PlantState {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Demand {
     pub targets: Vec<f64>,
+    /// Per actuator, the fraction (0..=1) of the peak torque or force the drive may give:
+    /// 0 is a disabled (limp) motor, 1 full power. `None` is full power on every actuator.
+    pub drive: Option<Vec<f64>>,
 }
 
 /// Something that happened, for logs, counters, the recorder and the conformance report.
