@@ -1,3 +1,5 @@
 //! Batch work without a clock: `vmp run`, `vmp sweep`, `vmp compare`.
 
+pub mod check;
 pub mod compare;
+pub mod run;
