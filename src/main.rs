@@ -75,7 +75,7 @@ fn cmd_check(files: &[PathBuf]) -> anyhow::Result<ExitCode> {
         match config::load(f) {
             Ok(p) => print!("{}", vmp::batch::check::summary(&p)),
             Err(e) => {
-                eprintln!("error: {e}");
+                eprintln!("error: {:#}", anyhow::Error::from(e));
                 failed = true;
             }
         }

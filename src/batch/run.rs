@@ -44,7 +44,7 @@ impl Commands {
 /// Why a command file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         path: PathBuf,
         #[source]
@@ -81,7 +81,7 @@ pub enum InputError {
     },
     #[error("{path}:{line}: t = {t} is negative")]
     NegativeTime { path: String, line: usize, t: f64 },
-    #[error("{path}:{line} (row {row}, t = {t} s): pose unreachable: {source}")]
+    #[error("{path}:{line} (row {row}, t = {t} s): pose unreachable")]
     Unreachable {
         path: String,
         line: usize,

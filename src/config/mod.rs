@@ -26,7 +26,7 @@ use crate::kinematics::{Guide, Kinematics, RotaryLeg};
 /// Why a config could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         path: PathBuf,
         #[source]

@@ -1,0 +1,62 @@
+//! Helpers shared by the black-box tests.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+pub fn vmp() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vmp"))
+}
+
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = vmp().args(args).output().expect("the vmp binary runs");
+    assert!(
+        out.status.success(),
+        "vmp {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A CSV with a header and numeric rows.
+pub struct Table {
+    pub names: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Table {
+    pub fn read(path: &Path) -> Table {
+        let text = std::fs::read_to_string(path).expect("readable CSV");
+        let mut lines = text.lines();
+        let names = lines.next().expect("header").split(',').map(str::to_string).collect();
+        let rows = lines
+            .filter(|l| !l.is_empty())
+            .map(|l| l.split(',').map(|c| c.parse::<f64>().expect("number")).collect())
+            .collect();
+        Table { names, rows }
+    }
+    pub fn col(&self, name: &str) -> Vec<f64> {
+        let i = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
+        self.rows.iter().map(|r| r[i]).collect()
+    }
+}
+
+/// NRMSE (%) of `b` against `a`: RMS of the difference over the peak-to-peak of `a`. Both on
+/// the same time base.
+pub fn nrmse(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let max = a.iter().cloned().fold(f64::MIN, f64::max);
+    let min = a.iter().cloned().fold(f64::MAX, f64::min);
+    let ms = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>() / a.len() as f64;
+    100.0 * ms.sqrt() / (max - min)
+}
+
+pub fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vmp-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
