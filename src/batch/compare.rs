@@ -1,10 +1,434 @@
-//! `vmp compare`.
+//! `vmp compare A.csv B.csv`: how far recording B is from reference A, channel by channel.
+//!
+//! The figure a validation of a virtual platform against a real one quotes is the NRMSE per
+//! channel (RMS of B − A over the peak-to-peak range of A; < 3 % is the published bar). This
+//! module is both the CLI and the library the validation tests and sweeps use:
+//!
+//! ```no_run
+//! use vmp::batch::compare::{compare, CompareOptions, Recording};
+//! let a = Recording::read_csv("reference.csv")?;
+//! let b = Recording::read_csv("run.csv")?;
+//! let report = compare(&a, &b, &CompareOptions::default())?;
+//! if let Some(worst) = report.worst_channel() {
+//!     println!("{}: {:.2} %", worst.name, worst.nrmse_pct.unwrap_or(0.0));
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! The definitions (alignment, delay sign, smoothing) are in [`analysis`].
 
+pub mod analysis;
+pub mod plot;
+pub mod recording;
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args, Debug)]
-pub struct CompareArgs {}
+use anyhow::Context as _;
+use serde::Serialize;
 
-pub fn run(_args: &CompareArgs) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("not implemented yet")
+pub use analysis::score;
+pub use analysis::{
+    align, compare, matches_pattern, AlignedChannel, Alignment, ChannelReport, CompareError,
+    CompareOptions, Delay, Overlap, Report,
+};
+pub use plot::{write_svg, PlotError, PlotLabels};
+pub use recording::{Recording, RecordingError};
+
+const AFTER_HELP: &str = "\
+Definitions (A is the reference, B the recording under test):
+  Both files: CSV with a header; first column `t` (s, strictly increasing), then channels by
+  name; `#` lines are comments. Channels compared: those both files have (or --channels).
+  B is interpolated linearly onto A's times inside the overlap of the two; every figure is over
+  those samples.
+  NRMSE %     RMS(B - A) / peak-to-peak(A) * 100. `flat` = peak-to-peak(A) < --flat-below:
+              not scored.
+  max |B-A|   largest absolute difference, and the first time (s) it occurs.
+  delay s     the shift that best aligns B with A: maximum of the Pearson cross-correlation
+              of A and B on a uniform grid within +-max-delay, refined by a parabola.
+              POSITIVE = B LAGS A, i.e. B(t) ~ A(t - delay). `!` = at the window's edge.
+  offset      mean of B - A.
+  Smoothing   a centred moving average (the mean of the linearly interpolated signal over
+              t +- W/2; it adds no delay) applied to A and B before all of the above, for the
+              channels --smooth selects. Default: 10 ms on tau* only (motor torque chatters by
+              about +-10 N*m tick to tick).
+  Patterns    `name`, `prefix*`, `*` (all); --smooth also takes `none`.
+
+Exit status: 0 = compared (and within --max-pct), 1 = the worst channel's NRMSE exceeds
+--max-pct (or no channel could be scored), 2 = error (bad file, no overlap, bad option).";
+
+/// `vmp compare`: arguments.
+#[derive(clap::Args, Debug, Clone)]
+#[command(after_help = AFTER_HELP)]
+pub struct CompareArgs {
+    /// Reference recording (A).
+    #[arg(value_name = "A.csv")]
+    pub a: PathBuf,
+    /// Recording compared against A (B).
+    #[arg(value_name = "B.csv")]
+    pub b: PathBuf,
+    /// Compare only these channels (comma-separated names or `prefix*` patterns).
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    pub channels: Option<Vec<String>>,
+    /// Largest delay searched, in s, either sign; 0 turns the delay estimate off.
+    #[arg(long, value_name = "S", default_value_t = analysis::default_max_delay_s(),
+          value_parser = non_negative)]
+    pub max_delay: f64,
+    /// Width of the moving average, in ms; 0 turns smoothing off.
+    #[arg(long, value_name = "W", default_value_t = analysis::default_smooth_width_s() * 1e3,
+          value_parser = non_negative)]
+    pub smooth_ms: f64,
+    /// Channels the moving average applies to (comma-separated names or `prefix*` patterns,
+    /// `*` for all, `none` for none).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "LIST",
+        default_value = "tau*"
+    )]
+    pub smooth: Vec<String>,
+    /// A channel whose peak-to-peak range in A is below this (in its own unit) is flat and
+    /// not scored.
+    #[arg(long, value_name = "X", default_value_t = analysis::default_flat_below(),
+          value_parser = non_negative)]
+    pub flat_below: f64,
+    /// Exit with status 1 when the worst channel's NRMSE exceeds P percent.
+    #[arg(long, value_name = "P", value_parser = non_negative)]
+    pub max_pct: Option<f64>,
+    /// Also write the report as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Also draw every channel of A and B and their difference into an SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+}
+
+fn non_negative(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        Ok(v) => Err(format!("must be a finite number >= 0, got {v}")),
+        Err(e) => Err(format!("not a number: {e}")),
+    }
+}
+
+impl CompareArgs {
+    /// The library options these arguments stand for.
+    pub fn options(&self) -> CompareOptions {
+        CompareOptions {
+            channels: self.channels.clone(),
+            max_delay_s: self.max_delay,
+            smooth_width_s: self.smooth_ms * 1e-3,
+            smooth_channels: self.smooth.clone(),
+            flat_below: self.flat_below,
+        }
+    }
+}
+
+/// The verdict of `--max-pct`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Verdict {
+    pub max_pct: f64,
+    pub pass: bool,
+}
+
+/// Whether `report` is within `max_pct`: its worst NRMSE is at most `max_pct`. A report with no
+/// scored channel does not pass (there is nothing to vouch for).
+pub fn verdict(report: &Report, max_pct: f64) -> Verdict {
+    let pass = report
+        .worst_channel()
+        .and_then(|c| c.nrmse_pct)
+        .is_some_and(|p| p <= max_pct);
+    Verdict { max_pct, pass }
+}
+
+#[derive(Serialize)]
+struct JsonFile {
+    path: String,
+    samples: usize,
+    t_start: f64,
+    t_end: f64,
+}
+
+impl JsonFile {
+    fn of(path: &std::path::Path, r: &Recording) -> Self {
+        Self {
+            path: path.display().to_string(),
+            samples: r.len(),
+            t_start: r.t.first().copied().unwrap_or(0.0),
+            t_end: r.t.last().copied().unwrap_or(0.0),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct JsonOptions<'a> {
+    channels: Option<&'a [String]>,
+    max_delay_s: f64,
+    smooth_width_s: f64,
+    smooth_channels: &'a [String],
+    flat_below: f64,
+}
+
+#[derive(Serialize)]
+struct JsonWorst<'a> {
+    name: &'a str,
+    nrmse_pct: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct JsonReport<'a> {
+    a: JsonFile,
+    b: JsonFile,
+    options: JsonOptions<'a>,
+    worst_channel: Option<JsonWorst<'a>>,
+    verdict: Option<Verdict>,
+    #[serde(flatten)]
+    report: &'a Report,
+}
+
+/// `vmp compare`.
+pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
+    let opts = args.options();
+    let a = Recording::read_csv(&args.a)?;
+    let b = Recording::read_csv(&args.b)?;
+    let al = align(&a, &b, &opts)?;
+    let report = score(&al, &opts);
+    let verdict = args.max_pct.map(|p| verdict(&report, p));
+
+    if let Some(path) = &args.json {
+        let doc = JsonReport {
+            a: JsonFile::of(&args.a, &a),
+            b: JsonFile::of(&args.b, &b),
+            options: JsonOptions {
+                channels: opts.channels.as_deref(),
+                max_delay_s: opts.max_delay_s,
+                smooth_width_s: opts.smooth_width_s,
+                smooth_channels: &opts.smooth_channels,
+                flat_below: opts.flat_below,
+            },
+            worst_channel: report.worst_channel().map(|c| JsonWorst {
+                name: &c.name,
+                nrmse_pct: c.nrmse_pct,
+            }),
+            verdict,
+            report: &report,
+        };
+        let mut text = serde_json::to_string_pretty(&doc).context("encoding the JSON report")?;
+        text.push('\n');
+        std::fs::write(path, text)
+            .with_context(|| format!("{}: cannot write the JSON report", path.display()))?;
+    }
+    if let Some(path) = &args.plot {
+        let labels = PlotLabels {
+            a: args.a.display().to_string(),
+            b: args.b.display().to_string(),
+        };
+        write_svg(path, &al, &report, &labels)?;
+    }
+
+    print!("{}", render_table(args, &a, &b, &opts, &report, verdict));
+    Ok(match verdict {
+        Some(Verdict { pass: false, .. }) => ExitCode::from(1),
+        _ => ExitCode::SUCCESS,
+    })
+}
+
+/// The human-readable report `vmp compare` prints.
+fn render_table(
+    args: &CompareArgs,
+    a: &Recording,
+    b: &Recording,
+    opts: &CompareOptions,
+    report: &Report,
+    verdict: Option<Verdict>,
+) -> String {
+    let mut out = String::new();
+    let span = |r: &Recording| {
+        format!(
+            "{} samples, {}..{} s",
+            r.len(),
+            format_sig(r.t.first().copied().unwrap_or(0.0)),
+            format_sig(r.t.last().copied().unwrap_or(0.0))
+        )
+    };
+    let _ = writeln!(out, "A: {}  ({})", args.a.display(), span(a));
+    let _ = writeln!(out, "B: {}  ({})", args.b.display(), span(b));
+    let _ = writeln!(
+        out,
+        "overlap {}..{} s, {} samples of A; delay {}; smoothing {}",
+        format_sig(report.overlap.t_start),
+        format_sig(report.overlap.t_end),
+        report.overlap.samples,
+        match report.delay_step_s {
+            Some(dt) => format!(
+                "searched within ±{} s on a {} ms grid",
+                format_sig(opts.max_delay_s),
+                format_sig(dt * 1e3)
+            ),
+            None => "not searched".to_string(),
+        },
+        if opts.smooth_width_s > 0.0 && report.channels.iter().any(|c| c.smoothing_s.is_some()) {
+            format!(
+                "{} ms on {}",
+                format_sig(opts.smooth_width_s * 1e3),
+                opts.smooth_channels.join(",")
+            )
+        } else {
+            "off".to_string()
+        }
+    );
+    let _ = writeln!(out);
+
+    let header = [
+        "channel",
+        "NRMSE %",
+        "p-p A",
+        "max |B-A|",
+        "at t s",
+        "delay s",
+        "offset",
+    ];
+    let rows: Vec<[String; 7]> = report
+        .channels
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let mut name = c.name.clone();
+            if c.smoothing_s.is_some() {
+                name.push('~');
+            }
+            if report.worst == Some(i) {
+                name.push_str(" <");
+            }
+            [
+                name,
+                c.nrmse_pct
+                    .map_or_else(|| "flat".to_string(), |p| format!("{p:.3}")),
+                format_sig(c.peak_to_peak_a),
+                format_sig(c.max_abs_diff),
+                format!("{:.3}", c.max_abs_diff_t),
+                match c.delay {
+                    Some(d) => format!("{:+.5}{}", d.seconds, if d.at_limit { "!" } else { "" }),
+                    None => "-".to_string(),
+                },
+                format_sig(c.offset),
+            ]
+        })
+        .collect();
+    let mut widths = header.map(str::len);
+    for r in &rows {
+        for (w, cell) in widths.iter_mut().zip(r) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    let line = |out: &mut String, cells: &[&str]| {
+        for (i, (cell, w)) in cells.iter().zip(widths).enumerate() {
+            if i == 0 {
+                let _ = write!(out, "{cell:<w$}");
+            } else {
+                let _ = write!(out, "  {cell:>w$}");
+            }
+        }
+        out.push('\n');
+    };
+    line(&mut out, &header);
+    for r in &rows {
+        line(&mut out, &r.each_ref().map(String::as_str));
+    }
+    let _ = writeln!(out);
+    if report.channels.iter().any(|c| c.smoothing_s.is_some()) {
+        let _ = writeln!(out, "~ smoothed; < worst; delay > 0: B lags A");
+    } else {
+        let _ = writeln!(out, "< worst; delay > 0: B lags A");
+    }
+    match report.worst_channel() {
+        Some(c) => {
+            let _ = writeln!(
+                out,
+                "worst: {}  NRMSE {:.3} %",
+                c.name,
+                c.nrmse_pct.unwrap_or(0.0)
+            );
+        }
+        None => {
+            let _ = writeln!(out, "worst: none (every channel is flat in A)");
+        }
+    }
+    let list = |v: &[String]| {
+        if v.is_empty() {
+            "-".to_string()
+        } else {
+            v.join(", ")
+        }
+    };
+    let _ = writeln!(out, "only in A (not compared): {}", list(&report.only_in_a));
+    let _ = writeln!(out, "only in B (not compared): {}", list(&report.only_in_b));
+    if let Some(v) = verdict {
+        let max = format_sig(v.max_pct);
+        match (v.pass, report.worst_channel()) {
+            (true, Some(c)) => {
+                let _ = writeln!(
+                    out,
+                    "PASS: worst NRMSE {:.3} % ({}) is within --max-pct {max} %",
+                    c.nrmse_pct.unwrap_or(0.0),
+                    c.name
+                );
+            }
+            (false, Some(c)) => {
+                let _ = writeln!(
+                    out,
+                    "FAIL: worst NRMSE {:.3} % ({}) exceeds --max-pct {max} %",
+                    c.nrmse_pct.unwrap_or(0.0),
+                    c.name
+                );
+            }
+            (_, None) => {
+                let _ = writeln!(
+                    out,
+                    "FAIL: no channel could be scored against --max-pct {max} %"
+                );
+            }
+        }
+    }
+    out
+}
+
+/// `x` with about 4 significant digits, trailing zeros dropped; scientific when very small or
+/// large.
+pub fn format_sig(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return if x == 0.0 {
+            "0".to_string()
+        } else {
+            x.to_string()
+        };
+    }
+    let mag = x.abs().log10().floor();
+    if !(-3.0..5.0).contains(&mag) {
+        return format!("{x:.3e}");
+    }
+    let decimals = (3.0 - mag).max(0.0) as usize;
+    let s = format!("{x:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn significant_digits() {
+        assert_eq!(format_sig(0.0), "0");
+        assert_eq!(format_sig(0.5), "0.5");
+        assert_eq!(format_sig(123.456), "123.5");
+        assert_eq!(format_sig(-0.0012346), "-0.001235");
+        assert_eq!(format_sig(12345.0), "12345");
+        assert_eq!(format_sig(1.5e-7), "1.500e-7");
+        assert_eq!(format_sig(22.0), "22");
+    }
 }

@@ -1,0 +1,348 @@
+//! `--plot`: one panel per channel, A and B overlaid, B − A in its own thin panel below.
+
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::analysis::{Alignment, Report};
+use super::format_sig;
+
+/// Why the plot could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot write the plot: {message}")]
+pub struct PlotError {
+    pub path: String,
+    pub message: String,
+}
+
+const COLOR_A: RGBColor = RGBColor(31, 119, 180);
+const COLOR_B: RGBColor = RGBColor(230, 85, 13);
+const COLOR_DIFF: RGBColor = RGBColor(117, 60, 160);
+const COLOR_WORST: RGBColor = RGBColor(200, 0, 0);
+const GRID: RGBColor = RGBColor(225, 225, 225);
+
+const PANEL_W: u32 = 540;
+const PANEL_H: u32 = 260;
+const HEADER_H: u32 = 64;
+
+/// Labels of the two recordings in the plot's header (usually their file names).
+#[derive(Debug, Clone)]
+pub struct PlotLabels {
+    pub a: String,
+    pub b: String,
+}
+
+/// Draws `al` (what `report` was computed from) into an SVG file at `path`.
+pub fn write_svg(
+    path: &Path,
+    al: &Alignment,
+    report: &Report,
+    labels: &PlotLabels,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let n = al.channels.len().max(1);
+    let cols = n.min(3);
+    let rows = n.div_ceil(cols);
+    let (w, h) = (PANEL_W * cols as u32, HEADER_H + PANEL_H * rows as u32 + 10);
+    let root = SVGBackend::new(path, (w, h)).into_drawing_area();
+    draw(&root, al, report, labels, (rows, cols)).map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    drop(root);
+    // The SVG backend reports write errors only through `present`, which it also calls on drop;
+    // make sure a file really is there.
+    match std::fs::metadata(path) {
+        Ok(m) if m.len() > 0 => Ok(()),
+        Ok(_) => Err(err(&"the file is empty")),
+        Err(e) => Err(err(&e)),
+    }
+}
+
+type DrawResult<T> = Result<T, DrawingAreaErrorKind<std::io::Error>>;
+
+fn draw(
+    root: &DrawingArea<SVGBackend<'_>, Shift>,
+    al: &Alignment,
+    report: &Report,
+    labels: &PlotLabels,
+    (rows, cols): (usize, usize),
+) -> DrawResult<()> {
+    root.fill(&WHITE)?;
+    let (header, body) = root.split_vertically(HEADER_H);
+    draw_header(&header, al, report, labels)?;
+    let body = body.margin(0, 10, 0, 0);
+    let cells = body.split_evenly((rows, cols));
+    for (i, (ch, cell)) in al.channels.iter().zip(cells.iter()).enumerate() {
+        let figures = report.channels.get(i);
+        let worst = report.worst == Some(i);
+        let mut caption = ch.name.clone();
+        match figures.and_then(|c| c.nrmse_pct) {
+            Some(p) => caption.push_str(&format!("   NRMSE {p:.3} %")),
+            None => caption.push_str("   flat (not scored)"),
+        }
+        if let Some(d) = figures.and_then(|c| c.delay) {
+            caption.push_str(&format!("   delay {:+.1} ms", d.seconds * 1e3));
+        }
+        if let Some(s) = ch.smoothing_s {
+            caption.push_str(&format!("   ({} ms avg)", format_sig(s * 1e3)));
+        }
+        if worst {
+            caption.push_str("   WORST");
+        }
+        let diff: Vec<f64> = ch.b.iter().zip(&ch.a).map(|(b, a)| b - a).collect();
+        draw_panel(
+            cell,
+            &caption,
+            worst,
+            &al.t,
+            &ch.a,
+            &al.b_t,
+            &ch.b_own,
+            &diff,
+            (al.overlap.t_start, al.overlap.t_end),
+        )?;
+    }
+    Ok(())
+}
+
+fn draw_header(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    al: &Alignment,
+    report: &Report,
+    labels: &PlotLabels,
+) -> DrawResult<()> {
+    let title = match report.worst_channel() {
+        Some(c) => format!(
+            "B vs A: worst channel {} with NRMSE {:.3} %",
+            c.name,
+            c.nrmse_pct.unwrap_or(0.0)
+        ),
+        None => "B vs A: no channel scored (all flat)".to_string(),
+    };
+    area.draw(&Text::new(
+        title,
+        (12, 8),
+        ("sans-serif", 20).into_font().style(FontStyle::Bold),
+    ))?;
+    let small = ("sans-serif", 14).into_font();
+    let y = 40;
+    area.draw(&PathElement::new(
+        vec![(12, y), (40, y)],
+        COLOR_A.stroke_width(2),
+    ))?;
+    area.draw(&Text::new(
+        format!("A: {}", labels.a),
+        (46, y - 8),
+        small.clone(),
+    ))?;
+    let x = 46 + 8 * (labels.a.chars().count() as i32 + 3).clamp(10, 60);
+    area.draw(&PathElement::new(
+        vec![(x, y), (x + 28, y)],
+        COLOR_B.stroke_width(2),
+    ))?;
+    area.draw(&Text::new(
+        format!("B: {}", labels.b),
+        (x + 34, y - 8),
+        small.clone(),
+    ))?;
+    let x = x + 34 + 8 * (labels.b.chars().count() as i32 + 3).clamp(10, 60);
+    area.draw(&PathElement::new(
+        vec![(x, y), (x + 28, y)],
+        COLOR_DIFF.stroke_width(2),
+    ))?;
+    area.draw(&Text::new(
+        format!(
+            "B − A (lower panel)    overlap {}–{} s",
+            format_sig(al.overlap.t_start),
+            format_sig(al.overlap.t_end)
+        ),
+        (x + 34, y - 8),
+        small,
+    ))?;
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_panel(
+    cell: &DrawingArea<SVGBackend<'_>, Shift>,
+    caption: &str,
+    worst: bool,
+    t: &[f64],
+    a: &[f64],
+    b_t: &[f64],
+    b: &[f64],
+    diff: &[f64],
+    (t0, t1): (f64, f64),
+) -> DrawResult<()> {
+    let cell = cell.margin(4, 6, 4, 4);
+    let (_, ch) = cell.dim_in_pixel();
+    let (top, bottom) = cell.split_vertically(ch * 70 / 100);
+    let buckets = (PANEL_W as usize).max(2);
+    let t1 = if t1 > t0 { t1 } else { t0 + 1.0 };
+
+    let (lo, hi) = padded_range(a.iter().chain(inside(b_t, b, t0, t1)));
+    let caption_style = ("sans-serif", 14)
+        .into_font()
+        .style(if worst {
+            FontStyle::Bold
+        } else {
+            FontStyle::Normal
+        })
+        .color(if worst { &COLOR_WORST } else { &BLACK });
+    let mut chart = ChartBuilder::on(&top)
+        .caption(caption, caption_style)
+        .margin_right(8)
+        .x_label_area_size(0)
+        .y_label_area_size(58)
+        .build_cartesian_2d(t0..t1, lo..hi)?;
+    chart
+        .configure_mesh()
+        .light_line_style(GRID)
+        .bold_line_style(GRID)
+        .y_labels(5)
+        .x_labels(8)
+        .y_label_formatter(&|v| format_sig(*v))
+        .label_style(("sans-serif", 11))
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        decimate(t, a, t0, t1, buckets),
+        COLOR_A.stroke_width(2),
+    ))?;
+    chart.draw_series(LineSeries::new(
+        decimate(b_t, b, t0, t1, buckets),
+        COLOR_B.stroke_width(1),
+    ))?;
+
+    let (lo, hi) = symmetric_range(diff);
+    let mut chart = ChartBuilder::on(&bottom)
+        .margin_right(8)
+        .x_label_area_size(20)
+        .y_label_area_size(58)
+        .build_cartesian_2d(t0..t1, lo..hi)?;
+    chart
+        .configure_mesh()
+        .light_line_style(GRID)
+        .bold_line_style(GRID)
+        .y_labels(3)
+        .x_labels(8)
+        .x_label_formatter(&|v| format_sig(*v))
+        .y_label_formatter(&|v| format_sig(*v))
+        .label_style(("sans-serif", 11))
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        [(t0, 0.0), (t1, 0.0)],
+        BLACK.mix(0.4).stroke_width(1),
+    ))?;
+    chart.draw_series(LineSeries::new(
+        decimate(t, diff, t0, t1, buckets),
+        COLOR_DIFF.stroke_width(1),
+    ))?;
+    Ok(())
+}
+
+/// The values of `v` whose times lie in `[t0, t1]`.
+fn inside<'a>(t: &'a [f64], v: &'a [f64], t0: f64, t1: f64) -> impl Iterator<Item = &'a f64> {
+    t.iter()
+        .zip(v)
+        .filter(move |(x, _)| **x >= t0 && **x <= t1)
+        .map(|(_, v)| v)
+}
+
+/// Range of the values with 5 % headroom; a flat set gets a small range around its value.
+fn padded_range<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &v in values {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() || !hi.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let span = hi - lo;
+    if span <= 1e-12 * lo.abs().max(hi.abs()).max(1e-300) || span < 1e-15 {
+        let pad = (lo.abs() * 1e-3).max(1e-9);
+        return (lo - pad, hi + pad);
+    }
+    (lo - 0.05 * span, hi + 0.05 * span)
+}
+
+/// A range symmetric about 0 holding all values (the difference panel keeps 0 in the middle).
+fn symmetric_range(values: &[f64]) -> (f64, f64) {
+    let m = values.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let m = if m > 0.0 { m * 1.1 } else { 1e-9 };
+    (-m, m)
+}
+
+/// At most about 2·`buckets` points of `(t, v)` within `[t0, t1]` that keep its look: per time
+/// bucket its first, lowest, highest and last point, in time order.
+fn decimate(t: &[f64], v: &[f64], t0: f64, t1: f64, buckets: usize) -> Vec<(f64, f64)> {
+    let pts: Vec<(f64, f64)> = t
+        .iter()
+        .copied()
+        .zip(v.iter().copied())
+        .filter(|(x, _)| *x >= t0 && *x <= t1)
+        .collect();
+    if pts.len() <= 4 * buckets {
+        return pts;
+    }
+    let width = (t1 - t0) / buckets as f64;
+    let mut out = Vec::with_capacity(4 * buckets);
+    let mut start = 0;
+    while start < pts.len() {
+        let bucket = ((pts[start].0 - t0) / width).floor();
+        let mut end = start + 1;
+        while end < pts.len() && ((pts[end].0 - t0) / width).floor() == bucket {
+            end += 1;
+        }
+        let chunk = &pts[start..end];
+        let (mut imin, mut imax) = (0, 0);
+        for (i, p) in chunk.iter().enumerate() {
+            if p.1 < chunk[imin].1 {
+                imin = i;
+            }
+            if p.1 > chunk[imax].1 {
+                imax = i;
+            }
+        }
+        let mut keep = [0, imin, imax, chunk.len() - 1];
+        keep.sort_unstable();
+        let mut last = usize::MAX;
+        for k in keep {
+            if k != last {
+                out.push(chunk[k]);
+                last = k;
+            }
+        }
+        start = end;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_extremes_and_order() {
+        let t: Vec<f64> = (0..100_000).map(|i| i as f64 * 1e-4).collect();
+        let mut v: Vec<f64> = t.iter().map(|x| x.sin()).collect();
+        v[54_321] = 50.0;
+        let d = decimate(&t, &v, 0.0, 10.0, 100);
+        assert!(d.len() <= 400, "{}", d.len());
+        assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
+        assert!(d.iter().any(|p| p.1 == 50.0));
+        assert_eq!(d.first(), Some(&(0.0, 0.0)));
+    }
+
+    #[test]
+    fn ranges() {
+        assert_eq!(symmetric_range(&[0.5, -2.0]), (-2.2, 2.2));
+        let (lo, hi) = padded_range([3.0, 3.0].iter());
+        assert!(lo < 3.0 && hi > 3.0);
+        let (lo, hi) = padded_range([0.0, 10.0].iter());
+        assert_eq!((lo, hi), (-0.5, 10.5));
+    }
+}
