@@ -4,6 +4,7 @@ use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::analysis::{Alignment, Report};
 use super::format_sig;
@@ -80,17 +81,17 @@ fn draw(
         let worst = report.worst == Some(i);
         let mut caption = ch.name.clone();
         match figures.and_then(|c| c.nrmse_pct) {
-            Some(p) => caption.push_str(&format!("   NRMSE {p:.3} %")),
-            None => caption.push_str("   flat (not scored)"),
+            Some(p) => caption.push_str(&format!(" · NRMSE {p:.3} %")),
+            None => caption.push_str(" · flat (not scored)"),
         }
         if let Some(d) = figures.and_then(|c| c.delay) {
-            caption.push_str(&format!("   delay {:+.1} ms", d.seconds * 1e3));
+            caption.push_str(&format!(" · delay {:+.1} ms", d.seconds * 1e3));
         }
         if let Some(s) = ch.smoothing_s {
-            caption.push_str(&format!("   ({} ms avg)", format_sig(s * 1e3)));
+            caption.push_str(&format!(" · {} ms avg", format_sig(s * 1e3)));
         }
         if worst {
-            caption.push_str("   WORST");
+            caption.push_str(" · WORST");
         }
         let diff: Vec<f64> = ch.b.iter().zip(&ch.a).map(|(b, a)| b - a).collect();
         draw_panel(
@@ -155,7 +156,7 @@ fn draw_header(
     ))?;
     area.draw(&Text::new(
         format!(
-            "B − A (lower panel)    overlap {}–{} s",
+            "B − A (lower panel) · time axis in s · overlap {}–{} s",
             format_sig(al.overlap.t_start),
             format_sig(al.overlap.t_end)
         ),
@@ -180,10 +181,13 @@ fn draw_panel(
     let cell = cell.margin(4, 6, 4, 4);
     let (_, ch) = cell.dim_in_pixel();
     let (top, bottom) = cell.split_vertically(ch * 70 / 100);
+    let bottom = bottom.margin(6, 0, 0, 0);
     let buckets = (PANEL_W as usize).max(2);
     let t1 = if t1 > t0 { t1 } else { t0 + 1.0 };
 
     let (lo, hi) = padded_range(a.iter().chain(inside(b_t, b, t0, t1)));
+    let span = hi - lo;
+    let y_fmt = move |v: &f64| format_axis(*v, span);
     let caption_style = ("sans-serif", 14)
         .into_font()
         .style(if worst {
@@ -200,11 +204,11 @@ fn draw_panel(
         .build_cartesian_2d(t0..t1, lo..hi)?;
     chart
         .configure_mesh()
-        .light_line_style(GRID)
+        .light_line_style(TRANSPARENT)
         .bold_line_style(GRID)
         .y_labels(5)
         .x_labels(8)
-        .y_label_formatter(&|v| format_sig(*v))
+        .y_label_formatter(&y_fmt)
         .label_style(("sans-serif", 11))
         .draw()?;
     chart.draw_series(LineSeries::new(
@@ -217,6 +221,9 @@ fn draw_panel(
     ))?;
 
     let (lo, hi) = symmetric_range(diff);
+    let span = hi - lo;
+    let y_fmt = move |v: &f64| format_axis(*v, span);
+    let x_fmt = move |v: &f64| format_axis(*v, t1 - t0);
     let mut chart = ChartBuilder::on(&bottom)
         .margin_right(8)
         .x_label_area_size(20)
@@ -224,12 +231,12 @@ fn draw_panel(
         .build_cartesian_2d(t0..t1, lo..hi)?;
     chart
         .configure_mesh()
-        .light_line_style(GRID)
+        .light_line_style(TRANSPARENT)
         .bold_line_style(GRID)
         .y_labels(3)
         .x_labels(8)
-        .x_label_formatter(&|v| format_sig(*v))
-        .y_label_formatter(&|v| format_sig(*v))
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
         .label_style(("sans-serif", 11))
         .draw()?;
     chart.draw_series(LineSeries::new(
@@ -240,7 +247,40 @@ fn draw_panel(
         decimate(t, diff, t0, t1, buckets),
         COLOR_DIFF.stroke_width(1),
     ))?;
+    chart.plotting_area().draw(&Text::new(
+        "B − A ",
+        (t1, hi),
+        ("sans-serif", 11)
+            .into_font()
+            .color(&COLOR_DIFF)
+            .pos(Pos::new(HPos::Right, VPos::Top)),
+    ))?;
     Ok(())
+}
+
+/// An axis label: about 3 significant digits, trailing zeros dropped, and 0 for values that are
+/// 0 but for rounding (|v| below 1e-9 of the axis span).
+fn format_axis(v: f64, span: f64) -> String {
+    if v.abs() <= 1e-9 * span.abs() {
+        return "0".to_string();
+    }
+    let mag = v.abs().log10().floor();
+    if !(-3.0..5.0).contains(&mag) {
+        let s = format!("{v:.2e}");
+        return match s.split_once('e') {
+            Some((m, e)) if m.contains('.') => {
+                format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.'))
+            }
+            _ => s,
+        };
+    }
+    let decimals = (2.0 - mag).max(0.0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
 }
 
 /// The values of `v` whose times lie in `[t0, t1]`.
@@ -335,6 +375,15 @@ mod tests {
         assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
         assert!(d.iter().any(|p| p.1 == 50.0));
         assert_eq!(d.first(), Some(&(0.0, 0.0)));
+    }
+
+    #[test]
+    fn axis_labels() {
+        assert_eq!(format_axis(-1.388e-17, 0.2), "0");
+        assert_eq!(format_axis(0.05, 0.2), "0.05");
+        assert_eq!(format_axis(5e-10, 2e-9), "5e-10");
+        assert_eq!(format_axis(-1.25e-6, 2e-6), "-1.25e-6");
+        assert_eq!(format_axis(12.5, 20.0), "12.5");
     }
 
     #[test]
