@@ -468,8 +468,12 @@ impl DelayGrid {
         let mut steps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
         steps.sort_by(f64::total_cmp);
         let median = steps[steps.len() / 2];
-        let dt = median.max(max_delay / Self::MAX_LAGS);
         let (t0, t1) = (t[0], t[t.len() - 1]);
+        // At most 1000 lags either side, and at most 4 grid points per sample of A (a file
+        // with a few tightly spaced rows and a long gap must not ask for a huge grid).
+        let dt = median
+            .max(max_delay / Self::MAX_LAGS)
+            .max((t1 - t0) / (4 * t.len()) as f64);
         let n = ((t1 - t0) / dt).floor() as usize + 1;
         let grid: Vec<f64> = (0..n).map(|k| t0 + k as f64 * dt).collect();
         let max_lag = ((max_delay / dt).round() as usize).min((n - 1) / 2);
@@ -530,7 +534,7 @@ fn best_lag(a: &[f64], b: &[f64], max_lag: usize) -> Option<(isize, f64, f64)> {
         let i1 = (n as isize - k.max(0)) as usize;
         let m = (i1 - i0) as f64;
         let (j0, j1) = ((i0 as isize + k) as usize, (i1 as isize + k) as usize);
-        let sab: f64 = a[i0..i1].iter().zip(&b[j0..j1]).map(|(x, y)| x * y).sum();
+        let sab = dot(&a[i0..i1], &b[j0..j1]);
         let (sa, sa2) = (pa[i1] - pa[i0], pa2[i1] - pa2[i0]);
         let (sb, sb2) = (pb[j1] - pb[j0], pb2[j1] - pb2[j0]);
         let den = (sa2 - sa * sa / m) * (sb2 - sb * sb / m);
@@ -562,6 +566,23 @@ fn best_lag(a: &[f64], b: &[f64], max_lag: usize) -> Option<(isize, f64, f64)> {
         0.0
     };
     Some((k, frac, peak))
+}
+
+/// Σ xᵢ·yᵢ with four running sums (a fixed order, so the result is the same on every run, and
+/// the compiler can keep them in one vector register).
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0_f64; 4];
+    let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (p, q) in xc.zip(yc) {
+        for k in 0..4 {
+            acc[k] += p[k] * q[k];
+        }
+    }
+    let tail: f64 = xr.iter().zip(yr).map(|(p, q)| p * q).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// Offset (in samples, clamped to ±0.5) of the vertex of the parabola through (−1, l), (0, c),
@@ -715,6 +736,21 @@ mod tests {
         let (k, ..) = best_lag(&b, &a, 50).unwrap();
         assert_eq!(k, -7);
         assert!(best_lag(&a, &vec![2.0; 2000], 50).is_none());
+    }
+
+    #[test]
+    fn a_long_gap_does_not_blow_up_the_delay_grid() {
+        let t = [0.0, 1e-9, 2e-9, 3e-9, 1e9];
+        let g = DelayGrid::new(&t, 0.5);
+        assert!(g.is_none_or(|g| g.t.len() <= 4 * t.len() + 1));
+    }
+
+    #[test]
+    fn dot_product() {
+        let x: Vec<f64> = (0..11).map(f64::from).collect();
+        assert_eq!(dot(&x, &x), 385.0);
+        assert_eq!(dot(&x[..3], &x[..3]), 5.0);
+        assert_eq!(dot(&[], &[]), 0.0);
     }
 
     #[test]
