@@ -492,7 +492,8 @@ impl DelayGrid {
         let seconds = (k as f64 + frac) * self.dt + 0.0;
         Some(Delay {
             seconds,
-            correlation: r,
+            // Rounding can put a perfect match a hair above 1.
+            correlation: r.clamp(-1.0, 1.0),
             at_limit: k.unsigned_abs() == self.max_lag,
         })
     }

@@ -400,6 +400,15 @@ mod tests {
     }
 
     #[test]
+    fn windows_line_ends_are_fine() {
+        let r = read("t,a\r\n0,1\r\n0.5,2\r\n").unwrap();
+        assert_eq!(
+            (r.t.as_slice(), r.columns[0].as_slice()),
+            (&[0.0, 0.5][..], &[1.0, 2.0][..])
+        );
+    }
+
+    #[test]
     fn byte_order_mark_is_tolerated() {
         let r = read("\u{feff}t,a\n0,1\n").unwrap();
         assert_eq!(r.names, ["a"]);
