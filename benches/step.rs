@@ -1,1 +1,74 @@
-fn main() {}
+//! Step benchmark: µs per controller tick (median, p99) and real-time factor of the full model
+//! (rapier world + controller) of both reference platforms, on one core, over the validation
+//! inputs. `cargo bench --bench step` prints the figures; the targets are T3R3 ≥ 60× and
+//! T1R2 ≥ 80× real time.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use vmp::batch::run::read_commands;
+use vmp::config;
+use vmp::sim::Sim;
+
+fn main() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let quick = std::env::args().any(|a| a == "--quick");
+    let repeats = if quick { 1 } else { 3 };
+    println!("{:<6} {:>10} {:>10} {:>10} {:>12} {:>14}", "", "median µs", "p99 µs", "max µs", "real time ×", "rod err mm");
+    for (name, target) in [("t1r2", 80.0), ("t3r3", 60.0)] {
+        let p = match config::load(&root.join(format!("config/{name}.toml"))) {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("{e}");
+                std::process::exit(1);
+            }
+        };
+        let cmds = match read_commands(&root.join(format!("tests/data/validation/{name}_a.input.csv")), &p) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("{e}");
+                std::process::exit(1);
+            }
+        };
+        let last = cmds.ticks.last().copied().unwrap_or(0);
+        let mut samples = Vec::with_capacity((last as usize + 1) * repeats);
+        let mut total_wall = 0.0;
+        let mut total_sim = 0.0;
+        let mut rod: f64 = 0.0;
+        for _ in 0..repeats {
+            let mut sim = Sim::new(&p);
+            let mut next = 0;
+            let start = Instant::now();
+            for k in 0..=last {
+                let t0 = Instant::now();
+                while next < cmds.ticks.len() && cmds.ticks[next] <= k {
+                    let _ = sim.set_targets(&cmds.targets[next]);
+                    next += 1;
+                }
+                match sim.tick() {
+                    Ok(s) => rod = rod.max(s.rod_error),
+                    Err(e) => {
+                        eprintln!("{e}");
+                        std::process::exit(1);
+                    }
+                }
+                samples.push(t0.elapsed().as_secs_f64() * 1e6);
+            }
+            total_wall += start.elapsed().as_secs_f64();
+            total_sim += last as f64 * p.dt();
+        }
+        samples.sort_by(f64::total_cmp);
+        let q = |f: f64| samples[((samples.len() - 1) as f64 * f) as usize];
+        let rtf = total_sim / total_wall;
+        println!(
+            "{:<6} {:>10.2} {:>10.2} {:>10.2} {:>12.1} {:>14.4}   (target ≥ {target}×: {})",
+            name,
+            q(0.5),
+            q(0.99),
+            q(1.0),
+            rtf,
+            rod * 1e3,
+            if rtf >= target { "met" } else { "NOT met" }
+        );
+    }
+}

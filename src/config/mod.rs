@@ -254,10 +254,10 @@ pub struct SimulationSection {
 }
 
 fn default_substeps() -> usize {
-    4
+    2
 }
 fn default_internal_iterations() -> usize {
-    1
+    2
 }
 fn default_rod_stiffness() -> f64 {
     1e10
