@@ -1,1 +1,25 @@
-//! The `moog` dialect (see `protocol/moog*.md`).
+//! The Moog 6DOF2000E dialect: the host ⇄ motion base real-time Ethernet interface (UDP port
+//! 991, 32-byte commands, 40-byte feedback), byte for byte. Spec: `protocol/moog-6dof2000e.md`.
+//!
+//! - [`wire`]: the two packet layouts (checked views, typed `parse`/`emit`), and the decoder
+//!   entry points [`parse_command`] and [`parse_feedback`] (for fuzzing and host tools).
+//! - [`frame`]: the Moog frame (x forward, y right, z down) ⇄ the vmp frame.
+//! - [`settings`]: [`MoogSettings`], every *unknown* of the fact sheet a host could depend on.
+//! - [`dialect`]: [`MoogDialect`], the base's state machine behind the [`crate::Dialect`] trait.
+
+pub mod dialect;
+pub mod frame;
+pub mod settings;
+pub mod wire;
+
+pub use dialect::{rule, MoogDialect};
+pub use settings::{
+    CommandMode, Envelope, HeaveConvention, MoogSettings, RangeFaultAction, SettingsError,
+};
+pub use wire::{
+    parse_command, parse_feedback, Command, CommandPacket, Feedback, FeedbackPacket, MachineState,
+    Mcw, WireError,
+};
+
+/// UDP port the base listens on.
+pub const PORT: u16 = 991;
