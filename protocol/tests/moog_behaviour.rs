@@ -243,8 +243,8 @@ fn length_mode_reports_measured_lengths_about_mid_stroke() {
     let fb = parse_feedback(&replies[0].payload).expect("feedback");
     assert_eq!(fb.status & 0x60, 0x00, "length mode bits");
     let m = plant().measured;
-    for i in 0..6 {
-        assert_eq!(fb.values[i], (m[i] - 0.25) as f32);
+    for (got, mi) in fb.values.iter().zip(&m) {
+        assert_eq!(*got, (mi - 0.25) as f32);
     }
 }
 
