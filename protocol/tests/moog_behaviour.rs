@@ -371,3 +371,66 @@ fn unusable_numbers_are_reported_and_sanitized() {
     rig.advance_to(Instant::from_secs_f64(2.0));
     assert_eq!(rig.state(), MachineState::Idle);
 }
+
+#[test]
+fn every_rule_and_setting_is_in_the_spec() {
+    let spec = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/moog-6dof2000e.md"));
+    for r in rule::ALL {
+        assert!(spec.contains(&format!("`{r}`")), "rule {r} not in the spec");
+    }
+    let s = MoogSettings::default();
+    // Destructure so a new setting fails to compile here until it is listed.
+    let MoogSettings {
+        heave_convention: _,
+        settled_neutral_heave: _,
+        power_up_mode: _,
+        watchdog_s: _,
+        power_up_s: _,
+        engage_s: _,
+        park_s: _,
+        ramp_rate_hz: _,
+        neutral_tolerance_m: _,
+        neutral_tolerance_rad: _,
+        envelope: _,
+        max_step_m: _,
+        max_step_rad: _,
+        range_fault_action: _,
+        refuse_engage_with_fault: _,
+        reset_clears_latched: _,
+        disabled_answers: _,
+        limit_switch_fault: _,
+        frame_rate_hz: _,
+        frame_rate_tolerance: _,
+        rate_window: _,
+        owner_timeout_s: _,
+    } = s;
+    for key in [
+        "heave_convention",
+        "settled_neutral_heave",
+        "power_up_mode",
+        "watchdog_s",
+        "power_up_s",
+        "engage_s",
+        "park_s",
+        "ramp_rate_hz",
+        "neutral_tolerance_m",
+        "neutral_tolerance_rad",
+        "envelope",
+        "max_step_m",
+        "max_step_rad",
+        "range_fault_action",
+        "refuse_engage_with_fault",
+        "reset_clears_latched",
+        "disabled_answers",
+        "limit_switch_fault",
+        "frame_rate_hz",
+        "frame_rate_tolerance",
+        "rate_window",
+        "owner_timeout_s",
+    ] {
+        assert!(
+            spec.contains(&format!("`{key}`")),
+            "setting {key} not in the spec"
+        );
+    }
+}

@@ -191,6 +191,11 @@ fn trajectory(tau: f64) -> [f64; 6] {
 /// Boot, DOF MODE, neutral NEW POSITIONs until IDLE, START until ENGAGED. Returns the frame
 /// counter.
 fn engage(sim: &mut Sim) -> u64 {
+    engage_with(sim, Mcw::Start)
+}
+
+/// As [`engage`], with ENGAGE or START.
+fn engage_with(sim: &mut Sim, how: Mcw) -> u64 {
     let mut k = 0;
     for _ in 0..3 {
         sim.until_frame(&mut k);
@@ -209,7 +214,7 @@ fn engage(sim: &mut Sim) -> u64 {
     while fb.state() != MachineState::Engaged {
         sim.until_frame(&mut k);
         // Hold the position words (neutral) until ENGAGED is reported.
-        fb = sim.send(Mcw::Start, neutral());
+        fb = sim.send(how, neutral());
         assert!(
             (k - start_frame) < 60 * 20,
             "ENGAGED within 20 s, as hosts in the field require"
@@ -220,9 +225,19 @@ fn engage(sim: &mut Sim) -> u64 {
 }
 
 #[test]
-fn reference_session_idle_standby_engaged_parking_idle() {
+fn reference_session_with_start() {
+    reference_session(Mcw::Start);
+}
+
+#[test]
+fn reference_session_with_engage() {
+    reference_session(Mcw::Engage);
+}
+
+/// IDLE → STANDBY → ENGAGED → PARKING → IDLE, as host programs in the field drive it.
+fn reference_session(how: Mcw) {
     let mut sim = Sim::new(MoogSettings::default());
-    let mut k = engage(&mut sim);
+    let mut k = engage_with(&mut sim, how);
 
     // Ramp gently from neutral to the motion's start point.
     let mut cur = neutral();
