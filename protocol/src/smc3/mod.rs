@@ -1,1 +1,25 @@
-//! The `smc3` dialect (see `protocol/smc3*.md`).
+//! The `smc3` dialect: the serial protocol of the open SMC3 Arduino motor controller of home
+//! 2-DoF/3-DoF rigs (geared DC motors with potentiometers), as spoken by SimTools, FlyPT Mover
+//! and rig control boxes. The specification is `protocol/smc3.md`; the conformance vectors are in
+//! `protocol/vectors/smc3/`.
+//!
+//! - [`frame`]: the 5-byte frame (checked view, emit) and the firmware's reassembly with
+//!   resynchronisation ([`frame::FrameParser`]).
+//! - [`command`]: typed host commands and controller replies; unknown codes are values.
+//! - [`settings`]: [`Smc3Settings`] (serde, unknown keys refused).
+//! - [`Smc3Dialect`]: the controller state machine behind [`crate::Dialect`].
+
+pub mod command;
+mod dialect;
+pub mod frame;
+pub mod settings;
+
+pub use command::{Command, Motor, Param, Reply};
+pub use dialect::{
+    Smc3Counters, Smc3Dialect, FIRMWARE_VERSION, INITIAL_COUNTS, LOOP_COUNT_MAX_DELTA, MAX_EVENTS,
+    MAX_PEERS, MAX_PENDING_OUT,
+};
+pub use frame::{Frame, FrameError, FrameParser, Parsed};
+pub use settings::{
+    MotorParams, MotorScale, Smc3Params, Smc3Settings, Smc3SettingsError, WatchdogAction,
+};
