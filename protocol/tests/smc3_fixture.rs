@@ -103,7 +103,10 @@ pub fn plant(time: f64, measured: &[f64], effort: &[f64]) -> PlantState {
 
 pub fn parse_peer(s: &str) -> Result<Peer, String> {
     if let Some(n) = s.strip_prefix("serial:") {
-        return n.parse().map(Peer::Serial).map_err(|e| format!("peer {s}: {e}"));
+        return n
+            .parse()
+            .map(Peer::Serial)
+            .map_err(|e| format!("peer {s}: {e}"));
     }
     if let Some(a) = s.strip_prefix("tcp:") {
         return a
@@ -234,7 +237,10 @@ impl Runner {
             ev.push(e);
         }
         for t in tx {
-            self.out.entry(t.peer).or_default().extend_from_slice(&t.payload);
+            self.out
+                .entry(t.peer)
+                .or_default()
+                .extend_from_slice(&t.payload);
         }
         if demand.is_some() {
             self.demand = demand;
@@ -308,7 +314,8 @@ impl Runner {
                     None => vec![0.0; measured.len()],
                 };
                 let now = self.now;
-                self.dialect()?.handle_plant(now, &plant(time, &measured, &effort));
+                self.dialect()?
+                    .handle_plant(now, &plant(time, &measured, &effort));
             }
             "send" => {
                 let (peer, bytes) = rest.split_once(' ').ok_or("send needs peer and bytes")?;
@@ -422,7 +429,10 @@ impl Runner {
                     _ => return Err("demand needs counts= or targets=".into()),
                 };
                 if !close(&got.targets, &want_t) {
-                    return Err(format!("demand targets {:?}, expected {want_t:?}", got.targets));
+                    return Err(format!(
+                        "demand targets {:?}, expected {want_t:?}",
+                        got.targets
+                    ));
                 }
                 if let Some(dr) = m.get("drive") {
                     let want_d = parse_list(dr)?;
@@ -503,7 +513,9 @@ impl Runner {
                 let want = match rest.trim() {
                     "none" => None,
                     ms => Some(Instant::from_secs_f64(
-                        ms.parse::<f64>().map_err(|e| format!("next-timeout: {e}"))? / 1000.0,
+                        ms.parse::<f64>()
+                            .map_err(|e| format!("next-timeout: {e}"))?
+                            / 1000.0,
                     )),
                 };
                 if got != want {

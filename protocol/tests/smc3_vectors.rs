@@ -27,6 +27,21 @@ vectors!(
     targets,
     targets_two_motors,
     reach_refused,
+    feedback,
+    cutoff,
+    watchdog,
+    watchdog_cut,
+    no_host,
+    unknown,
+    monitoring,
+    monitoring_peers,
+    loop_count,
+    resync,
+    flood,
+    multi_host,
+    save,
+    shutdown,
+    shutdown_limp,
 );
 
 #[test]
@@ -38,10 +53,17 @@ fn every_vector_file_has_a_test() {
         if path.extension().and_then(|e| e.to_str()) != Some("vec") {
             continue;
         }
-        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string();
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("")
+            .to_string();
         if !LISTED.contains(&stem.as_str()) {
             missing.push(stem);
         }
     }
-    assert!(missing.is_empty(), "vector files without a test: {missing:?}");
+    assert!(
+        missing.is_empty(),
+        "vector files without a test: {missing:?}"
+    );
 }

@@ -370,13 +370,11 @@ impl Smc3Dialect {
             );
             return;
         }
-        match self.commander {
-            Some((c, _)) if c == peer => {
-                self.commander = Some((peer, now));
-                self.comm(now);
-            }
-            None => self.comm(now),
-            Some(_) => {}
+        // Only the commanding host keeps the watchdog alive: a monitoring tool must not keep a
+        // rig powered whose simulator has gone.
+        if self.commander() == Some(peer) {
+            self.commander = Some((peer, now));
+            self.comm(now);
         }
         self.execute(now, peer, cmd, body);
     }
