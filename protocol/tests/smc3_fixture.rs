@@ -85,9 +85,10 @@ pub fn dialect(settings: Smc3Settings, n: usize) -> Smc3Dialect {
     Smc3Dialect::new(settings, info(n), Box::new(FakeReach { n })).expect("fixture settings")
 }
 
-/// Angle of a pot value on the default scale (−1 rad at 0, +1 rad at 1023).
+/// Angle of a pot value on the default scale: the actuator's −1…+1 rad on the default input
+/// clip range 100…923.
 pub fn angle(counts: f64) -> f64 {
-    MIN + counts / 1023.0 * (MAX - MIN)
+    MIN + (counts - 100.0) / 823.0 * (MAX - MIN)
 }
 
 pub fn plant(time: f64, measured: &[f64], effort: &[f64]) -> PlantState {

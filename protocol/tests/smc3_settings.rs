@@ -154,13 +154,24 @@ fn validation_against_the_platform() {
 }
 
 #[test]
-fn default_scale_is_the_actuator_range() {
+fn default_scale_puts_the_actuator_range_on_the_clip_range() {
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
     let d = build("", 3).unwrap();
-    assert!(d.scale().iter().all(|s| *s
-        == MotorScale {
-            at_0: fixture::MIN,
-            at_1023: fixture::MAX
-        }));
+    for s in d.scale() {
+        assert!(close(s.angle(100.0), fixture::MIN), "{s:?}");
+        assert!(close(s.angle(923.0), fixture::MAX), "{s:?}");
+        assert_eq!(s.counts(fixture::MIN), Some(100));
+        assert_eq!(s.counts(fixture::MAX), Some(923));
+    }
+    // The initial clip range of each motor decides: clip 0 spans the whole pot.
+    let d = build(
+        "[[params.motors]]\n[[params.motors]]\nclip_min = 0\n[[params.motors]]",
+        3,
+    )
+    .unwrap();
+    let s = d.scale()[1];
+    assert!(close(s.angle(0.0), fixture::MIN) && close(s.angle(1023.0), fixture::MAX));
+    assert!(close(d.scale()[0].angle(100.0), fixture::MIN));
 }
 
 #[test]

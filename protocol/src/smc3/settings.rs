@@ -17,6 +17,19 @@ pub struct MotorScale {
 }
 
 impl MotorScale {
+    /// The default scale: the actuator's commanded range `min..=max` on the motor's input clip
+    /// range (`clip_min..=1023 - clip_min`, 100..=923 by default), so that everything a host
+    /// can command is reachable, and the cut-off range lies beyond the actuator's range.
+    pub fn spanning(min: f64, max: f64, p: &MotorParams) -> MotorScale {
+        let lo = f64::from(p.clip_min);
+        let hi = f64::from(p.clip_max());
+        let per_count = (max - min) / (hi - lo);
+        MotorScale {
+            at_0: min - lo * per_count,
+            at_1023: max + (1023.0 - hi) * per_count,
+        }
+    }
+
     /// Angle (rad) of a pot value (any real number, not clamped).
     pub fn angle(&self, counts: f64) -> f64 {
         self.at_0 + counts / 1023.0 * (self.at_1023 - self.at_0)
@@ -148,7 +161,8 @@ pub fn default_timer2_khz() -> u8 {
 #[serde(deny_unknown_fields)]
 pub struct Smc3Settings {
     /// Per motor (1, 2, 3 in order), the crank angles at pot values 0 and 1023. Empty (the
-    /// default): each motor spans its actuator's `min`..`max`. Otherwise one entry per actuator.
+    /// default): each actuator's `min..=max` spans the motor's initial input clip range
+    /// ([`MotorScale::spanning`]). Otherwise one entry per actuator.
     #[serde(default)]
     pub scale: Vec<MotorScale>,
     /// Communications watchdog: no valid frame for this long (ms) reduces or cuts the drive.
@@ -270,10 +284,8 @@ impl Smc3Settings {
         let scale: Vec<MotorScale> = if self.scale.is_empty() {
             info.actuators
                 .iter()
-                .map(|a| MotorScale {
-                    at_0: a.min,
-                    at_1023: a.max,
-                })
+                .zip(self.params.motors.iter())
+                .map(|(a, p)| MotorScale::spanning(a.min, a.max, p))
                 .collect()
         } else if self.scale.len() == n {
             self.scale.clone()
