@@ -14,7 +14,10 @@ fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let quick = std::env::args().any(|a| a == "--quick");
     let repeats = if quick { 1 } else { 3 };
-    println!("{:<6} {:>10} {:>10} {:>10} {:>12} {:>14}", "", "median µs", "p99 µs", "max µs", "real time ×", "rod err mm");
+    println!(
+        "{:<6} {:>10} {:>10} {:>10} {:>12} {:>14}",
+        "", "median µs", "p99 µs", "max µs", "real time ×", "rod err mm"
+    );
     for (name, target) in [("t1r2", 80.0), ("t3r3", 60.0)] {
         let p = match config::load(&root.join(format!("config/{name}.toml"))) {
             Ok(p) => p,
@@ -23,7 +26,10 @@ fn main() {
                 std::process::exit(1);
             }
         };
-        let cmds = match read_commands(&root.join(format!("tests/data/validation/{name}_a.input.csv")), &p) {
+        let cmds = match read_commands(
+            &root.join(format!("tests/data/validation/{name}_a.input.csv")),
+            &p,
+        ) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("{e}");

@@ -45,7 +45,9 @@ pub enum Guide {
 pub enum IkError {
     #[error("pose {axis} is not finite ({value})")]
     NotFinite { axis: &'static str, value: f64 },
-    #[error("pose {axis} = {value} but this platform cannot move in {axis} (its guide holds it at 0)")]
+    #[error(
+        "pose {axis} = {value} but this platform cannot move in {axis} (its guide holds it at 0)"
+    )]
     AxisNotFree { axis: &'static str, value: f64 },
     #[error("actuator {actuator}: the rod cannot reach the plate anchor (|K| = {k:.6} > √(M²+N²) = {reach:.6}; anchor is {distance:.4} m from the pivot)")]
     NoSolution {
@@ -82,7 +84,9 @@ pub enum FkError {
     Count { expected: usize, got: usize },
     #[error("crank angle {index} is not finite")]
     NotFinite { index: usize },
-    #[error("Newton iteration did not converge (residual {residual:e} after {iterations} iterations)")]
+    #[error(
+        "Newton iteration did not converge (residual {residual:e} after {iterations} iterations)"
+    )]
     NoConvergence { residual: f64, iterations: usize },
     #[error("the kinematic Jacobian is singular at this configuration")]
     Singular,

@@ -80,7 +80,11 @@ fn cmd_check(files: &[PathBuf]) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    Ok(if failed { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn cmd_run(args: &RunArgs) -> anyhow::Result<ExitCode> {
@@ -111,7 +115,8 @@ fn cmd_run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         }
     })
     .with_context(|| format!("run of {} failed", args.input.display()))?;
-    out.flush().with_context(|| format!("cannot write {}", args.output.display()))?;
+    out.flush()
+        .with_context(|| format!("cannot write {}", args.output.display()))?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }

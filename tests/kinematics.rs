@@ -5,10 +5,14 @@ use vmp::config;
 use vmp::kinematics::{IkError, Kinematics, Pose};
 
 fn t1r2() -> Kinematics {
-    config::parse(config::builtin::T1R2, "t1r2").unwrap().kinematics
+    config::parse(config::builtin::T1R2, "t1r2")
+        .unwrap()
+        .kinematics
 }
 fn t3r3() -> Kinematics {
-    config::parse(config::builtin::T3R3, "t3r3").unwrap().kinematics
+    config::parse(config::builtin::T3R3, "t3r3")
+        .unwrap()
+        .kinematics
 }
 
 #[test]
@@ -50,15 +54,27 @@ fn quoted(a: f64, b: f64, unit: f64) -> bool {
 fn reach_of_the_reference_platforms_matches_the_spec() {
     let r = t1r2().reach();
     // heave −0.123…+0.107 m, roll ±14.1°, pitch −12.2…+13.5°
-    assert!(quoted(r[2][0], -0.123, 0.001) && quoted(r[2][1], 0.107, 0.001), "{r:?}");
+    assert!(
+        quoted(r[2][0], -0.123, 0.001) && quoted(r[2][1], 0.107, 0.001),
+        "{r:?}"
+    );
     assert!(quoted(r[3][0].to_degrees(), -14.1, 0.1) && quoted(r[3][1].to_degrees(), 14.1, 0.1));
     assert!(quoted(r[4][0].to_degrees(), -12.2, 0.1) && quoted(r[4][1].to_degrees(), 13.5, 0.1));
     assert_eq!(r[0], [0.0, 0.0]);
     let r = t3r3().reach();
     // surge −0.19…+0.24, sway ±0.20, heave −0.16…+0.128, roll ±21.6°, pitch −29.1…+21.3°, yaw ±32.4°
-    assert!(quoted(r[0][0], -0.19, 0.01) && quoted(r[0][1], 0.24, 0.01), "{r:?}");
-    assert!(quoted(r[1][0], -0.20, 0.01) && quoted(r[1][1], 0.20, 0.01), "{r:?}");
-    assert!(quoted(r[2][0], -0.16, 0.01) && quoted(r[2][1], 0.128, 0.001), "{r:?}");
+    assert!(
+        quoted(r[0][0], -0.19, 0.01) && quoted(r[0][1], 0.24, 0.01),
+        "{r:?}"
+    );
+    assert!(
+        quoted(r[1][0], -0.20, 0.01) && quoted(r[1][1], 0.20, 0.01),
+        "{r:?}"
+    );
+    assert!(
+        quoted(r[2][0], -0.16, 0.01) && quoted(r[2][1], 0.128, 0.001),
+        "{r:?}"
+    );
     assert!(quoted(r[3][0].to_degrees(), -21.6, 0.1) && quoted(r[3][1].to_degrees(), 21.6, 0.1));
     assert!(quoted(r[4][0].to_degrees(), -29.1, 0.1) && quoted(r[4][1].to_degrees(), 21.3, 0.1));
     assert!(quoted(r[5][0].to_degrees(), -32.4, 0.1) && quoted(r[5][1].to_degrees(), 32.4, 0.1));
@@ -78,20 +94,34 @@ fn unreachable_pose_names_the_actuator_and_why() {
     assert!(e.actuator().is_some());
     assert!(e.to_string().contains("actuator"), "{e}");
     let e = k.inverse(&[0.0, 0.0, 0.125, 0.0, 0.0, 0.3]).unwrap_err();
-    assert!(matches!(e, IkError::OutOfTravel { .. } | IkError::NoSolution { .. }), "{e}");
+    assert!(
+        matches!(e, IkError::OutOfTravel { .. } | IkError::NoSolution { .. }),
+        "{e}"
+    );
     let e = k.inverse(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err();
     assert!(matches!(e, IkError::NotFinite { axis: "x", .. }), "{e}");
-    let e = t1r2().inverse(&[0.01, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err();
+    let e = t1r2()
+        .inverse(&[0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+        .unwrap_err();
     assert!(matches!(e, IkError::AxisNotFree { axis: "x", .. }), "{e}");
     let e = t1r2().inverse(&[0.0, 0.0, 0.0, 0.3, 0.0, 0.0]).unwrap_err();
-    assert_eq!(e.actuator().map(|a| (1..=3).contains(&a)), Some(true), "{e}");
+    assert_eq!(
+        e.actuator().map(|a| (1..=3).contains(&a)),
+        Some(true),
+        "{e}"
+    );
 }
 
 fn check_round_trip(k: &Kinematics, pose: Pose) -> Result<(), TestCaseError> {
     if let Ok(q) = k.inverse(&pose) {
-        let fk = k.forward(&q, &[0.0; 6]).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let fk = k
+            .forward(&q, &[0.0; 6])
+            .map_err(|e| TestCaseError::fail(e.to_string()))?;
         for a in 0..6 {
-            prop_assert!((fk[a] - pose[a]).abs() < 1e-9, "axis {a}: {pose:?} → {fk:?}");
+            prop_assert!(
+                (fk[a] - pose[a]).abs() < 1e-9,
+                "axis {a}: {pose:?} → {fk:?}"
+            );
         }
         for e in k.rod_length_errors(&q, &pose) {
             prop_assert!(e.abs() < 1e-12);

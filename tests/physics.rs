@@ -24,7 +24,11 @@ fn assert_finite(s: &Snapshot) {
         .chain(&s.specific_force)
         .chain(&s.angular_velocity);
     for x in all {
-        assert!(x.is_finite(), "non-finite value in snapshot at t = {}", s.time);
+        assert!(
+            x.is_finite(),
+            "non-finite value in snapshot at t = {}",
+            s.time
+        );
     }
 }
 
@@ -59,7 +63,10 @@ fn after_two_seconds_at_home_pose_matches_fk_and_rods_keep_their_length() {
         for &q in s.theta() {
             assert!(q < 0.0 && q > -3.5e-3, "{name}: crank at {q} rad after 2 s");
         }
-        println!("{name}: rod error after 2 s {:.2e} m, pose {:?}", s.rod_error, s.pose);
+        println!(
+            "{name}: rod error after 2 s {:.2e} m, pose {:?}",
+            s.rod_error, s.pose
+        );
     }
 }
 
@@ -68,7 +75,8 @@ fn rods_keep_their_length_along_the_example_trajectories() {
     for name in ["t1r2", "t3r3"] {
         let p = platform(name);
         for form in ["targets", "poses"] {
-            let cmds = read_commands(&root().join(format!("examples/{name}_{form}.csv")), &p).unwrap();
+            let cmds =
+                read_commands(&root().join(format!("examples/{name}_{form}.csv")), &p).unwrap();
             let mut worst: f64 = 0.0;
             let summary = simulate(&p, &cmds, &RunOptions::default(), |s, _| {
                 assert_finite(s);
@@ -117,22 +125,41 @@ fn a_crank_driven_into_its_end_stop_shows_the_flag_and_stays_sane() {
     let cmds = parse_commands(text, "inline", &p).unwrap();
     let mut flagged = 0;
     let mut max_angle: f64 = 0.0;
-    let summary = simulate(&p, &cmds, &RunOptions { duration: Some(5.0), every: 1 }, |s, _| {
-        assert_finite(s);
-        if s.flags()[0] & flags::AT_END_STOP != 0 {
-            flagged += 1;
-        }
-        max_angle = max_angle.max(s.theta()[0]);
-        for (i, &f) in s.flags().iter().enumerate().skip(1) {
-            assert_eq!(f & flags::AT_END_STOP, 0, "motor {} flagged", i + 1);
-        }
-        Ok(())
-    })
+    let summary = simulate(
+        &p,
+        &cmds,
+        &RunOptions {
+            duration: Some(5.0),
+            every: 1,
+        },
+        |s, _| {
+            assert_finite(s);
+            if s.flags()[0] & flags::AT_END_STOP != 0 {
+                flagged += 1;
+            }
+            max_angle = max_angle.max(s.theta()[0]);
+            for (i, &f) in s.flags().iter().enumerate().skip(1) {
+                assert_eq!(f & flags::AT_END_STOP, 0, "motor {} flagged", i + 1);
+            }
+            Ok(())
+        },
+    )
     .unwrap();
     assert!(flagged > 100, "end-stop flag shown on {flagged} ticks");
-    assert!(max_angle.to_degrees() < 81.0, "crank went to {}°", max_angle.to_degrees());
-    assert!(max_angle.to_degrees() > 79.0, "crank reached only {}°", max_angle.to_degrees());
-    assert!(summary.saturated_ticks > 0, "pushing into the stop saturates the motor");
+    assert!(
+        max_angle.to_degrees() < 81.0,
+        "crank went to {}°",
+        max_angle.to_degrees()
+    );
+    assert!(
+        max_angle.to_degrees() > 79.0,
+        "crank reached only {}°",
+        max_angle.to_degrees()
+    );
+    assert!(
+        summary.saturated_ticks > 0,
+        "pushing into the stop saturates the motor"
+    );
     assert_eq!(summary.end_stop_ticks, flagged);
 }
 
@@ -142,17 +169,28 @@ fn a_large_step_saturates_and_speed_limits() {
     let text = "t,m1,m2,m3\n0,0,0,0\n0.2,0.8,0.8,0.8\n";
     let cmds = parse_commands(text, "inline", &p).unwrap();
     let mut peak_speed: f64 = 0.0;
-    let summary = simulate(&p, &cmds, &RunOptions { duration: Some(1.5), every: 1 }, |s, _| {
-        for (&w, &tau) in s.speed().iter().zip(s.torque()) {
-            peak_speed = peak_speed.max(w.abs());
-            assert!(tau.abs() <= 300.0 + 1e-9);
-        }
-        Ok(())
-    })
+    let summary = simulate(
+        &p,
+        &cmds,
+        &RunOptions {
+            duration: Some(1.5),
+            every: 1,
+        },
+        |s, _| {
+            for (&w, &tau) in s.speed().iter().zip(s.torque()) {
+                peak_speed = peak_speed.max(w.abs());
+                assert!(tau.abs() <= 300.0 + 1e-9);
+            }
+            Ok(())
+        },
+    )
     .unwrap();
     assert!(summary.saturated_ticks > 10);
     assert!(summary.speed_limited_ticks > 10);
-    assert!(peak_speed < 8.0, "no faster than the no-load speed: {peak_speed}");
+    assert!(
+        peak_speed < 8.0,
+        "no faster than the no-load speed: {peak_speed}"
+    );
 }
 
 #[test]

@@ -12,7 +12,10 @@ fn validate(platform: &str, scored: &[&str]) {
     run_ok(&[
         "run",
         "--config",
-        root().join(format!("config/{platform}.toml")).to_str().unwrap(),
+        root()
+            .join(format!("config/{platform}.toml"))
+            .to_str()
+            .unwrap(),
         "--input",
         input.to_str().unwrap(),
         "--output",
@@ -36,9 +39,17 @@ fn validate(platform: &str, scored: &[&str]) {
             worst = (e, ch);
         }
         assert!(e <= 3.0, "{platform} {ch}: NRMSE {e:.3} % > 3 %");
-        assert!(e <= 1.0, "{platform} {ch}: NRMSE {e:.3} % > 1 % (vmp's aim)");
+        assert!(
+            e <= 1.0,
+            "{platform} {ch}: NRMSE {e:.3} % > 1 % (vmp's aim)"
+        );
     }
-    println!("{platform}: {} — worst {} {:.4} %", report.join(", "), worst.1, worst.0);
+    println!(
+        "{platform}: {} — worst {} {:.4} %",
+        report.join(", "),
+        worst.1,
+        worst.0
+    );
 }
 
 fn channels(n: usize, pose: &[&'static str]) -> Vec<&'static str> {
@@ -61,5 +72,8 @@ fn t1r2_agrees_with_the_independent_model() {
 
 #[test]
 fn t3r3_agrees_with_the_independent_model() {
-    validate("t3r3", &channels(6, &["x", "y", "z", "roll", "pitch", "yaw"]));
+    validate(
+        "t3r3",
+        &channels(6, &["x", "y", "z", "roll", "pitch", "yaw"]),
+    );
 }

@@ -26,7 +26,11 @@ pub fn summary(p: &Platform) -> String {
         k.dof(),
         free.join(", "),
         k.actuator_count(),
-        if k.guide().is_some() { ", centre guide" } else { "" }
+        if k.guide().is_some() {
+            ", centre guide"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         s,
@@ -52,7 +56,10 @@ pub fn summary(p: &Platform) -> String {
         "  payload: plate {} kg, com {:?} m",
         f.plate.mass, f.plate.com
     );
-    let _ = writeln!(s, "  reach from home, one axis at a time (within the travel):");
+    let _ = writeln!(
+        s,
+        "  reach from home, one axis at a time (within the travel):"
+    );
     let r = k.reach();
     for (i, axis) in AXES.iter().enumerate() {
         if !k.free_axes()[i] {

@@ -50,7 +50,9 @@ pub enum InputError {
         #[source]
         source: io::Error,
     },
-    #[error("{path}: the file is empty (expected a header `t,m1..mN` or `t,x,y,z,roll,pitch,yaw`)")]
+    #[error(
+        "{path}: the file is empty (expected a header `t,m1..mN` or `t,x,y,z,roll,pitch,yaw`)"
+    )]
     Empty { path: String },
     #[error("{path}:1: header `{header}` is neither `{targets}` nor `t,x,y,z,roll,pitch,yaw`")]
     Header {
@@ -104,10 +106,17 @@ pub fn read_commands(path: &Path, platform: &Platform) -> Result<Commands, Input
 }
 
 /// Parse command CSV text; `origin` names it in errors.
-pub fn parse_commands(text: &str, origin: &str, platform: &Platform) -> Result<Commands, InputError> {
+pub fn parse_commands(
+    text: &str,
+    origin: &str,
+    platform: &Platform,
+) -> Result<Commands, InputError> {
     let n = platform.actuator_count();
     let rate = platform.file.controller.rate_hz;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
     let Some((_, header)) = lines.next() else {
         return Err(InputError::Empty {
             path: origin.to_string(),
@@ -145,14 +154,19 @@ pub fn parse_commands(text: &str, origin: &str, platform: &Platform) -> Result<C
         values.clear();
         for (c, cell) in line.split(',').enumerate() {
             let cell = cell.trim();
-            let x: f64 = cell.parse().ok().filter(|x: &f64| x.is_finite()).ok_or_else(|| {
-                InputError::Number {
+            let x: f64 = cell
+                .parse()
+                .ok()
+                .filter(|x: &f64| x.is_finite())
+                .ok_or_else(|| InputError::Number {
                     path: origin.to_string(),
                     line: lineno,
-                    column: cols.get(c).cloned().unwrap_or_else(|| format!("#{}", c + 1)),
+                    column: cols
+                        .get(c)
+                        .cloned()
+                        .unwrap_or_else(|| format!("#{}", c + 1)),
                     cell: cell.to_string(),
-                }
-            })?;
+                })?;
             values.push(x);
         }
         if values.len() != cols.len() {
@@ -184,7 +198,9 @@ pub fn parse_commands(text: &str, origin: &str, platform: &Platform) -> Result<C
         let targets = match kind {
             InputKind::Targets => values[1..].to_vec(),
             InputKind::Poses => {
-                let pose: Pose = [values[1], values[2], values[3], values[4], values[5], values[6]];
+                let pose: Pose = [
+                    values[1], values[2], values[3], values[4], values[5], values[6],
+                ];
                 let q = platform.kinematics.inverse(&pose).map_err(|source| {
                     InputError::Unreachable {
                         path: origin.to_string(),
@@ -348,7 +364,11 @@ pub fn header(n: usize) -> String {
     for p in ["theta", "thetam", "tau"] {
         h.extend((1..=n).map(|i| format!("{p}{i}")));
     }
-    h.extend(["x", "y", "z", "roll", "pitch", "yaw"].iter().map(|s| s.to_string()));
+    h.extend(
+        ["x", "y", "z", "roll", "pitch", "yaw"]
+            .iter()
+            .map(|s| s.to_string()),
+    );
     for p in ["target", "omega", "flags"] {
         h.extend((1..=n).map(|i| format!("{p}{i}")));
     }
@@ -360,7 +380,13 @@ pub fn header(n: usize) -> String {
 /// shortest round-trip form, so the file is deterministic and lossless.
 pub fn write_row<W: Write>(w: &mut W, s: &Snapshot, rate: f64) -> io::Result<()> {
     write!(w, "{}", s.tick as f64 / rate)?;
-    for x in s.theta().iter().chain(s.measured()).chain(s.torque()).chain(&s.pose) {
+    for x in s
+        .theta()
+        .iter()
+        .chain(s.measured())
+        .chain(s.torque())
+        .chain(&s.pose)
+    {
         write!(w, ",{x}")?;
     }
     for x in s.target().iter().chain(s.speed()) {

@@ -506,7 +506,10 @@ impl Validator<'_> {
         if !(s0.is_finite() && s1.is_finite() && s0 < 0.0 && s1 > 0.0 && s1 - s0 < 360.0) {
             return Err(self.err(
                 "actuators.end_stops_deg",
-                format!("expected [low, high] with low < 0 < high, got {:?}", a.end_stops_deg),
+                format!(
+                    "expected [low, high] with low < 0 < high, got {:?}",
+                    a.end_stops_deg
+                ),
             ));
         }
         let [t0, t1] = a.travel_deg;
@@ -615,7 +618,10 @@ impl Validator<'_> {
                     if d.z.abs() > 1e-9 || horiz.norm() < 1e-9 {
                         return Err(self.err(
                             &key("direction"),
-                            format!("expected a horizontal, non-zero direction, got {:?}", l.direction),
+                            format!(
+                                "expected a horizontal, non-zero direction, got {:?}",
+                                l.direction
+                            ),
                         ));
                     }
                     out.push(RotaryLeg {
@@ -670,11 +676,19 @@ impl Validator<'_> {
                 self.positive("geometry.pattern.pivot_radius", *pivot_radius)?;
                 self.positive("geometry.pattern.anchor_radius", *anchor_radius)?;
                 for (k, v) in [
-                    ("geometry.pattern.pivot_half_angle_deg", pivot_half_angle_deg),
-                    ("geometry.pattern.anchor_half_angle_deg", anchor_half_angle_deg),
+                    (
+                        "geometry.pattern.pivot_half_angle_deg",
+                        pivot_half_angle_deg,
+                    ),
+                    (
+                        "geometry.pattern.anchor_half_angle_deg",
+                        anchor_half_angle_deg,
+                    ),
                 ] {
                     if !(v.is_finite() && *v > 0.0 && *v < 60.0) {
-                        return Err(self.err(k, format!("expected an angle in (0, 60) degrees, got {v}")));
+                        return Err(
+                            self.err(k, format!("expected an angle in (0, 60) degrees, got {v}"))
+                        );
                     }
                 }
                 let mut legs = Vec::with_capacity(6);

@@ -151,7 +151,9 @@ fn na(x: Vector) -> Vector3<f64> {
     Vector3::new(x.x, x.y, x.z)
 }
 fn rot_na(q: &Rotation) -> Matrix3<f64> {
-    UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)).to_rotation_matrix().into_inner()
+    UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))
+        .to_rotation_matrix()
+        .into_inner()
 }
 fn rot_from_na(m: &Matrix3<f64>) -> Rotation {
     let q = UnitQuaternion::from_matrix(m);
@@ -355,7 +357,11 @@ impl Sim {
     /// Set the drive fractions (0 = disabled, 1 = full power); non-finite values count as 0.
     pub fn set_drive(&mut self, drive: &[f64]) {
         for (d, &x) in self.drive.iter_mut().zip(drive) {
-            *d = if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 };
+            *d = if x.is_finite() {
+                x.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
         }
     }
 
@@ -429,7 +435,8 @@ impl Sim {
                 (theta - self.prev_theta[i]) / self.dt
             };
             self.prev_theta[i] = theta;
-            let out = self.actuators[i].tick(&self.params, theta, omega, self.targets[i], self.drive[i]);
+            let out =
+                self.actuators[i].tick(&self.params, theta, omega, self.targets[i], self.drive[i]);
             s.theta[i] = theta;
             s.measured[i] = out.measured;
             s.speed[i] = omega;
@@ -446,11 +453,13 @@ impl Sim {
                 fl |= flags::AT_END_STOP;
             }
             s.flags[i] = fl;
-            want_limits[i] =
-                theta <= self.end_stops.0 + LIMIT_MARGIN || theta >= self.end_stops.1 - LIMIT_MARGIN;
+            want_limits[i] = theta <= self.end_stops.0 + LIMIT_MARGIN
+                || theta >= self.end_stops.1 - LIMIT_MARGIN;
             let tip = self.crank_tip(i);
             let anchor = pt + pr * self.kin.legs()[i].anchor;
-            s.rod_error = s.rod_error.max(((anchor - tip).norm() - self.kin.rod_length()).abs());
+            s.rod_error = s
+                .rod_error
+                .max(((anchor - tip).norm() - self.kin.rod_length()).abs());
         }
 
         if !snapshot_is_finite(&s) {
@@ -467,7 +476,11 @@ impl Sim {
             }
             if want_limits[i] != self.cranks[i].limits_on {
                 let (lo, hi) = self.end_stops;
-                if let Some(j) = self.world.impulse_joints.get_mut(self.cranks[i].joint, false) {
+                if let Some(j) = self
+                    .world
+                    .impulse_joints
+                    .get_mut(self.cranks[i].joint, false)
+                {
                     if want_limits[i] {
                         j.data.set_limits(JointAxis::AngX, [lo, hi]);
                     } else {

@@ -32,15 +32,28 @@ impl Table {
     pub fn read(path: &Path) -> Table {
         let text = std::fs::read_to_string(path).expect("readable CSV");
         let mut lines = text.lines();
-        let names = lines.next().expect("header").split(',').map(str::to_string).collect();
+        let names = lines
+            .next()
+            .expect("header")
+            .split(',')
+            .map(str::to_string)
+            .collect();
         let rows = lines
             .filter(|l| !l.is_empty())
-            .map(|l| l.split(',').map(|c| c.parse::<f64>().expect("number")).collect())
+            .map(|l| {
+                l.split(',')
+                    .map(|c| c.parse::<f64>().expect("number"))
+                    .collect()
+            })
             .collect();
         Table { names, rows }
     }
     pub fn col(&self, name: &str) -> Vec<f64> {
-        let i = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
+        let i = self
+            .names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
         self.rows.iter().map(|r| r[i]).collect()
     }
 }

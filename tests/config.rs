@@ -1,0 +1,95 @@
+//! Platform files: the shipped ones load, bad ones are refused with the file, line and key.
+
+mod common;
+use common::*;
+
+use vmp::config;
+
+#[test]
+fn every_shipped_config_loads_and_checks() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(root().join("config")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let out = run_ok(&["check", path.to_str().unwrap()]);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("OK"), "{}: {text}", path.display());
+        assert!(text.contains("reach from home"), "{text}");
+        n += 1;
+    }
+    assert!(n >= 2);
+}
+
+#[test]
+fn check_prints_dof_actuators_and_reach() {
+    let out = run_ok(&["check", root().join("config/t3r3.toml").to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("6 DoF"), "{text}");
+    assert!(text.contains("6 rotary actuators"), "{text}");
+    // yaw reach ±32.4° (reference-platforms.md)
+    assert!(text.contains("yaw    -32.4"), "{text}");
+    let out = run_ok(&["check", root().join("config/t1r2.toml").to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("3 DoF (z, roll, pitch)"), "{text}");
+}
+
+#[test]
+fn an_unknown_key_is_rejected_naming_it_and_its_line() {
+    let text = config::builtin::T3R3.replace("kd = 100.0", "kd = 100.0\nkf = 3.0");
+    let err = config::parse(&text, "bad.toml").unwrap_err().to_string();
+    assert!(err.contains("bad.toml"), "{err}");
+    assert!(err.contains("kf"), "{err}");
+    let line = text.lines().position(|l| l.starts_with("kf")).unwrap() + 1;
+    assert!(err.contains(&format!("line {line}")), "{err}");
+}
+
+#[test]
+fn a_bad_value_names_the_key_line_and_what_was_expected() {
+    let text = config::builtin::T1R2.replace("torque_peak = 300.0", "torque_peak = -3.0");
+    let err = config::parse(&text, "neg.toml").unwrap_err().to_string();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("torque_peak"))
+        .unwrap()
+        + 1;
+    assert!(
+        err.starts_with(&format!("neg.toml:{line}: `actuators.torque_peak`")),
+        "{err}"
+    );
+    assert!(err.contains("expected a finite number > 0"), "{err}");
+
+    let text = config::builtin::T1R2.replace("home_height = 0.50 ", "home_height = 0.55 ");
+    let err = config::parse(&text, "h.toml").unwrap_err().to_string();
+    assert!(
+        err.contains("geometry.home_height") && err.contains("0.5000000000"),
+        "{err}"
+    );
+
+    let text = config::builtin::T1R2.replace("mass = 150.0", "mass = \"heavy\"");
+    let err = config::parse(&text, "s.toml").unwrap_err().to_string();
+    assert!(err.contains("s.toml") && err.contains("line"), "{err}");
+
+    let text =
+        config::builtin::T3R3.replace("inertia = [16.0, 18.0, 14.0]", "inertia = [1.0, 18.0, 1.0]");
+    let err = config::parse(&text, "i.toml").unwrap_err().to_string();
+    assert!(
+        err.contains("plate.inertia") && err.contains("not a physical inertia"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_missing_file_is_a_clear_error() {
+    let out = vmp()
+        .args(["check", "/nonexistent/p.toml"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("cannot read /nonexistent/p.toml") && err.contains("No such file"),
+        "{err}"
+    );
+}

@@ -1,0 +1,93 @@
+//! `vmp run` refuses bad command files with the file, line and what is wrong, and never writes
+//! a partial run for them.
+
+mod common;
+use common::*;
+
+fn run_err(input: &str) -> String {
+    let path = tmp(&format!("in_{}.csv", input.len()));
+    std::fs::write(&path, input).unwrap();
+    let out = vmp()
+        .args([
+            "run",
+            "--config",
+            root().join("config/t1r2.toml").to_str().unwrap(),
+            "--input",
+            path.to_str().unwrap(),
+            "--output",
+            tmp("never.csv").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "refused with exit code 2");
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+#[test]
+fn bad_header() {
+    let e = run_err("t,a,b,c\n0,0,0,0\n");
+    assert!(
+        e.contains(":1: header `t,a,b,c`") && e.contains("t,m1,m2,m3"),
+        "{e}"
+    );
+}
+
+#[test]
+fn not_a_number_nan_and_infinity() {
+    for cell in ["abc", "NaN", "inf", ""] {
+        let e = run_err(&format!("t,m1,m2,m3\n0,0,0,0\n0.1,0,{cell},0\n"));
+        assert!(e.contains(":3: column `m2`"), "{cell}: {e}");
+    }
+}
+
+#[test]
+fn wrong_width_and_time_order() {
+    let e = run_err("t,m1,m2,m3\n0,0,0\n");
+    assert!(e.contains(":2: expected 4 values, got 3"), "{e}");
+    let e = run_err("t,m1,m2,m3\n0,0,0,0\n0.2,0,0,0\n0.1,0,0,0\n");
+    assert!(
+        e.contains(":4: t = 0.1 is not after the previous row's 0.2"),
+        "{e}"
+    );
+    let e = run_err("t,m1,m2,m3\n-1,0,0,0\n");
+    assert!(e.contains("negative"), "{e}");
+    let e = run_err("");
+    assert!(e.contains("empty"), "{e}");
+    let e = run_err("t,m1,m2,m3\n");
+    assert!(e.contains("no data rows"), "{e}");
+}
+
+#[test]
+fn unreachable_pose_names_row_time_and_actuator() {
+    let e = run_err("t,x,y,z,roll,pitch,yaw\n0,0,0,0,0,0,0\n0.5,0,0,0,0.4,0,0\n");
+    assert!(
+        e.contains(":3 (row 2, t = 0.5 s): pose unreachable: actuator"),
+        "{e}"
+    );
+    // The T1R2's guide holds x: a pose in x is refused, naming the axis.
+    let e = run_err("t,x,y,z,roll,pitch,yaw\n0,0.01,0,0,0,0,0\n");
+    assert!(e.contains("cannot move in x"), "{e}");
+}
+
+#[test]
+fn every_k_thins_the_output_and_duration_overrides() {
+    let out = tmp("every.csv");
+    run_ok(&[
+        "run",
+        "--config",
+        root().join("config/t1r2.toml").to_str().unwrap(),
+        "--input",
+        root().join("examples/t1r2_targets.csv").to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+        "--every",
+        "10",
+        "--duration",
+        "1.5",
+    ]);
+    let t = Table::read(&out);
+    assert_eq!(t.rows.len(), 151);
+    assert_eq!(t.col("t")[150], 1.5);
+    assert_eq!(&t.names[..4], &["t", "theta1", "theta2", "theta3"]);
+    assert_eq!(&t.names[10..16], &["x", "y", "z", "roll", "pitch", "yaw"]);
+}
