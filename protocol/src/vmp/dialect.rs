@@ -1,0 +1,1128 @@
+//! The vmp controller: state machine, safety checks and host conformance rules
+//! (`protocol/vmp.md`, sections "Controller" and "Conformance").
+
+use std::collections::{BTreeMap, VecDeque};
+
+use super::settings::{IpNet, VmpSettings};
+use super::wire::{
+    self, faults, feedback_flags, ActuatorDescription, DecodeError, Description, ErrorCode,
+    ErrorReply, Feedback, Frame, KindCode, Message, MessageType, Reassembled, Reassembler,
+    WireState,
+};
+use crate::{
+    ActuatorKind, Demand, Dialect, Event, Instant, Peer, PlantState,
+    PlatformInfo, Pose, Reach, Stats, Transmit,
+};
+
+/// Most peers (UDP addresses and TCP connections) the controller keeps state for. When the
+/// table is full, the peer heard from least recently (never the commander) is forgotten.
+pub const MAX_PEERS: usize = 64;
+/// Offending bytes attached to a violation are cut to this length.
+pub const MAX_VIOLATION_BYTES: usize = 1024;
+
+/// Host conformance rule names (stable; listed in `protocol/vmp.md`).
+pub mod rules {
+    pub const WELL_FORMED: &str = "well_formed";
+    pub const SEQUENCE_INCREASES: &str = "sequence_increases";
+    pub const DECLARED_RATE: &str = "declared_rate";
+    pub const ENGAGE_BEFORE_COMMAND: &str = "engage_before_command";
+    pub const SINGLE_COMMANDER: &str = "single_commander";
+    pub const WITHIN_STEP_LIMIT: &str = "within_step_limit";
+    pub const WITHIN_REACH: &str = "within_reach";
+    pub const FINITE_VALUES: &str = "finite_values";
+    pub const WATCHDOG: &str = "watchdog";
+    pub const RESET_BEFORE_ENGAGE: &str = "reset_before_engage";
+    pub const VALID_SUBSCRIBE_RATE: &str = "valid_subscribe_rate";
+    pub const STAY_CONNECTED: &str = "stay_connected";
+    /// Every rule, in the order of the spec.
+    pub const ALL: [&str; 12] = [
+        WELL_FORMED,
+        SEQUENCE_INCREASES,
+        DECLARED_RATE,
+        ENGAGE_BEFORE_COMMAND,
+        SINGLE_COMMANDER,
+        WITHIN_STEP_LIMIT,
+        WITHIN_REACH,
+        FINITE_VALUES,
+        WATCHDOG,
+        RESET_BEFORE_ENGAGE,
+        VALID_SUBSCRIBE_RATE,
+        STAY_CONNECTED,
+    ];
+}
+
+/// Controller state.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum State {
+    Parked,
+    Engaging,
+    Engaged,
+    Parking,
+    /// A fault parked (or is parking) the machine; only reset leaves it.
+    Fault,
+}
+
+impl State {
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Parked => "parked",
+            State::Engaging => "engaging",
+            State::Engaged => "engaged",
+            State::Parking => "parking",
+            State::Fault => "fault",
+        }
+    }
+    pub fn wire(self) -> WireState {
+        match self {
+            State::Parked => WireState::Parked,
+            State::Engaging => WireState::Engaging,
+            State::Engaged => WireState::Engaged,
+            State::Parking => WireState::Parking,
+            State::Fault => WireState::Fault,
+        }
+    }
+}
+
+/// Name of a fault bit (for `Event::Fault`).
+pub fn fault_name(bit: u32) -> &'static str {
+    match bit {
+        faults::WATCHDOG => "watchdog",
+        faults::OUT_OF_REACH => "out_of_reach",
+        faults::STEP_TOO_LARGE => "step_too_large",
+        faults::NOT_FINITE => "not_finite",
+        faults::HOST_LOST => "host_lost",
+        _ => "unknown",
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Ramp {
+    from: Vec<f64>,
+    to: Vec<f64>,
+    start: Instant,
+    duration: u64,
+    next: Instant,
+}
+
+impl Ramp {
+    /// Quintic smoothstep: zero speed and acceleration at both ends.
+    fn at(&self, now: Instant) -> (Vec<f64>, bool) {
+        let u = if self.duration == 0 {
+            1.0
+        } else {
+            (now.since(self.start) as f64 / self.duration as f64).min(1.0)
+        };
+        if u >= 1.0 {
+            return (self.to.clone(), true);
+        }
+        let s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u));
+        let v = self
+            .from
+            .iter()
+            .zip(&self.to)
+            .map(|(a, b)| a + (b - a) * s)
+            .collect();
+        (v, false)
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Subscription {
+    period: u64,
+    next: Instant,
+}
+
+#[derive(Clone, Debug)]
+struct PeerState {
+    last_seq: Option<u32>,
+    /// Sequence number and timestamp of the latest valid message (echoed in feedback).
+    echo_seq: u32,
+    echo_time: u64,
+    /// Latest valid message.
+    last_heard: Option<Instant>,
+    /// Latest motion command while engaged (for the `declared_rate` rule).
+    last_motion: Option<Instant>,
+    out_seq: u32,
+    subscription: Option<Subscription>,
+    /// Last time this peer sent anything, valid or not (for eviction).
+    last_seen: Instant,
+}
+
+impl PeerState {
+    fn new(now: Instant) -> PeerState {
+        PeerState {
+            last_seq: None,
+            echo_seq: 0,
+            echo_time: 0,
+            last_heard: None,
+            last_motion: None,
+            out_seq: 0,
+            subscription: None,
+            last_seen: now,
+        }
+    }
+}
+
+/// vmp's own controller, sans-IO.
+pub struct VmpDialect {
+    settings: VmpSettings,
+    allow: Vec<IpNet>,
+    /// Allow entries that did not parse (the allow list then fails closed for them).
+    allow_invalid: usize,
+    info: PlatformInfo,
+    reach: Box<dyn Reach>,
+    state: State,
+    faults: u32,
+    commander: Option<Peer>,
+    /// The setpoint in force (the last demand emitted).
+    setpoint: Option<Vec<f64>>,
+    /// The last accepted motion command's targets and pose (for the step limit).
+    last_targets: Option<Vec<f64>>,
+    last_pose: Option<Pose>,
+    ramp: Option<Ramp>,
+    engaged_since: Instant,
+    plant: Option<PlantState>,
+    peers: BTreeMap<Peer, PeerState>,
+    streams: BTreeMap<Peer, Reassembler>,
+    shutting_down: bool,
+    transmits: VecDeque<Transmit>,
+    demands: VecDeque<Demand>,
+    events: VecDeque<Event>,
+    stats: Stats,
+}
+
+/// What the controller answers to one message.
+enum Reply {
+    Feedback,
+    Description,
+    Error(ErrorCode, u16),
+}
+
+impl VmpDialect {
+    /// A controller for the machine `info`, with `reach` its kinematics. Settings are used as
+    /// [`VmpSettings::sanitized`]; allow entries that do not parse match nobody (call
+    /// [`VmpSettings::validate`] first to report them).
+    pub fn new(settings: VmpSettings, info: PlatformInfo, reach: Box<dyn Reach>) -> VmpDialect {
+        let settings = settings.sanitized();
+        let mut allow = Vec::new();
+        let mut allow_invalid = 0;
+        for e in &settings.allow {
+            match IpNet::parse(e) {
+                Ok(n) => allow.push(n),
+                Err(_) => allow_invalid += 1,
+            }
+        }
+        VmpDialect {
+            settings,
+            allow,
+            allow_invalid,
+            info,
+            reach,
+            state: State::Parked,
+            faults: 0,
+            commander: None,
+            setpoint: None,
+            last_targets: None,
+            last_pose: None,
+            ramp: None,
+            engaged_since: Instant::ZERO,
+            plant: None,
+            peers: BTreeMap::new(),
+            streams: BTreeMap::new(),
+            shutting_down: false,
+            transmits: VecDeque::new(),
+            demands: VecDeque::new(),
+            events: VecDeque::new(),
+            stats: Stats::default(),
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+    /// Latched fault bits ([`wire::faults`]).
+    pub fn faults(&self) -> u32 {
+        self.faults
+    }
+    pub fn commander(&self) -> Option<Peer> {
+        self.commander
+    }
+    pub fn settings(&self) -> &VmpSettings {
+        &self.settings
+    }
+    /// The setpoint in force.
+    pub fn setpoint(&self) -> Option<&[f64]> {
+        self.setpoint.as_deref()
+    }
+    /// Number of peers with a subscription.
+    pub fn subscribers(&self) -> usize {
+        self.peers
+            .values()
+            .filter(|p| p.subscription.is_some())
+            .count()
+    }
+
+    fn n(&self) -> usize {
+        self.info.actuators.len()
+    }
+
+    fn allowed(&self, peer: &Peer) -> bool {
+        if self.allow.is_empty() && self.allow_invalid == 0 {
+            return true;
+        }
+        match peer.ip() {
+            Some(ip) => self.allow.iter().any(|n| n.contains(ip)),
+            // Serial lines have no address: the allow list does not apply.
+            None => true,
+        }
+    }
+
+    fn set_state(&mut self, now: Instant, to: State) {
+        if self.state != to {
+            self.events.push_back(Event::State {
+                at: now,
+                from: self.state.name(),
+                to: to.name(),
+            });
+            self.state = to;
+        }
+    }
+
+    fn latch(&mut self, now: Instant, bit: u32, detail: String) {
+        self.faults |= bit;
+        self.events.push_back(Event::Fault {
+            at: now,
+            name: fault_name(bit),
+            detail,
+        });
+    }
+
+    fn violation(&mut self, now: Instant, peer: Peer, rule: &'static str, detail: String, bytes: &[u8]) {
+        self.stats.violations += 1;
+        let cut = &bytes[..bytes.len().min(MAX_VIOLATION_BYTES)];
+        self.events.push_back(Event::Violation {
+            at: now,
+            peer,
+            rule,
+            detail,
+            bytes: cut.to_vec(),
+        });
+    }
+
+    fn demand(&mut self, targets: Vec<f64>) {
+        self.setpoint = Some(targets.clone());
+        self.demands.push_back(Demand {
+            targets,
+            drive: None,
+        });
+    }
+
+    /// Measured positions, if the plant reported a full, finite set.
+    fn measured(&self) -> Option<Vec<f64>> {
+        let p = self.plant.as_ref()?;
+        if p.measured.len() == self.n() && p.measured.iter().all(|v| v.is_finite()) {
+            Some(p.measured.clone())
+        } else {
+            None
+        }
+    }
+
+    fn start_ramp(&mut self, now: Instant, from: Vec<f64>, to: Vec<f64>, seconds: f64) {
+        // Never ramp outside the actuators' limits, whatever the plant reported.
+        let from = if from.len() == to.len() {
+            from.iter()
+                .zip(&self.info.actuators)
+                .map(|(v, a)| if a.min <= a.max { v.clamp(a.min, a.max) } else { *v })
+                .collect()
+        } else {
+            to.clone()
+        };
+        let ramp = Ramp {
+            from,
+            to,
+            start: now,
+            duration: Instant::from_secs_f64(seconds).nanos(),
+            next: now,
+        };
+        self.ramp = Some(ramp);
+        self.tick_ramp(now);
+    }
+
+    /// Engage ramp: from the measured positions (else the setpoint, else park) to neutral.
+    fn start_engaging(&mut self, now: Instant, from_setpoint: bool) {
+        let from = if from_setpoint {
+            self.setpoint.clone().or_else(|| self.measured())
+        } else {
+            self.measured().or_else(|| self.setpoint.clone())
+        }
+        .unwrap_or_else(|| self.info.park.clone());
+        self.set_state(now, State::Engaging);
+        self.start_ramp(now, from, self.info.neutral.clone(), self.settings.engage_time_s);
+    }
+
+    /// Park ramp (Parking or Fault): from the setpoint in force to park.
+    fn start_parking(&mut self, now: Instant, to: State) {
+        self.last_targets = None;
+        self.last_pose = None;
+        self.set_state(now, to);
+        match self.setpoint.clone().or_else(|| self.measured()) {
+            Some(from) => {
+                self.start_ramp(now, from, self.info.park.clone(), self.settings.park_time_s)
+            }
+            None => {
+                // Nothing was ever demanded: the machine is where it was; nothing to move.
+                self.ramp = None;
+                self.ramp_done(now);
+            }
+        }
+    }
+
+    fn ramp_done(&mut self, now: Instant) {
+        match self.state {
+            State::Engaging => {
+                self.set_state(now, State::Engaged);
+                self.engaged_since = now;
+                self.last_targets = Some(self.info.neutral.clone());
+                self.last_pose = Some([0.0; 6]);
+                for p in self.peers.values_mut() {
+                    p.last_motion = None;
+                }
+            }
+            State::Parking => {
+                self.commander = None;
+                self.set_state(now, State::Parked);
+            }
+            _ => {}
+        }
+    }
+
+    fn tick_ramp(&mut self, now: Instant) {
+        let Some(ramp) = self.ramp.as_mut() else {
+            return;
+        };
+        if now < ramp.next {
+            return;
+        }
+        let period = self.settings.ramp_period_ms.saturating_mul(1_000_000);
+        while ramp.next <= now {
+            ramp.next = ramp.next.add_nanos(period);
+        }
+        let (targets, done) = ramp.at(now);
+        self.demand(targets);
+        if done {
+            self.ramp = None;
+            self.ramp_done(now);
+        }
+    }
+
+    fn fault_park(&mut self, now: Instant, bit: u32, detail: String) {
+        self.latch(now, bit, detail);
+        self.commander = None;
+        self.start_parking(now, State::Fault);
+    }
+
+    fn peer_mut(&mut self, now: Instant, peer: Peer) -> &mut PeerState {
+        if !self.peers.contains_key(&peer) && self.peers.len() >= MAX_PEERS {
+            let commander = self.commander;
+            let victim = self
+                .peers
+                .iter()
+                .filter(|(p, _)| Some(**p) != commander)
+                .min_by_key(|(p, s)| (s.last_seen, **p))
+                .map(|(p, _)| *p);
+            if let Some(v) = victim {
+                self.peers.remove(&v);
+            }
+        }
+        let st = self.peers.entry(peer).or_insert_with(|| PeerState::new(now));
+        st.last_seen = now;
+        st
+    }
+
+    fn send(&mut self, now: Instant, peer: Peer, message: Message) {
+        let ps = self.peer_mut(now, peer);
+        ps.out_seq = ps.out_seq.wrapping_add(1);
+        let frame = Frame::new(ps.out_seq, now.nanos(), message);
+        let payload = if peer.is_stream() {
+            frame.emit_framed()
+        } else {
+            frame.emit()
+        };
+        self.stats.packets_out += 1;
+        self.transmits.push_back(Transmit { peer, payload });
+    }
+
+    fn feedback(&self, peer: Peer, echo_seq: u32, echo_time: u64, streamed: bool) -> Feedback {
+        let n = self.n();
+        let empty = PlantState::default();
+        let p = self.plant.as_ref().unwrap_or(&empty);
+        let get = |v: &Vec<f64>, i: usize| v.get(i).copied().unwrap_or(f64::NAN);
+        let actuators = (0..n)
+            .map(|i| wire::ActuatorFeedback {
+                target: self
+                    .setpoint
+                    .as_ref()
+                    .and_then(|s| s.get(i).copied())
+                    .unwrap_or(f64::NAN),
+                position: get(&p.measured, i),
+                speed: get(&p.speed, i),
+                effort: get(&p.effort, i),
+                flags: p.flags.get(i).copied().unwrap_or(0),
+            })
+            .collect();
+        let mut flags = 0;
+        if self.commander == Some(peer) {
+            flags |= feedback_flags::COMMANDER;
+        }
+        if streamed {
+            flags |= feedback_flags::STREAMED;
+        }
+        if self.shutting_down {
+            flags |= feedback_flags::SHUTTING_DOWN;
+        }
+        let known = self.plant.is_some();
+        let or_nan = |v: f64| if known { v } else { f64::NAN };
+        Feedback {
+            echo_seq,
+            echo_time,
+            state: self.state.wire(),
+            flags,
+            faults: self.faults,
+            sim_time: or_nan(p.time),
+            pose: p.pose.map(or_nan),
+            twist: p.twist.map(or_nan),
+            specific_force: p.specific_force.map(or_nan),
+            angular_velocity: p.angular_velocity.map(or_nan),
+            actuators,
+        }
+    }
+
+    fn description(&self, echo_seq: u32, echo_time: u64) -> Description {
+        let s = &self.settings;
+        let i = &self.info;
+        let free_axes = i
+            .free_axes
+            .iter()
+            .enumerate()
+            .fold(0u8, |m, (k, f)| if *f { m | (1 << k) } else { m });
+        Description {
+            echo_seq,
+            echo_time,
+            dof: i.dof,
+            free_axes,
+            controller_rate_hz: i.controller_rate_hz,
+            command_rate_hz: s.command_rate_hz,
+            stream_max_hz: s.stream_max_hz as f64,
+            watchdog_ms: s.watchdog_ms.min(u32::MAX as u64) as u32,
+            max_step: s.max_step,
+            max_step_linear: s.max_step_linear,
+            max_step_angular: s.max_step_angular,
+            reach: i.reach,
+            park_pose: i.park_pose,
+            name: i.name.clone(),
+            actuators: i
+                .actuators
+                .iter()
+                .enumerate()
+                .map(|(k, a)| ActuatorDescription {
+                    kind: match a.kind {
+                        ActuatorKind::Rotary => KindCode::Rotary,
+                        ActuatorKind::Linear => KindCode::Linear,
+                    },
+                    min: a.min,
+                    max: a.max,
+                    max_speed: a.max_speed,
+                    max_effort: a.max_effort,
+                    neutral: i.neutral.get(k).copied().unwrap_or(f64::NAN),
+                    park: i.park.get(k).copied().unwrap_or(f64::NAN),
+                })
+                .collect(),
+        }
+    }
+
+    fn reply(&mut self, now: Instant, peer: Peer, refers: MessageType, echo: (u32, u64), r: Reply) {
+        let msg = match r {
+            Reply::Feedback => Message::Feedback(self.feedback(peer, echo.0, echo.1, false)),
+            Reply::Description => Message::Description(self.description(echo.0, echo.1)),
+            Reply::Error(code, arg) => Message::Error(ErrorReply {
+                echo_seq: echo.0,
+                echo_time: echo.1,
+                code,
+                refers_to: u8::from(refers),
+                arg,
+            }),
+        };
+        self.send(now, peer, msg);
+    }
+
+    fn reject(&mut self, now: Instant, peer: Peer, reason: String) {
+        self.events.push_back(Event::Rejected { at: now, peer, reason });
+    }
+
+    /// One whole message from `peer` (a datagram or a reassembled TCP frame).
+    fn handle_message(&mut self, now: Instant, peer: Peer, bytes: &[u8]) {
+        self.stats.packets_in += 1;
+        match wire::parse(bytes) {
+            Ok(frame) => {
+                if frame.message.msg_type().is_host_to_controller() {
+                    let n = self.n();
+                    if let Message::Targets(v) = &frame.message {
+                        if v.len() != n {
+                            let e = DecodeError::ActuatorCount {
+                                expected: n,
+                                got: v.len(),
+                            };
+                            let echo = (frame.seq, frame.time);
+                            return self.decode_error(now, peer, bytes, e, Some(echo));
+                        }
+                    }
+                    self.handle_frame(now, peer, bytes, frame);
+                } else {
+                    let e = DecodeError::WrongDirection {
+                        code: u8::from(frame.message.msg_type()),
+                    };
+                    self.decode_error(now, peer, bytes, e, Some((frame.seq, frame.time)));
+                }
+            }
+            Err(e) => {
+                let echo = wire::Packet::new_checked(bytes)
+                    .ok()
+                    .map(|p| (p.seq(), p.time()));
+                self.decode_error(now, peer, bytes, e, echo);
+            }
+        }
+    }
+
+    fn decode_error(
+        &mut self,
+        now: Instant,
+        peer: Peer,
+        bytes: &[u8],
+        e: DecodeError,
+        echo: Option<(u32, u64)>,
+    ) {
+        self.stats.decode_errors += 1;
+        self.reject(now, peer, e.to_string());
+        self.violation(now, peer, rules::WELL_FORMED, e.to_string(), bytes);
+        let refers = bytes
+            .get(wire::field::TYPE)
+            .map(|b| MessageType::from(*b))
+            .unwrap_or(MessageType::Unknown(0));
+        let max_n = wire::MAX_ACTUATORS as u16;
+        let (code, arg, echo) = match e {
+            // Not addressed to us, or unreadable: no answer (no reflection of garbage).
+            DecodeError::TooShort { .. } | DecodeError::BadMagic { .. } => return,
+            // The header of another version may differ: echo nothing.
+            DecodeError::BadVersion { .. } => (ErrorCode::BadVersion, wire::VERSION as u16, (0, 0)),
+            DecodeError::UnknownType { .. } => (ErrorCode::UnknownType, 0, echo.unwrap_or((0, 0))),
+            DecodeError::BadLength { expected, .. } => (
+                ErrorCode::BadLength,
+                expected.min(u16::MAX as usize) as u16,
+                echo.unwrap_or((0, 0)),
+            ),
+            DecodeError::TooManyActuators { .. } => {
+                (ErrorCode::BadCount, (self.n() as u16).min(max_n), echo.unwrap_or((0, 0)))
+            }
+            DecodeError::ActuatorCount { expected, .. } => {
+                (ErrorCode::BadCount, expected as u16, echo.unwrap_or((0, 0)))
+            }
+            DecodeError::WrongDirection { .. } => {
+                (ErrorCode::WrongDirection, 0, echo.unwrap_or((0, 0)))
+            }
+            DecodeError::BadField { .. } => (ErrorCode::BadField, 0, echo.unwrap_or((0, 0))),
+            DecodeError::FrameTooLong { max, .. } => {
+                (ErrorCode::FrameTooLong, max as u16, echo.unwrap_or((0, 0)))
+            }
+        };
+        self.reply(now, peer, refers, echo, Reply::Error(code, arg));
+    }
+
+    fn refuse(
+        &mut self,
+        now: Instant,
+        peer: Peer,
+        ty: MessageType,
+        echo: (u32, u64),
+        code: ErrorCode,
+        arg: u16,
+        reason: String,
+    ) {
+        self.stats.refused_commands += 1;
+        self.reject(now, peer, reason);
+        self.reply(now, peer, ty, echo, Reply::Error(code, arg));
+    }
+
+    fn command_event(&mut self, now: Instant, peer: Peer, kind: &'static str, values: Vec<f64>) {
+        self.events.push_back(Event::HostCommand {
+            at: now,
+            peer,
+            kind,
+            values,
+        });
+    }
+
+    fn handle_frame(&mut self, now: Instant, peer: Peer, bytes: &[u8], frame: Frame) {
+        let ty = frame.message.msg_type();
+        let echo = (frame.seq, frame.time);
+        let watchdog = self.settings.watchdog_ms.saturating_mul(1_000_000);
+        // Sequence numbers: serial-number order per peer; a peer quiet for a watchdog period
+        // may start afresh.
+        let (stale, prev) = {
+            let ps = self.peer_mut(now, peer);
+            let fresh = ps
+                .last_heard
+                .is_none_or(|t| now.since(t) >= watchdog);
+            let prev = if fresh { None } else { ps.last_seq };
+            let stale = prev.is_some_and(|last| (frame.seq.wrapping_sub(last) as i32) <= 0);
+            if !stale {
+                ps.last_seq = Some(frame.seq);
+            }
+            ps.echo_seq = frame.seq;
+            ps.echo_time = frame.time;
+            ps.last_heard = Some(now);
+            (stale, prev)
+        };
+        if stale {
+            let detail = format!(
+                "sequence {} not after {}",
+                frame.seq,
+                prev.unwrap_or_default()
+            );
+            self.violation(now, peer, rules::SEQUENCE_INCREASES, detail, bytes);
+        }
+        let is_command = matches!(
+            ty,
+            MessageType::Targets
+                | MessageType::Pose
+                | MessageType::Engage
+                | MessageType::Park
+                | MessageType::Reset
+        );
+        if stale && is_command {
+            return self.refuse(
+                now,
+                peer,
+                ty,
+                echo,
+                ErrorCode::Stale,
+                0,
+                format!("stale sequence number {}", frame.seq),
+            );
+        }
+        let other_commands = self.commander.is_some_and(|c| c != peer);
+        if is_command && other_commands {
+            let c = self.commander.map(|c| c.to_string()).unwrap_or_default();
+            self.violation(
+                now,
+                peer,
+                rules::SINGLE_COMMANDER,
+                format!("{c} commands the platform"),
+                bytes,
+            );
+            return self.refuse(
+                now,
+                peer,
+                ty,
+                echo,
+                ErrorCode::NotCommander,
+                0,
+                format!("{c} commands the platform"),
+            );
+        }
+        match frame.message {
+            Message::Engage => self.on_engage(now, peer, bytes, echo),
+            Message::Park => {
+                if matches!(self.state, State::Engaging | State::Engaged) {
+                    self.start_parking(now, State::Parking);
+                }
+                self.command_event(now, peer, "park", Vec::new());
+                self.reply(now, peer, ty, echo, Reply::Feedback);
+            }
+            Message::Reset => {
+                self.faults = 0;
+                if self.state == State::Fault {
+                    if self.ramp.is_some() {
+                        self.set_state(now, State::Parking);
+                    } else {
+                        self.set_state(now, State::Parked);
+                    }
+                }
+                self.command_event(now, peer, "reset", Vec::new());
+                self.reply(now, peer, ty, echo, Reply::Feedback);
+            }
+            Message::Targets(v) => self.on_motion(now, peer, bytes, echo, ty, None, v),
+            Message::Pose(p) => {
+                let pose = p;
+                self.on_motion(now, peer, bytes, echo, ty, Some(pose), Vec::new())
+            }
+            Message::Subscribe { rate_hz } => {
+                let max = self.settings.stream_max_hz;
+                if rate_hz == 0 || rate_hz > max {
+                    let d = format!("subscribe rate {rate_hz} Hz outside 1..={max}");
+                    self.violation(now, peer, rules::VALID_SUBSCRIBE_RATE, d.clone(), bytes);
+                    return self.refuse(now, peer, ty, echo, ErrorCode::BadRate, max, d);
+                }
+                let period = 1_000_000_000 / rate_hz as u64;
+                let ps = self.peer_mut(now, peer);
+                ps.subscription = Some(Subscription {
+                    period,
+                    next: now.add_nanos(period),
+                });
+                self.command_event(now, peer, "subscribe", vec![rate_hz as f64]);
+                self.reply(now, peer, ty, echo, Reply::Feedback);
+            }
+            Message::Unsubscribe => {
+                self.peer_mut(now, peer).subscription = None;
+                self.command_event(now, peer, "unsubscribe", Vec::new());
+                self.reply(now, peer, ty, echo, Reply::Feedback);
+            }
+            Message::Describe => self.reply(now, peer, ty, echo, Reply::Description),
+            Message::Poll => self.reply(now, peer, ty, echo, Reply::Feedback),
+            // Controller-to-host types were rejected before.
+            Message::Feedback(_) | Message::Description(_) | Message::Error(_) => {}
+        }
+    }
+
+    fn on_engage(&mut self, now: Instant, peer: Peer, bytes: &[u8], echo: (u32, u64)) {
+        let ty = MessageType::Engage;
+        if self.state == State::Fault || self.faults != 0 {
+            let d = format!("faults 0x{:04x} latched: reset first", self.faults);
+            self.violation(now, peer, rules::RESET_BEFORE_ENGAGE, d.clone(), bytes);
+            return self.refuse(now, peer, ty, echo, ErrorCode::Faulted, self.faults as u16, d);
+        }
+        if self.shutting_down {
+            return self.refuse(
+                now,
+                peer,
+                ty,
+                echo,
+                ErrorCode::WrongState,
+                0,
+                "shutting down".into(),
+            );
+        }
+        match self.state {
+            State::Parked => {
+                self.commander = Some(peer);
+                self.start_engaging(now, false);
+            }
+            State::Parking => {
+                self.commander = Some(peer);
+                self.start_engaging(now, true);
+            }
+            _ => {}
+        }
+        self.command_event(now, peer, "engage", Vec::new());
+        self.reply(now, peer, ty, echo, Reply::Feedback);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn on_motion(
+        &mut self,
+        now: Instant,
+        peer: Peer,
+        bytes: &[u8],
+        echo: (u32, u64),
+        ty: MessageType,
+        pose: Option<Pose>,
+        targets: Vec<f64>,
+    ) {
+        if self.state != State::Engaged || self.commander != Some(peer) {
+            let d = format!("{} command while {}", kind_name(ty), self.state.name());
+            self.violation(now, peer, rules::ENGAGE_BEFORE_COMMAND, d.clone(), bytes);
+            return self.refuse(now, peer, ty, echo, ErrorCode::WrongState, 0, d);
+        }
+        // Rate of motion commands from the commander.
+        if self.settings.command_rate_hz > 0.0 {
+            let prev = self.peer_mut(now, peer).last_motion.replace(now);
+            if let Some(prev) = prev {
+                let dt = now.since(prev) as f64 * 1e-9;
+                let period = 1.0 / self.settings.command_rate_hz;
+                let tol = self.settings.command_rate_tolerance;
+                if dt < period * (1.0 - tol) || dt > period * (1.0 + tol) {
+                    let d = format!(
+                        "interval {:.3} ms, declared {:.3} ms ± {:.0} %",
+                        dt * 1e3,
+                        period * 1e3,
+                        tol * 100.0
+                    );
+                    self.violation(now, peer, rules::DECLARED_RATE, d, bytes);
+                }
+            }
+        }
+        let values: Vec<f64> = match pose {
+            Some(p) => p.to_vec(),
+            None => targets.clone(),
+        };
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            let d = format!("{} value {i} is {}", kind_name(ty), values[i]);
+            return self.refuse_fault(now, peer, bytes, echo, ty, faults::NOT_FINITE, rules::FINITE_VALUES, ErrorCode::NotFinite, i as u16, d);
+        }
+        // Pose step, then inverse kinematics.
+        let targets = match pose {
+            Some(p) => {
+                if let Some(last) = self.last_pose {
+                    let s = &self.settings;
+                    let over = (0..6).find(|&k| {
+                        let lim = if k < 3 { s.max_step_linear } else { s.max_step_angular };
+                        (p[k] - last[k]).abs() > lim
+                    });
+                    if let Some(k) = over {
+                        let d = format!("pose axis {k} steps {} from {}", p[k], last[k]);
+                        return self.refuse_fault(now, peer, bytes, echo, ty, faults::STEP_TOO_LARGE, rules::WITHIN_STEP_LIMIT, ErrorCode::StepTooLarge, k as u16, d);
+                    }
+                }
+                match self.reach.inverse(&p) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        let arg = reach_index(&e);
+                        let code = ErrorCode::from(&e);
+                        return self.refuse_fault(now, peer, bytes, echo, ty, faults::OUT_OF_REACH, rules::WITHIN_REACH, code, arg, format!("pose: {e}"));
+                    }
+                }
+            }
+            None => targets,
+        };
+        if targets.len() != self.n() || targets.iter().any(|v| !v.is_finite()) {
+            let d = format!("inverse kinematics gave {} values, not {} finite", targets.len(), self.n());
+            return self.refuse_fault(now, peer, bytes, echo, ty, faults::OUT_OF_REACH, rules::WITHIN_REACH, ErrorCode::OutOfReach, 0, d);
+        }
+        if let Err(e) = self.reach.check_targets(&targets) {
+            let arg = reach_index(&e);
+            let code = ErrorCode::from(&e);
+            return self.refuse_fault(now, peer, bytes, echo, ty, faults::OUT_OF_REACH, rules::WITHIN_REACH, code, arg, format!("targets: {e}"));
+        }
+        if let Some(last) = &self.last_targets {
+            let over = targets
+                .iter()
+                .zip(last)
+                .position(|(a, b)| (a - b).abs() > self.settings.max_step);
+            if let Some(i) = over {
+                let d = format!("actuator {i} steps to {} from {}", targets[i], last[i]);
+                return self.refuse_fault(now, peer, bytes, echo, ty, faults::STEP_TOO_LARGE, rules::WITHIN_STEP_LIMIT, ErrorCode::StepTooLarge, i as u16, d);
+            }
+        }
+        self.last_targets = Some(targets.clone());
+        self.last_pose = pose;
+        self.demand(targets);
+        self.command_event(now, peer, kind_name(ty), values);
+        self.reply(now, peer, ty, echo, Reply::Feedback);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn refuse_fault(
+        &mut self,
+        now: Instant,
+        peer: Peer,
+        bytes: &[u8],
+        echo: (u32, u64),
+        ty: MessageType,
+        bit: u32,
+        rule: &'static str,
+        code: ErrorCode,
+        arg: u16,
+        detail: String,
+    ) {
+        self.latch(now, bit, detail.clone());
+        self.violation(now, peer, rule, detail.clone(), bytes);
+        self.refuse(now, peer, ty, echo, code, arg, detail);
+    }
+
+    fn watchdog_deadline(&self) -> Option<Instant> {
+        if self.state != State::Engaged {
+            return None;
+        }
+        let c = self.commander?;
+        let heard = self.peers.get(&c).and_then(|p| p.last_heard);
+        let from = heard.map_or(self.engaged_since, |h| h.max(self.engaged_since));
+        Some(from.add_nanos(self.settings.watchdog_ms.saturating_mul(1_000_000)))
+    }
+
+    fn tick_streams(&mut self, now: Instant) {
+        let timeout = self.settings.subscription_timeout_ms.saturating_mul(1_000_000);
+        let due: Vec<Peer> = self
+            .peers
+            .iter()
+            .filter(|(_, s)| s.subscription.as_ref().is_some_and(|x| x.next <= now))
+            .map(|(p, _)| *p)
+            .collect();
+        for peer in due {
+            let Some(ps) = self.peers.get_mut(&peer) else {
+                continue;
+            };
+            let lapsed = ps.last_heard.is_none_or(|h| now.since(h) >= timeout);
+            if lapsed {
+                ps.subscription = None;
+                self.reject(now, peer, "subscription lapsed: host silent".into());
+                continue;
+            }
+            if let Some(sub) = ps.subscription.as_mut() {
+                while sub.next <= now {
+                    sub.next = sub.next.add_nanos(sub.period);
+                }
+            }
+            let (es, et) = (ps.echo_seq, ps.echo_time);
+            let fb = self.feedback(peer, es, et, true);
+            self.send(now, peer, Message::Feedback(fb));
+        }
+    }
+}
+
+fn kind_name(ty: MessageType) -> &'static str {
+    match ty {
+        MessageType::Targets => "targets",
+        MessageType::Pose => "pose",
+        MessageType::Engage => "engage",
+        MessageType::Park => "park",
+        MessageType::Reset => "reset",
+        MessageType::Subscribe => "subscribe",
+        MessageType::Unsubscribe => "unsubscribe",
+        MessageType::Describe => "describe",
+        MessageType::Poll => "poll",
+        _ => "other",
+    }
+}
+
+fn reach_index(e: &crate::ReachError) -> u16 {
+    use crate::ReachError as R;
+    let i = match e {
+        R::NotFinite { index } => *index,
+        R::AxisNotFree { axis, .. } => *axis,
+        R::Actuator { actuator, .. } => *actuator,
+        R::Count { expected, .. } => *expected,
+    };
+    i.min(u16::MAX as usize) as u16
+}
+
+impl Dialect for VmpDialect {
+    fn name(&self) -> &'static str {
+        "vmp"
+    }
+
+    fn handle_datagram(&mut self, now: Instant, peer: Peer, data: &[u8]) {
+        if !self.allowed(&peer) {
+            self.stats.ignored_peers += 1;
+            self.reject(now, peer, "peer not in the allow list".into());
+            return;
+        }
+        self.handle_message(now, peer, data);
+    }
+
+    fn handle_stream(&mut self, now: Instant, peer: Peer, data: &[u8]) {
+        if !self.allowed(&peer) {
+            self.stats.ignored_peers += 1;
+            self.reject(now, peer, "peer not in the allow list".into());
+            return;
+        }
+        if !self.streams.contains_key(&peer) && self.streams.len() >= MAX_PEERS {
+            self.stats.ignored_peers += 1;
+            self.reject(now, peer, "too many stream peers".into());
+            return;
+        }
+        let items = self.streams.entry(peer).or_default().push(data);
+        for item in items {
+            match item {
+                Reassembled::Message(m) => self.handle_message(now, peer, &m),
+                Reassembled::TooLong { len, prefix } => {
+                    self.stats.packets_in += 1;
+                    let e = DecodeError::FrameTooLong {
+                        len,
+                        max: wire::MAX_MESSAGE_LEN,
+                    };
+                    self.decode_error(now, peer, &prefix, e, None);
+                }
+            }
+        }
+    }
+
+    fn handle_disconnect(&mut self, now: Instant, peer: Peer) {
+        self.streams.remove(&peer);
+        self.peers.remove(&peer);
+        if self.commander == Some(peer) {
+            match self.state {
+                State::Engaging | State::Engaged => {
+                    self.violation(
+                        now,
+                        peer,
+                        rules::STAY_CONNECTED,
+                        format!("commanding host disconnected while {}", self.state.name()),
+                        &[],
+                    );
+                    self.fault_park(now, faults::HOST_LOST, format!("{peer} disconnected"));
+                }
+                _ => self.commander = None,
+            }
+        }
+    }
+
+    fn handle_plant(&mut self, _now: Instant, plant: &PlantState) {
+        match self.plant.as_mut() {
+            Some(p) => p.clone_from(plant),
+            None => self.plant = Some(plant.clone()),
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        self.tick_ramp(now);
+        if let Some(d) = self.watchdog_deadline() {
+            if now >= d {
+                if let Some(c) = self.commander {
+                    let ms = self.settings.watchdog_ms;
+                    self.violation(
+                        now,
+                        c,
+                        rules::WATCHDOG,
+                        format!("no message for {ms} ms while engaged"),
+                        &[],
+                    );
+                    self.fault_park(now, faults::WATCHDOG, format!("{c} silent for {ms} ms"));
+                }
+            }
+        }
+        self.tick_streams(now);
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        let ramp = self.ramp.as_ref().map(|r| r.next);
+        let streams = self
+            .peers
+            .values()
+            .filter_map(|p| p.subscription.as_ref().map(|s| s.next))
+            .min();
+        [ramp, self.watchdog_deadline(), streams]
+            .into_iter()
+            .flatten()
+            .min()
+    }
+
+    fn poll_transmit(&mut self) -> Option<Transmit> {
+        self.transmits.pop_front()
+    }
+
+    fn poll_demand(&mut self) -> Option<Demand> {
+        self.demands.pop_front()
+    }
+
+    fn poll_event(&mut self) -> Option<Event> {
+        self.events.pop_front()
+    }
+
+    fn shutdown(&mut self, now: Instant) {
+        self.shutting_down = true;
+        if matches!(self.state, State::Engaging | State::Engaged) {
+            self.start_parking(now, State::Parking);
+        }
+    }
+
+    fn is_parked(&self) -> bool {
+        match self.state {
+            State::Parked => true,
+            State::Fault => self.ramp.is_none(),
+            _ => false,
+        }
+    }
+
+    fn stats(&self) -> Stats {
+        self.stats.clone()
+    }
+}

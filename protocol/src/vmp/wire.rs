@@ -1,0 +1,944 @@
+//! Byte layouts of the vmp wire protocol, version 1. The specification is `protocol/vmp.md`;
+//! this module is its executable form.
+//!
+//! Every number is **little-endian**; reals are IEEE-754 binary64 (`f64`).
+//!
+//! Every message starts with the same 16-byte header:
+//!
+//! ```text
+//!  0      2      3      4             8                            16
+//! +------+------+------+-------------+-----------------------------+---------
+//! |magic |vers. |type  |  sequence   |       timestamp (ns)        | body ...
+//! | "VM" | 0x01 | u8   |  u32        |       u64                   |
+//! +------+------+------+-------------+-----------------------------+---------
+//! ```
+//!
+//! Over TCP each message is preceded by a u16 length (of the message, without the prefix).
+//!
+//! The views ([`Packet`]) check the length once in `new_checked`; after that their accessors
+//! cannot panic. [`parse`] turns bytes into a typed [`Frame`], [`Frame::emit`] the reverse.
+
+use crate::{Pose, ReachError};
+
+/// The two magic bytes, "VM".
+pub const MAGIC: [u8; 2] = *b"VM";
+/// The protocol version this module speaks.
+pub const VERSION: u8 = 1;
+/// Length of the header.
+pub const HEADER_LEN: usize = 16;
+/// Largest actuator count a message may carry.
+pub const MAX_ACTUATORS: usize = 64;
+/// Largest message (without the TCP length prefix) the controller accepts or sends.
+pub const MAX_MESSAGE_LEN: usize = 8192;
+/// Length of the TCP length prefix.
+pub const FRAME_PREFIX_LEN: usize = 2;
+
+/// Header fields (every message).
+pub mod field {
+    use std::ops::Range;
+    pub const MAGIC: Range<usize> = 0..2;
+    pub const VERSION: usize = 2;
+    pub const TYPE: usize = 3;
+    pub const SEQ: Range<usize> = 4..8;
+    pub const TIME: Range<usize> = 8..16;
+    pub const BODY: usize = 16;
+}
+
+/// `Targets` (0x01): u16 count N, then N × f64 (rad or m).
+pub mod targets_field {
+    use std::ops::Range;
+    pub const COUNT: Range<usize> = 16..18;
+    pub const VALUES: usize = 18;
+    pub const fn value(i: usize) -> Range<usize> {
+        VALUES + 8 * i..VALUES + 8 * i + 8
+    }
+    pub const fn len(n: usize) -> usize {
+        VALUES + 8 * n
+    }
+}
+
+/// `Pose` (0x02): 6 × f64, [x, y, z, roll, pitch, yaw] (m, rad), vmp frame, relative to home.
+pub mod pose_field {
+    use std::ops::Range;
+    pub const VALUES: usize = 16;
+    pub const fn value(i: usize) -> Range<usize> {
+        VALUES + 8 * i..VALUES + 8 * i + 8
+    }
+    pub const LEN: usize = 64;
+}
+
+/// `Subscribe` (0x06): u16 rate in Hz.
+pub mod subscribe_field {
+    use std::ops::Range;
+    pub const RATE: Range<usize> = 16..18;
+    pub const LEN: usize = 18;
+}
+
+/// Messages without a body (engage, park, reset, unsubscribe, describe, poll).
+pub const EMPTY_LEN: usize = 16;
+
+/// `Feedback` (0x81).
+pub mod feedback_field {
+    use std::ops::Range;
+    pub const ECHO_SEQ: Range<usize> = 16..20;
+    pub const ECHO_TIME: Range<usize> = 20..28;
+    pub const STATE: usize = 28;
+    pub const FLAGS: usize = 29;
+    pub const COUNT: Range<usize> = 30..32;
+    pub const FAULTS: Range<usize> = 32..36;
+    pub const SIM_TIME: Range<usize> = 36..44;
+    /// 6 × f64 each.
+    pub const POSE: usize = 44;
+    pub const TWIST: usize = 92;
+    /// 3 × f64 each.
+    pub const SPECIFIC_FORCE: usize = 140;
+    pub const ANGULAR_VELOCITY: usize = 164;
+    pub const ACTUATORS: usize = 188;
+    /// One actuator record: target, position, speed, effort (f64 each), flags (u8).
+    pub const ACTUATOR_LEN: usize = 33;
+    pub const A_TARGET: Range<usize> = 0..8;
+    pub const A_POSITION: Range<usize> = 8..16;
+    pub const A_SPEED: Range<usize> = 16..24;
+    pub const A_EFFORT: Range<usize> = 24..32;
+    pub const A_FLAGS: usize = 32;
+    pub const fn actuator(i: usize) -> usize {
+        ACTUATORS + ACTUATOR_LEN * i
+    }
+    pub const fn len(n: usize) -> usize {
+        ACTUATORS + ACTUATOR_LEN * n
+    }
+}
+
+/// `Description` (0x82).
+pub mod description_field {
+    use std::ops::Range;
+    pub const ECHO_SEQ: Range<usize> = 16..20;
+    pub const ECHO_TIME: Range<usize> = 20..28;
+    pub const DOF: usize = 28;
+    pub const FREE_AXES: usize = 29;
+    pub const COUNT: Range<usize> = 30..32;
+    pub const CONTROLLER_RATE: Range<usize> = 32..40;
+    pub const COMMAND_RATE: Range<usize> = 40..48;
+    pub const STREAM_MAX: Range<usize> = 48..56;
+    pub const WATCHDOG_MS: Range<usize> = 56..60;
+    pub const MAX_STEP: Range<usize> = 60..68;
+    pub const MAX_STEP_LINEAR: Range<usize> = 68..76;
+    pub const MAX_STEP_ANGULAR: Range<usize> = 76..84;
+    /// 12 × f64: [min, max] for x, y, z, roll, pitch, yaw.
+    pub const REACH: usize = 84;
+    /// 6 × f64.
+    pub const PARK_POSE: usize = 180;
+    pub const NAME_LEN: usize = 228;
+    pub const NAME: usize = 229;
+    /// One actuator record: kind (u8), min, max, max_speed, max_effort, neutral, park (f64).
+    pub const ACTUATOR_LEN: usize = 49;
+    pub const A_KIND: usize = 0;
+    pub const A_MIN: Range<usize> = 1..9;
+    pub const A_MAX: Range<usize> = 9..17;
+    pub const A_MAX_SPEED: Range<usize> = 17..25;
+    pub const A_MAX_EFFORT: Range<usize> = 25..33;
+    pub const A_NEUTRAL: Range<usize> = 33..41;
+    pub const A_PARK: Range<usize> = 41..49;
+    pub const fn actuator(name_len: usize, i: usize) -> usize {
+        NAME + name_len + ACTUATOR_LEN * i
+    }
+    pub const fn len(name_len: usize, n: usize) -> usize {
+        NAME + name_len + ACTUATOR_LEN * n
+    }
+}
+
+/// `Error` (0x83).
+pub mod error_field {
+    use std::ops::Range;
+    pub const ECHO_SEQ: Range<usize> = 16..20;
+    pub const ECHO_TIME: Range<usize> = 20..28;
+    pub const CODE: usize = 28;
+    pub const REFERS_TO: usize = 29;
+    pub const ARG: Range<usize> = 30..32;
+    pub const LEN: usize = 32;
+}
+
+macro_rules! enum_with_unknown {
+    ($(#[$m:meta])* pub enum $name:ident { $($(#[$vm:meta])* $var:ident = $val:expr,)+ }) => {
+        $(#[$m])*
+        #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum $name {
+            $($(#[$vm])* $var,)+
+            /// A code this version does not know, kept as a value.
+            Unknown(u8),
+        }
+        impl From<u8> for $name {
+            fn from(v: u8) -> Self {
+                match v {
+                    $($val => $name::$var,)+
+                    other => $name::Unknown(other),
+                }
+            }
+        }
+        impl From<$name> for u8 {
+            fn from(v: $name) -> u8 {
+                match v {
+                    $($name::$var => $val,)+
+                    $name::Unknown(other) => other,
+                }
+            }
+        }
+    };
+}
+
+enum_with_unknown! {
+    /// Message type (header byte 3).
+    pub enum MessageType {
+        Targets = 0x01,
+        Pose = 0x02,
+        Engage = 0x03,
+        Park = 0x04,
+        Reset = 0x05,
+        Subscribe = 0x06,
+        Unsubscribe = 0x07,
+        Describe = 0x08,
+        Poll = 0x09,
+        Feedback = 0x81,
+        Description = 0x82,
+        Error = 0x83,
+    }
+}
+
+impl MessageType {
+    /// True for the messages a host sends to the controller.
+    pub fn is_host_to_controller(self) -> bool {
+        matches!(u8::from(self), 0x01..=0x09)
+    }
+}
+
+enum_with_unknown! {
+    /// Controller state as carried in feedback.
+    pub enum WireState {
+        Parked = 0,
+        Engaging = 1,
+        Engaged = 2,
+        Parking = 3,
+        Fault = 4,
+    }
+}
+
+enum_with_unknown! {
+    /// Error codes of the `Error` reply; see `protocol/vmp.md` for each one's `arg`.
+    pub enum ErrorCode {
+        BadVersion = 1,
+        UnknownType = 2,
+        BadLength = 3,
+        BadCount = 4,
+        NotFinite = 5,
+        OutOfReach = 6,
+        StepTooLarge = 7,
+        WrongState = 8,
+        NotCommander = 9,
+        Faulted = 10,
+        BadRate = 11,
+        WrongDirection = 12,
+        FrameTooLong = 13,
+        Stale = 14,
+        BadField = 15,
+    }
+}
+
+enum_with_unknown! {
+    /// Actuator kind in the description.
+    pub enum KindCode {
+        Rotary = 0,
+        Linear = 1,
+    }
+}
+
+/// Feedback `flags` bits.
+pub mod feedback_flags {
+    /// The receiver of this feedback is the commanding host.
+    pub const COMMANDER: u8 = 0x01;
+    /// Sent on the subscription schedule, not as a reply.
+    pub const STREAMED: u8 = 0x02;
+    /// The controller is shutting down (engage is refused).
+    pub const SHUTTING_DOWN: u8 = 0x04;
+}
+
+/// Latched fault bits (feedback `faults`).
+pub mod faults {
+    pub const WATCHDOG: u32 = 0x0001;
+    pub const OUT_OF_REACH: u32 = 0x0002;
+    pub const STEP_TOO_LARGE: u32 = 0x0004;
+    pub const NOT_FINITE: u32 = 0x0008;
+    pub const HOST_LOST: u32 = 0x0010;
+}
+
+/// Why bytes are not a valid vmp message.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("{len} bytes, shorter than the 16-byte header")]
+    TooShort { len: usize },
+    #[error("bad magic {found:02x?}")]
+    BadMagic { found: [u8; 2] },
+    #[error("version {found}, this controller speaks version 1")]
+    BadVersion { found: u8 },
+    #[error("unknown message type 0x{code:02x}")]
+    UnknownType { code: u8 },
+    #[error("message type 0x{code:02x}: {got} bytes, expected {expected}")]
+    BadLength {
+        code: u8,
+        expected: usize,
+        got: usize,
+    },
+    #[error("{count} actuators, at most 64")]
+    TooManyActuators { count: usize },
+    #[error("{got} actuator values, this platform has {expected}")]
+    ActuatorCount { expected: usize, got: usize },
+    #[error("message type 0x{code:02x} is sent by the controller, not to it")]
+    WrongDirection { code: u8 },
+    #[error("field {field} is invalid")]
+    BadField { field: &'static str },
+    #[error("frame length {len} above the limit {max}")]
+    FrameTooLong { len: usize, max: usize },
+}
+
+/// The header of any message, typed.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct Header {
+    pub msg_type: MessageType,
+    pub seq: u32,
+    /// Host messages: the host's timestamp (ns, host clock, opaque to the controller).
+    /// Controller messages: the controller's time (ns since the daemon started).
+    pub time: u64,
+}
+
+/// A checked view of a message's header over a byte buffer.
+#[derive(Debug, Clone)]
+pub struct Packet<T: AsRef<[u8]>> {
+    buffer: T,
+}
+
+impl<T: AsRef<[u8]>> Packet<T> {
+    /// Wrap without checking; accessors may panic on short input. Use [`Packet::new_checked`].
+    pub const fn new_unchecked(buffer: T) -> Packet<T> {
+        Packet { buffer }
+    }
+    /// Wrap, rejecting input shorter than the header.
+    pub fn new_checked(buffer: T) -> Result<Packet<T>, DecodeError> {
+        let len = buffer.as_ref().len();
+        if len < HEADER_LEN {
+            return Err(DecodeError::TooShort { len });
+        }
+        Ok(Packet { buffer })
+    }
+    pub fn magic(&self) -> [u8; 2] {
+        let b = self.buffer.as_ref();
+        [b[field::MAGIC.start], b[field::MAGIC.start + 1]]
+    }
+    pub fn version(&self) -> u8 {
+        self.buffer.as_ref()[field::VERSION]
+    }
+    pub fn msg_type(&self) -> MessageType {
+        MessageType::from(self.buffer.as_ref()[field::TYPE])
+    }
+    pub fn seq(&self) -> u32 {
+        rd_u32(self.buffer.as_ref(), field::SEQ.start)
+    }
+    pub fn time(&self) -> u64 {
+        rd_u64(self.buffer.as_ref(), field::TIME.start)
+    }
+    pub fn len(&self) -> usize {
+        self.buffer.as_ref().len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn header(&self) -> Header {
+        Header {
+            msg_type: self.msg_type(),
+            seq: self.seq(),
+            time: self.time(),
+        }
+    }
+    pub fn as_bytes(&self) -> &[u8] {
+        self.buffer.as_ref()
+    }
+}
+
+/// One actuator in a feedback message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActuatorFeedback {
+    /// The setpoint in force (rad or m; NaN before the first demand).
+    pub target: f64,
+    /// Measured position, speed and torque/force (NaN when the plant has not reported).
+    pub position: f64,
+    pub speed: f64,
+    pub effort: f64,
+    /// [`crate::actuator_flags`].
+    pub flags: u8,
+}
+
+/// Feedback (0x81).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Feedback {
+    pub echo_seq: u32,
+    pub echo_time: u64,
+    pub state: WireState,
+    /// [`feedback_flags`].
+    pub flags: u8,
+    /// [`faults`].
+    pub faults: u32,
+    pub sim_time: f64,
+    pub pose: Pose,
+    pub twist: [f64; 6],
+    pub specific_force: [f64; 3],
+    pub angular_velocity: [f64; 3],
+    pub actuators: Vec<ActuatorFeedback>,
+}
+
+/// One actuator in a description message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActuatorDescription {
+    pub kind: KindCode,
+    pub min: f64,
+    pub max: f64,
+    pub max_speed: f64,
+    pub max_effort: f64,
+    pub neutral: f64,
+    pub park: f64,
+}
+
+/// Description (0x82).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Description {
+    pub echo_seq: u32,
+    pub echo_time: u64,
+    pub dof: u8,
+    /// Bit i set: pose axis i (x, y, z, roll, pitch, yaw) is free.
+    pub free_axes: u8,
+    pub controller_rate_hz: f64,
+    pub command_rate_hz: f64,
+    pub stream_max_hz: f64,
+    pub watchdog_ms: u32,
+    pub max_step: f64,
+    pub max_step_linear: f64,
+    pub max_step_angular: f64,
+    pub reach: [[f64; 2]; 6],
+    pub park_pose: Pose,
+    /// UTF-8, at most 255 bytes (longer names are cut at a character boundary on emit).
+    pub name: String,
+    pub actuators: Vec<ActuatorDescription>,
+}
+
+/// Error reply (0x83).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ErrorReply {
+    pub echo_seq: u32,
+    pub echo_time: u64,
+    pub code: ErrorCode,
+    /// Type code of the message the error is about (0 if unknown).
+    pub refers_to: u8,
+    /// Meaning depends on `code` (see `protocol/vmp.md`).
+    pub arg: u16,
+}
+
+/// A typed message body.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Message {
+    Targets(Vec<f64>),
+    Pose(Pose),
+    Engage,
+    Park,
+    Reset,
+    Subscribe { rate_hz: u16 },
+    Unsubscribe,
+    Describe,
+    Poll,
+    Feedback(Feedback),
+    Description(Description),
+    Error(ErrorReply),
+}
+
+impl Message {
+    pub fn msg_type(&self) -> MessageType {
+        match self {
+            Message::Targets(_) => MessageType::Targets,
+            Message::Pose(_) => MessageType::Pose,
+            Message::Engage => MessageType::Engage,
+            Message::Park => MessageType::Park,
+            Message::Reset => MessageType::Reset,
+            Message::Subscribe { .. } => MessageType::Subscribe,
+            Message::Unsubscribe => MessageType::Unsubscribe,
+            Message::Describe => MessageType::Describe,
+            Message::Poll => MessageType::Poll,
+            Message::Feedback(_) => MessageType::Feedback,
+            Message::Description(_) => MessageType::Description,
+            Message::Error(_) => MessageType::Error,
+        }
+    }
+}
+
+/// A whole message: header fields and body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub seq: u32,
+    pub time: u64,
+    pub message: Message,
+}
+
+fn rd_u16(b: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([b[at], b[at + 1]])
+}
+fn rd_u32(b: &[u8], at: usize) -> u32 {
+    let mut a = [0u8; 4];
+    a.copy_from_slice(&b[at..at + 4]);
+    u32::from_le_bytes(a)
+}
+fn rd_u64(b: &[u8], at: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+fn rd_f64(b: &[u8], at: usize) -> f64 {
+    f64::from_bits(rd_u64(b, at))
+}
+fn rd_f64s<const N: usize>(b: &[u8], at: usize) -> [f64; N] {
+    let mut out = [0.0; N];
+    for (i, v) in out.iter_mut().enumerate() {
+        *v = rd_f64(b, at + 8 * i);
+    }
+    out
+}
+fn wr_u16(b: &mut [u8], at: usize, v: u16) {
+    b[at..at + 2].copy_from_slice(&v.to_le_bytes());
+}
+fn wr_u32(b: &mut [u8], at: usize, v: u32) {
+    b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+}
+fn wr_u64(b: &mut [u8], at: usize, v: u64) {
+    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+}
+fn wr_f64(b: &mut [u8], at: usize, v: f64) {
+    wr_u64(b, at, v.to_bits());
+}
+fn wr_f64s(b: &mut [u8], at: usize, v: &[f64]) {
+    for (i, x) in v.iter().enumerate() {
+        wr_f64(b, at + 8 * i, *x);
+    }
+}
+
+fn exact(code: u8, expected: usize, got: usize) -> Result<(), DecodeError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(DecodeError::BadLength {
+            code,
+            expected,
+            got,
+        })
+    }
+}
+
+/// Parse one whole message (a datagram, or a TCP frame without its length prefix).
+///
+/// Checks, in this order: header length, magic, version, known type, exact length for the
+/// type (including its counts). Both directions are parsed (hosts use this too); the
+/// controller rejects controller-to-host types itself.
+pub fn parse(bytes: &[u8]) -> Result<Frame, DecodeError> {
+    if bytes.len() > MAX_MESSAGE_LEN {
+        return Err(DecodeError::FrameTooLong {
+            len: bytes.len(),
+            max: MAX_MESSAGE_LEN,
+        });
+    }
+    let p = Packet::new_checked(bytes)?;
+    if p.magic() != MAGIC {
+        return Err(DecodeError::BadMagic { found: p.magic() });
+    }
+    if p.version() != VERSION {
+        return Err(DecodeError::BadVersion {
+            found: p.version(),
+        });
+    }
+    let b = p.as_bytes();
+    let len = b.len();
+    let ty = p.msg_type();
+    let code = u8::from(ty);
+    let message = match ty {
+        MessageType::Unknown(code) => return Err(DecodeError::UnknownType { code }),
+        MessageType::Targets => {
+            // The count sits right after the header: without it the length is unknown.
+            if len < targets_field::VALUES {
+                return Err(DecodeError::BadLength {
+                    code,
+                    expected: targets_field::VALUES,
+                    got: len,
+                });
+            }
+            let n = rd_u16(b, targets_field::COUNT.start) as usize;
+            if n > MAX_ACTUATORS {
+                return Err(DecodeError::TooManyActuators { count: n });
+            }
+            exact(code, targets_field::len(n), len)?;
+            Message::Targets(
+                (0..n)
+                    .map(|i| rd_f64(b, targets_field::value(i).start))
+                    .collect(),
+            )
+        }
+        MessageType::Pose => {
+            exact(code, pose_field::LEN, len)?;
+            Message::Pose(rd_f64s::<6>(b, pose_field::VALUES))
+        }
+        MessageType::Subscribe => {
+            exact(code, subscribe_field::LEN, len)?;
+            Message::Subscribe {
+                rate_hz: rd_u16(b, subscribe_field::RATE.start),
+            }
+        }
+        MessageType::Engage
+        | MessageType::Park
+        | MessageType::Reset
+        | MessageType::Unsubscribe
+        | MessageType::Describe
+        | MessageType::Poll => {
+            exact(code, EMPTY_LEN, len)?;
+            match ty {
+                MessageType::Engage => Message::Engage,
+                MessageType::Park => Message::Park,
+                MessageType::Reset => Message::Reset,
+                MessageType::Unsubscribe => Message::Unsubscribe,
+                MessageType::Describe => Message::Describe,
+                _ => Message::Poll,
+            }
+        }
+        MessageType::Feedback => Message::Feedback(parse_feedback(b, code)?),
+        MessageType::Description => Message::Description(parse_description(b, code)?),
+        MessageType::Error => {
+            exact(code, error_field::LEN, len)?;
+            Message::Error(ErrorReply {
+                echo_seq: rd_u32(b, error_field::ECHO_SEQ.start),
+                echo_time: rd_u64(b, error_field::ECHO_TIME.start),
+                code: ErrorCode::from(b[error_field::CODE]),
+                refers_to: b[error_field::REFERS_TO],
+                arg: rd_u16(b, error_field::ARG.start),
+            })
+        }
+    };
+    Ok(Frame {
+        seq: p.seq(),
+        time: p.time(),
+        message,
+    })
+}
+
+fn parse_feedback(b: &[u8], code: u8) -> Result<Feedback, DecodeError> {
+    use feedback_field as f;
+    let len = b.len();
+    if len < f::ACTUATORS {
+        return Err(DecodeError::BadLength {
+            code,
+            expected: f::ACTUATORS,
+            got: len,
+        });
+    }
+    let n = rd_u16(b, f::COUNT.start) as usize;
+    if n > MAX_ACTUATORS {
+        return Err(DecodeError::TooManyActuators { count: n });
+    }
+    exact(code, f::len(n), len)?;
+    let actuators = (0..n)
+        .map(|i| {
+            let at = f::actuator(i);
+            ActuatorFeedback {
+                target: rd_f64(b, at + f::A_TARGET.start),
+                position: rd_f64(b, at + f::A_POSITION.start),
+                speed: rd_f64(b, at + f::A_SPEED.start),
+                effort: rd_f64(b, at + f::A_EFFORT.start),
+                flags: b[at + f::A_FLAGS],
+            }
+        })
+        .collect();
+    Ok(Feedback {
+        echo_seq: rd_u32(b, f::ECHO_SEQ.start),
+        echo_time: rd_u64(b, f::ECHO_TIME.start),
+        state: WireState::from(b[f::STATE]),
+        flags: b[f::FLAGS],
+        faults: rd_u32(b, f::FAULTS.start),
+        sim_time: rd_f64(b, f::SIM_TIME.start),
+        pose: rd_f64s::<6>(b, f::POSE),
+        twist: rd_f64s::<6>(b, f::TWIST),
+        specific_force: rd_f64s::<3>(b, f::SPECIFIC_FORCE),
+        angular_velocity: rd_f64s::<3>(b, f::ANGULAR_VELOCITY),
+        actuators,
+    })
+}
+
+fn parse_description(b: &[u8], code: u8) -> Result<Description, DecodeError> {
+    use description_field as f;
+    let len = b.len();
+    if len < f::NAME {
+        return Err(DecodeError::BadLength {
+            code,
+            expected: f::NAME,
+            got: len,
+        });
+    }
+    let n = rd_u16(b, f::COUNT.start) as usize;
+    if n > MAX_ACTUATORS {
+        return Err(DecodeError::TooManyActuators { count: n });
+    }
+    let name_len = b[f::NAME_LEN] as usize;
+    exact(code, f::len(name_len, n), len)?;
+    let name = std::str::from_utf8(&b[f::NAME..f::NAME + name_len])
+        .map_err(|_| DecodeError::BadField { field: "name" })?
+        .to_string();
+    let mut reach = [[0.0; 2]; 6];
+    let flat = rd_f64s::<12>(b, f::REACH);
+    for (i, r) in reach.iter_mut().enumerate() {
+        *r = [flat[2 * i], flat[2 * i + 1]];
+    }
+    let actuators = (0..n)
+        .map(|i| {
+            let at = f::actuator(name_len, i);
+            ActuatorDescription {
+                kind: KindCode::from(b[at + f::A_KIND]),
+                min: rd_f64(b, at + f::A_MIN.start),
+                max: rd_f64(b, at + f::A_MAX.start),
+                max_speed: rd_f64(b, at + f::A_MAX_SPEED.start),
+                max_effort: rd_f64(b, at + f::A_MAX_EFFORT.start),
+                neutral: rd_f64(b, at + f::A_NEUTRAL.start),
+                park: rd_f64(b, at + f::A_PARK.start),
+            }
+        })
+        .collect();
+    Ok(Description {
+        echo_seq: rd_u32(b, f::ECHO_SEQ.start),
+        echo_time: rd_u64(b, f::ECHO_TIME.start),
+        dof: b[f::DOF],
+        free_axes: b[f::FREE_AXES],
+        controller_rate_hz: rd_f64(b, f::CONTROLLER_RATE.start),
+        command_rate_hz: rd_f64(b, f::COMMAND_RATE.start),
+        stream_max_hz: rd_f64(b, f::STREAM_MAX.start),
+        watchdog_ms: rd_u32(b, f::WATCHDOG_MS.start),
+        max_step: rd_f64(b, f::MAX_STEP.start),
+        max_step_linear: rd_f64(b, f::MAX_STEP_LINEAR.start),
+        max_step_angular: rd_f64(b, f::MAX_STEP_ANGULAR.start),
+        reach,
+        park_pose: rd_f64s::<6>(b, f::PARK_POSE),
+        name,
+        actuators,
+    })
+}
+
+/// The longest prefix of `s` that is at most `max` bytes and ends on a character boundary.
+fn cut_utf8(s: &str, max: usize) -> &str {
+    if s.len() <= max {
+        return s;
+    }
+    let mut end = max;
+    while end > 0 && !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
+
+impl Frame {
+    pub fn new(seq: u32, time: u64, message: Message) -> Frame {
+        Frame { seq, time, message }
+    }
+
+    /// Encoded length. Counts above [`MAX_ACTUATORS`] are cut to it on emit.
+    pub fn buffer_len(&self) -> usize {
+        match &self.message {
+            Message::Targets(v) => targets_field::len(v.len().min(MAX_ACTUATORS)),
+            Message::Pose(_) => pose_field::LEN,
+            Message::Subscribe { .. } => subscribe_field::LEN,
+            Message::Engage
+            | Message::Park
+            | Message::Reset
+            | Message::Unsubscribe
+            | Message::Describe
+            | Message::Poll => EMPTY_LEN,
+            Message::Feedback(f) => feedback_field::len(f.actuators.len().min(MAX_ACTUATORS)),
+            Message::Description(d) => description_field::len(
+                cut_utf8(&d.name, 255).len(),
+                d.actuators.len().min(MAX_ACTUATORS),
+            ),
+            Message::Error(_) => error_field::LEN,
+        }
+    }
+
+    /// Encode into a new buffer.
+    pub fn emit(&self) -> Vec<u8> {
+        let mut b = vec![0u8; self.buffer_len()];
+        b[field::MAGIC].copy_from_slice(&MAGIC);
+        b[field::VERSION] = VERSION;
+        b[field::TYPE] = u8::from(self.message.msg_type());
+        wr_u32(&mut b, field::SEQ.start, self.seq);
+        wr_u64(&mut b, field::TIME.start, self.time);
+        match &self.message {
+            Message::Targets(v) => {
+                let n = v.len().min(MAX_ACTUATORS);
+                wr_u16(&mut b, targets_field::COUNT.start, n as u16);
+                wr_f64s(&mut b, targets_field::VALUES, &v[..n]);
+            }
+            Message::Pose(p) => wr_f64s(&mut b, pose_field::VALUES, p),
+            Message::Subscribe { rate_hz } => wr_u16(&mut b, subscribe_field::RATE.start, *rate_hz),
+            Message::Engage
+            | Message::Park
+            | Message::Reset
+            | Message::Unsubscribe
+            | Message::Describe
+            | Message::Poll => {}
+            Message::Feedback(fb) => {
+                use feedback_field as f;
+                let n = fb.actuators.len().min(MAX_ACTUATORS);
+                wr_u32(&mut b, f::ECHO_SEQ.start, fb.echo_seq);
+                wr_u64(&mut b, f::ECHO_TIME.start, fb.echo_time);
+                b[f::STATE] = u8::from(fb.state);
+                b[f::FLAGS] = fb.flags;
+                wr_u16(&mut b, f::COUNT.start, n as u16);
+                wr_u32(&mut b, f::FAULTS.start, fb.faults);
+                wr_f64(&mut b, f::SIM_TIME.start, fb.sim_time);
+                wr_f64s(&mut b, f::POSE, &fb.pose);
+                wr_f64s(&mut b, f::TWIST, &fb.twist);
+                wr_f64s(&mut b, f::SPECIFIC_FORCE, &fb.specific_force);
+                wr_f64s(&mut b, f::ANGULAR_VELOCITY, &fb.angular_velocity);
+                for (i, a) in fb.actuators.iter().take(n).enumerate() {
+                    let at = f::actuator(i);
+                    wr_f64(&mut b, at + f::A_TARGET.start, a.target);
+                    wr_f64(&mut b, at + f::A_POSITION.start, a.position);
+                    wr_f64(&mut b, at + f::A_SPEED.start, a.speed);
+                    wr_f64(&mut b, at + f::A_EFFORT.start, a.effort);
+                    b[at + f::A_FLAGS] = a.flags;
+                }
+            }
+            Message::Description(d) => {
+                use description_field as f;
+                let n = d.actuators.len().min(MAX_ACTUATORS);
+                let name = cut_utf8(&d.name, 255);
+                wr_u32(&mut b, f::ECHO_SEQ.start, d.echo_seq);
+                wr_u64(&mut b, f::ECHO_TIME.start, d.echo_time);
+                b[f::DOF] = d.dof;
+                b[f::FREE_AXES] = d.free_axes;
+                wr_u16(&mut b, f::COUNT.start, n as u16);
+                wr_f64(&mut b, f::CONTROLLER_RATE.start, d.controller_rate_hz);
+                wr_f64(&mut b, f::COMMAND_RATE.start, d.command_rate_hz);
+                wr_f64(&mut b, f::STREAM_MAX.start, d.stream_max_hz);
+                wr_u32(&mut b, f::WATCHDOG_MS.start, d.watchdog_ms);
+                wr_f64(&mut b, f::MAX_STEP.start, d.max_step);
+                wr_f64(&mut b, f::MAX_STEP_LINEAR.start, d.max_step_linear);
+                wr_f64(&mut b, f::MAX_STEP_ANGULAR.start, d.max_step_angular);
+                let flat: Vec<f64> = d.reach.iter().flat_map(|r| r.iter().copied()).collect();
+                wr_f64s(&mut b, f::REACH, &flat);
+                wr_f64s(&mut b, f::PARK_POSE, &d.park_pose);
+                b[f::NAME_LEN] = name.len() as u8;
+                b[f::NAME..f::NAME + name.len()].copy_from_slice(name.as_bytes());
+                for (i, a) in d.actuators.iter().take(n).enumerate() {
+                    let at = f::actuator(name.len(), i);
+                    b[at + f::A_KIND] = u8::from(a.kind);
+                    wr_f64(&mut b, at + f::A_MIN.start, a.min);
+                    wr_f64(&mut b, at + f::A_MAX.start, a.max);
+                    wr_f64(&mut b, at + f::A_MAX_SPEED.start, a.max_speed);
+                    wr_f64(&mut b, at + f::A_MAX_EFFORT.start, a.max_effort);
+                    wr_f64(&mut b, at + f::A_NEUTRAL.start, a.neutral);
+                    wr_f64(&mut b, at + f::A_PARK.start, a.park);
+                }
+            }
+            Message::Error(e) => {
+                use error_field as f;
+                wr_u32(&mut b, f::ECHO_SEQ.start, e.echo_seq);
+                wr_u64(&mut b, f::ECHO_TIME.start, e.echo_time);
+                b[f::CODE] = u8::from(e.code);
+                b[f::REFERS_TO] = e.refers_to;
+                wr_u16(&mut b, f::ARG.start, e.arg);
+            }
+        }
+        b
+    }
+
+    /// Encode with the TCP length prefix.
+    pub fn emit_framed(&self) -> Vec<u8> {
+        frame_bytes(&self.emit())
+    }
+}
+
+/// Prefix `msg` with its u16 length (TCP framing). Messages are at most [`MAX_MESSAGE_LEN`].
+pub fn frame_bytes(msg: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(msg.len() + FRAME_PREFIX_LEN);
+    out.extend_from_slice(&(msg.len().min(u16::MAX as usize) as u16).to_le_bytes());
+    out.extend_from_slice(msg);
+    out
+}
+
+/// A TCP stream reassembler: bytes in, whole messages out.
+///
+/// A length prefix above [`MAX_MESSAGE_LEN`] cannot be resynchronised from: the reassembler
+/// reports [`DecodeError::FrameTooLong`] once and then drops every further byte of the stream
+/// (the host must reconnect). The buffer never holds more than one incomplete frame, so it is
+/// bounded by `MAX_MESSAGE_LEN + 2` bytes between calls.
+#[derive(Debug, Default, Clone)]
+pub struct Reassembler {
+    buf: Vec<u8>,
+    poisoned: bool,
+}
+
+/// One item out of the reassembler.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Reassembled {
+    /// A whole message (without the prefix).
+    Message(Vec<u8>),
+    /// The prefix announced `len` bytes; the stream is dead from here on.
+    TooLong { len: usize, prefix: [u8; 2] },
+}
+
+impl Reassembler {
+    pub fn new() -> Reassembler {
+        Reassembler::default()
+    }
+    /// True once a too-long prefix was seen.
+    pub fn is_poisoned(&self) -> bool {
+        self.poisoned
+    }
+    /// Bytes held waiting for the rest of a frame.
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+    /// Feed bytes; returns the complete items in order.
+    pub fn push(&mut self, data: &[u8]) -> Vec<Reassembled> {
+        let mut out = Vec::new();
+        if self.poisoned {
+            return out;
+        }
+        self.buf.extend_from_slice(data);
+        let mut at = 0;
+        while self.buf.len() - at >= FRAME_PREFIX_LEN {
+            let prefix = [self.buf[at], self.buf[at + 1]];
+            let len = u16::from_le_bytes(prefix) as usize;
+            if len > MAX_MESSAGE_LEN {
+                out.push(Reassembled::TooLong { len, prefix });
+                self.poisoned = true;
+                self.buf = Vec::new();
+                return out;
+            }
+            let end = at + FRAME_PREFIX_LEN + len;
+            if self.buf.len() < end {
+                break;
+            }
+            out.push(Reassembled::Message(
+                self.buf[at + FRAME_PREFIX_LEN..end].to_vec(),
+            ));
+            at = end;
+        }
+        self.buf.drain(..at);
+        out
+    }
+}
+
+impl From<&ReachError> for ErrorCode {
+    fn from(e: &ReachError) -> ErrorCode {
+        match e {
+            ReachError::NotFinite { .. } => ErrorCode::NotFinite,
+            ReachError::Count { .. } => ErrorCode::BadCount,
+            ReachError::AxisNotFree { .. } | ReachError::Actuator { .. } => ErrorCode::OutOfReach,
+        }
+    }
+}
