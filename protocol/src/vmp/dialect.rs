@@ -10,8 +10,8 @@ use super::wire::{
     WireState,
 };
 use crate::{
-    ActuatorKind, Demand, Dialect, Event, Instant, Peer, PlantState,
-    PlatformInfo, Pose, Reach, Stats, Transmit,
+    ActuatorKind, Demand, Dialect, Event, Instant, Peer, PlantState, PlatformInfo, Pose, Reach,
+    Stats, Transmit,
 };
 
 /// Most peers (UDP addresses and TCP connections) the controller keeps state for. When the
@@ -297,7 +297,14 @@ impl VmpDialect {
         });
     }
 
-    fn violation(&mut self, now: Instant, peer: Peer, rule: &'static str, detail: String, bytes: &[u8]) {
+    fn violation(
+        &mut self,
+        now: Instant,
+        peer: Peer,
+        rule: &'static str,
+        detail: String,
+        bytes: &[u8],
+    ) {
         self.stats.violations += 1;
         let cut = &bytes[..bytes.len().min(MAX_VIOLATION_BYTES)];
         self.events.push_back(Event::Violation {
@@ -332,7 +339,13 @@ impl VmpDialect {
         let from = if from.len() == to.len() {
             from.iter()
                 .zip(&self.info.actuators)
-                .map(|(v, a)| if a.min <= a.max { v.clamp(a.min, a.max) } else { *v })
+                .map(|(v, a)| {
+                    if a.min <= a.max {
+                        v.clamp(a.min, a.max)
+                    } else {
+                        *v
+                    }
+                })
                 .collect()
         } else {
             to.clone()
@@ -357,7 +370,12 @@ impl VmpDialect {
         }
         .unwrap_or_else(|| self.info.park.clone());
         self.set_state(now, State::Engaging);
-        self.start_ramp(now, from, self.info.neutral.clone(), self.settings.engage_time_s);
+        self.start_ramp(
+            now,
+            from,
+            self.info.neutral.clone(),
+            self.settings.engage_time_s,
+        );
     }
 
     /// Park ramp (Parking or Fault): from the setpoint in force to park.
@@ -434,7 +452,10 @@ impl VmpDialect {
                 self.peers.remove(&v);
             }
         }
-        let st = self.peers.entry(peer).or_insert_with(|| PeerState::new(now));
+        let st = self
+            .peers
+            .entry(peer)
+            .or_insert_with(|| PeerState::new(now));
         st.last_seen = now;
         st
     }
@@ -556,7 +577,11 @@ impl VmpDialect {
     }
 
     fn reject(&mut self, now: Instant, peer: Peer, reason: String) {
-        self.events.push_back(Event::Rejected { at: now, peer, reason });
+        self.events.push_back(Event::Rejected {
+            at: now,
+            peer,
+            reason,
+        });
     }
 
     /// One whole message from `peer` (a datagram or a reassembled TCP frame).
@@ -620,9 +645,11 @@ impl VmpDialect {
                 expected.min(u16::MAX as usize) as u16,
                 echo.unwrap_or((0, 0)),
             ),
-            DecodeError::TooManyActuators { .. } => {
-                (ErrorCode::BadCount, (self.n() as u16).min(max_n), echo.unwrap_or((0, 0)))
-            }
+            DecodeError::TooManyActuators { .. } => (
+                ErrorCode::BadCount,
+                (self.n() as u16).min(max_n),
+                echo.unwrap_or((0, 0)),
+            ),
             DecodeError::ActuatorCount { expected, .. } => {
                 (ErrorCode::BadCount, expected as u16, echo.unwrap_or((0, 0)))
             }
@@ -669,9 +696,7 @@ impl VmpDialect {
         // may start afresh.
         let (stale, prev) = {
             let ps = self.peer_mut(now, peer);
-            let fresh = ps
-                .last_heard
-                .is_none_or(|t| now.since(t) >= watchdog);
+            let fresh = ps.last_heard.is_none_or(|t| now.since(t) >= watchdog);
             let prev = if fresh { None } else { ps.last_seq };
             let stale = prev.is_some_and(|last| (frame.seq.wrapping_sub(last) as i32) <= 0);
             if !stale {
@@ -788,7 +813,15 @@ impl VmpDialect {
         if self.state == State::Fault || self.faults != 0 {
             let d = format!("faults 0x{:04x} latched: reset first", self.faults);
             self.violation(now, peer, rules::RESET_BEFORE_ENGAGE, d.clone(), bytes);
-            return self.refuse(now, peer, ty, echo, ErrorCode::Faulted, self.faults as u16, d);
+            return self.refuse(
+                now,
+                peer,
+                ty,
+                echo,
+                ErrorCode::Faulted,
+                self.faults as u16,
+                d,
+            );
         }
         if self.shutting_down {
             return self.refuse(
@@ -856,7 +889,18 @@ impl VmpDialect {
         };
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             let d = format!("{} value {i} is {}", kind_name(ty), values[i]);
-            return self.refuse_fault(now, peer, bytes, echo, ty, faults::NOT_FINITE, rules::FINITE_VALUES, ErrorCode::NotFinite, i as u16, d);
+            return self.refuse_fault(
+                now,
+                peer,
+                bytes,
+                echo,
+                ty,
+                faults::NOT_FINITE,
+                rules::FINITE_VALUES,
+                ErrorCode::NotFinite,
+                i as u16,
+                d,
+            );
         }
         // Pose step, then inverse kinematics.
         let targets = match pose {
@@ -864,12 +908,27 @@ impl VmpDialect {
                 if let Some(last) = self.last_pose {
                     let s = &self.settings;
                     let over = (0..6).find(|&k| {
-                        let lim = if k < 3 { s.max_step_linear } else { s.max_step_angular };
+                        let lim = if k < 3 {
+                            s.max_step_linear
+                        } else {
+                            s.max_step_angular
+                        };
                         (p[k] - last[k]).abs() > lim
                     });
                     if let Some(k) = over {
                         let d = format!("pose axis {k} steps {} from {}", p[k], last[k]);
-                        return self.refuse_fault(now, peer, bytes, echo, ty, faults::STEP_TOO_LARGE, rules::WITHIN_STEP_LIMIT, ErrorCode::StepTooLarge, k as u16, d);
+                        return self.refuse_fault(
+                            now,
+                            peer,
+                            bytes,
+                            echo,
+                            ty,
+                            faults::STEP_TOO_LARGE,
+                            rules::WITHIN_STEP_LIMIT,
+                            ErrorCode::StepTooLarge,
+                            k as u16,
+                            d,
+                        );
                     }
                 }
                 match self.reach.inverse(&p) {
@@ -877,20 +936,57 @@ impl VmpDialect {
                     Err(e) => {
                         let arg = reach_index(&e);
                         let code = ErrorCode::from(&e);
-                        return self.refuse_fault(now, peer, bytes, echo, ty, faults::OUT_OF_REACH, rules::WITHIN_REACH, code, arg, format!("pose: {e}"));
+                        return self.refuse_fault(
+                            now,
+                            peer,
+                            bytes,
+                            echo,
+                            ty,
+                            faults::OUT_OF_REACH,
+                            rules::WITHIN_REACH,
+                            code,
+                            arg,
+                            format!("pose: {e}"),
+                        );
                     }
                 }
             }
             None => targets,
         };
         if targets.len() != self.n() || targets.iter().any(|v| !v.is_finite()) {
-            let d = format!("inverse kinematics gave {} values, not {} finite", targets.len(), self.n());
-            return self.refuse_fault(now, peer, bytes, echo, ty, faults::OUT_OF_REACH, rules::WITHIN_REACH, ErrorCode::OutOfReach, 0, d);
+            let d = format!(
+                "inverse kinematics gave {} values, not {} finite",
+                targets.len(),
+                self.n()
+            );
+            return self.refuse_fault(
+                now,
+                peer,
+                bytes,
+                echo,
+                ty,
+                faults::OUT_OF_REACH,
+                rules::WITHIN_REACH,
+                ErrorCode::OutOfReach,
+                0,
+                d,
+            );
         }
         if let Err(e) = self.reach.check_targets(&targets) {
             let arg = reach_index(&e);
             let code = ErrorCode::from(&e);
-            return self.refuse_fault(now, peer, bytes, echo, ty, faults::OUT_OF_REACH, rules::WITHIN_REACH, code, arg, format!("targets: {e}"));
+            return self.refuse_fault(
+                now,
+                peer,
+                bytes,
+                echo,
+                ty,
+                faults::OUT_OF_REACH,
+                rules::WITHIN_REACH,
+                code,
+                arg,
+                format!("targets: {e}"),
+            );
         }
         if let Some(last) = &self.last_targets {
             let over = targets
@@ -899,7 +995,18 @@ impl VmpDialect {
                 .position(|(a, b)| (a - b).abs() > self.settings.max_step);
             if let Some(i) = over {
                 let d = format!("actuator {i} steps to {} from {}", targets[i], last[i]);
-                return self.refuse_fault(now, peer, bytes, echo, ty, faults::STEP_TOO_LARGE, rules::WITHIN_STEP_LIMIT, ErrorCode::StepTooLarge, i as u16, d);
+                return self.refuse_fault(
+                    now,
+                    peer,
+                    bytes,
+                    echo,
+                    ty,
+                    faults::STEP_TOO_LARGE,
+                    rules::WITHIN_STEP_LIMIT,
+                    ErrorCode::StepTooLarge,
+                    i as u16,
+                    d,
+                );
             }
         }
         self.last_targets = Some(targets.clone());
@@ -939,7 +1046,10 @@ impl VmpDialect {
     }
 
     fn tick_streams(&mut self, now: Instant) {
-        let timeout = self.settings.subscription_timeout_ms.saturating_mul(1_000_000);
+        let timeout = self
+            .settings
+            .subscription_timeout_ms
+            .saturating_mul(1_000_000);
         let due: Vec<Peer> = self
             .peers
             .iter()

@@ -118,14 +118,18 @@ pub fn check_vmp_outputs(out: &Outputs) {
         };
         let f = wire::parse(&msg);
         assert!(
-            f.as_ref().is_ok_and(|f| !f.message.msg_type().is_host_to_controller()),
+            f.as_ref()
+                .is_ok_and(|f| !f.message.msg_type().is_host_to_controller()),
             "controller sent an invalid message: {f:?}"
         );
     }
     for d in &out.demands {
         assert_eq!(d.len(), info.actuators.len());
         for (v, a) in d.iter().zip(&info.actuators) {
-            assert!(v.is_finite() && *v >= a.min && *v <= a.max, "demand {d:?} out of limits");
+            assert!(
+                v.is_finite() && *v >= a.min && *v <= a.max,
+                "demand {d:?} out of limits"
+            );
         }
     }
 }

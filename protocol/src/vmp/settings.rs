@@ -133,7 +133,12 @@ fn check_f64(
     }
 }
 
-fn check_int(field: &'static str, v: u64, ok: bool, range: &'static str) -> Result<(), SettingsError> {
+fn check_int(
+    field: &'static str,
+    v: u64,
+    ok: bool,
+    range: &'static str,
+) -> Result<(), SettingsError> {
     if ok {
         Ok(())
     } else {
@@ -150,8 +155,18 @@ impl VmpSettings {
     pub fn validate(&self) -> Result<(), SettingsError> {
         let s = self;
         check_int("watchdog_ms", s.watchdog_ms, s.watchdog_ms > 0, "> 0")?;
-        check_f64("engage_time_s", s.engage_time_s, (0.0..=600.0).contains(&s.engage_time_s), "0..=600")?;
-        check_f64("park_time_s", s.park_time_s, (0.0..=600.0).contains(&s.park_time_s), "0..=600")?;
+        check_f64(
+            "engage_time_s",
+            s.engage_time_s,
+            (0.0..=600.0).contains(&s.engage_time_s),
+            "0..=600",
+        )?;
+        check_f64(
+            "park_time_s",
+            s.park_time_s,
+            (0.0..=600.0).contains(&s.park_time_s),
+            "0..=600",
+        )?;
         check_int(
             "ramp_period_ms",
             s.ramp_period_ms,
@@ -159,16 +174,36 @@ impl VmpSettings {
             "1..=1000",
         )?;
         check_f64("max_step", s.max_step, s.max_step > 0.0, "> 0")?;
-        check_f64("max_step_linear", s.max_step_linear, s.max_step_linear > 0.0, "> 0")?;
-        check_f64("max_step_angular", s.max_step_angular, s.max_step_angular > 0.0, "> 0")?;
-        check_int("stream_max_hz", s.stream_max_hz as u64, s.stream_max_hz >= 1, ">= 1")?;
+        check_f64(
+            "max_step_linear",
+            s.max_step_linear,
+            s.max_step_linear > 0.0,
+            "> 0",
+        )?;
+        check_f64(
+            "max_step_angular",
+            s.max_step_angular,
+            s.max_step_angular > 0.0,
+            "> 0",
+        )?;
+        check_int(
+            "stream_max_hz",
+            s.stream_max_hz as u64,
+            s.stream_max_hz >= 1,
+            ">= 1",
+        )?;
         check_int(
             "subscription_timeout_ms",
             s.subscription_timeout_ms,
             s.subscription_timeout_ms > 0,
             "> 0",
         )?;
-        check_f64("command_rate_hz", s.command_rate_hz, s.command_rate_hz >= 0.0, ">= 0")?;
+        check_f64(
+            "command_rate_hz",
+            s.command_rate_hz,
+            s.command_rate_hz >= 0.0,
+            ">= 0",
+        )?;
         check_f64(
             "command_rate_tolerance",
             s.command_rate_tolerance,
@@ -190,21 +225,41 @@ impl VmpSettings {
         if s.watchdog_ms == 0 {
             s.watchdog_ms = d.watchdog_ms;
         }
-        s.engage_time_s = f(s.engage_time_s, (0.0..=600.0).contains(&s.engage_time_s), d.engage_time_s);
-        s.park_time_s = f(s.park_time_s, (0.0..=600.0).contains(&s.park_time_s), d.park_time_s);
+        s.engage_time_s = f(
+            s.engage_time_s,
+            (0.0..=600.0).contains(&s.engage_time_s),
+            d.engage_time_s,
+        );
+        s.park_time_s = f(
+            s.park_time_s,
+            (0.0..=600.0).contains(&s.park_time_s),
+            d.park_time_s,
+        );
         if !(1..=1000).contains(&s.ramp_period_ms) {
             s.ramp_period_ms = d.ramp_period_ms;
         }
         s.max_step = f(s.max_step, s.max_step > 0.0, d.max_step);
-        s.max_step_linear = f(s.max_step_linear, s.max_step_linear > 0.0, d.max_step_linear);
-        s.max_step_angular = f(s.max_step_angular, s.max_step_angular > 0.0, d.max_step_angular);
+        s.max_step_linear = f(
+            s.max_step_linear,
+            s.max_step_linear > 0.0,
+            d.max_step_linear,
+        );
+        s.max_step_angular = f(
+            s.max_step_angular,
+            s.max_step_angular > 0.0,
+            d.max_step_angular,
+        );
         if s.stream_max_hz == 0 {
             s.stream_max_hz = d.stream_max_hz;
         }
         if s.subscription_timeout_ms == 0 {
             s.subscription_timeout_ms = d.subscription_timeout_ms;
         }
-        s.command_rate_hz = f(s.command_rate_hz, s.command_rate_hz >= 0.0, d.command_rate_hz);
+        s.command_rate_hz = f(
+            s.command_rate_hz,
+            s.command_rate_hz >= 0.0,
+            d.command_rate_hz,
+        );
         s.command_rate_tolerance = f(
             s.command_rate_tolerance,
             (0.0..1.0).contains(&s.command_rate_tolerance),

@@ -241,8 +241,7 @@ fn parse_f64s<'a>(it: impl Iterator<Item = &'a str>) -> Result<Vec<f64>, String>
 
 fn close(a: &[f64], b: &[f64]) -> bool {
     a.len() == b.len()
-        && a
-            .iter()
+        && a.iter()
             .zip(b)
             .all(|(x, y)| (x - y).abs() <= 1e-9 || (x.is_nan() && y.is_nan()))
 }
@@ -417,7 +416,11 @@ impl VectorRun {
             "no-out" => {
                 self.drain();
                 if let Some(t) = self.transmits.pop_front() {
-                    return Err(format!("unexpected transmit {} {}", t.peer, to_hex(&t.payload)));
+                    return Err(format!(
+                        "unexpected transmit {} {}",
+                        t.peer,
+                        to_hex(&t.payload)
+                    ));
                 }
             }
             "demand" | "last-demand" => {
@@ -443,7 +446,10 @@ impl VectorRun {
                     .parse()
                     .map_err(|e| format!("demands: {e}"))?;
                 if self.demands.len() != n {
-                    return Err(format!("{} demands pending, expected {n}", self.demands.len()));
+                    return Err(format!(
+                        "{} demands pending, expected {n}",
+                        self.demands.len()
+                    ));
                 }
                 self.demands.clear();
             }
@@ -553,11 +559,16 @@ impl VectorRun {
     pub fn run(text: &str) -> Result<(), String> {
         let mut r = VectorRun::new();
         for (no, line) in text.lines().enumerate() {
-            r.line(line).map_err(|e| format!("line {}: {line}\n  {e}", no + 1))?;
+            r.line(line)
+                .map_err(|e| format!("line {}: {line}\n  {e}", no + 1))?;
         }
         r.drain();
         if let Some(t) = r.transmits.front() {
-            return Err(format!("end: unchecked transmit {} {}", t.peer, to_hex(&t.payload)));
+            return Err(format!(
+                "end: unchecked transmit {} {}",
+                t.peer,
+                to_hex(&t.payload)
+            ));
         }
         if let Some(x) = r.demands.front() {
             return Err(format!("end: unchecked demand {x:?}"));

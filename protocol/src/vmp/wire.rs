@@ -553,9 +553,7 @@ pub fn parse(bytes: &[u8]) -> Result<Frame, DecodeError> {
         return Err(DecodeError::BadMagic { found: p.magic() });
     }
     if p.version() != VERSION {
-        return Err(DecodeError::BadVersion {
-            found: p.version(),
-        });
+        return Err(DecodeError::BadVersion { found: p.version() });
     }
     let b = p.as_bytes();
     let len = b.len();

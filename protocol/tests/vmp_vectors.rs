@@ -1,0 +1,72 @@
+//! Conformance vectors of the vmp dialect: one test per file in `protocol/vectors/vmp/`
+//! (format: `protocol/vectors/vmp/README.md`, generator: `gen.py` there).
+
+use vmp_protocol::vmp::testkit::VectorRun;
+
+macro_rules! vectors {
+    ($($name:ident),* $(,)?) => {
+        $(
+            #[test]
+            fn $name() {
+                let text = include_str!(concat!("../vectors/vmp/", stringify!($name), ".vec"));
+                if let Err(e) = VectorRun::run(text) {
+                    panic!("vector {}: {e}", stringify!($name));
+                }
+            }
+        )*
+        const LISTED: &[&str] = &[$(stringify!($name)),*];
+    };
+}
+
+vectors!(
+    allow_list,
+    command_before_engage,
+    declared_rate,
+    describe,
+    engage_ramp,
+    engage_while_parking,
+    malformed,
+    not_finite,
+    out_of_reach,
+    park,
+    poll_feedback,
+    pose_accepted,
+    pose_step_limit,
+    reset_during_fault_ramp,
+    sequence,
+    shutdown,
+    shutdown_parked,
+    single_commander,
+    step_too_large,
+    subscribe_stream,
+    subscription_lapses,
+    targets_accepted,
+    tcp_commander_disconnect,
+    tcp_frame_too_long,
+    tcp_framing,
+    watchdog,
+);
+
+/// Every vector file has its test (a new file without one would silently not run).
+#[test]
+fn every_vector_file_is_listed() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/vectors/vmp");
+    let mut missing = Vec::new();
+    for entry in std::fs::read_dir(dir).expect("vector directory") {
+        let path = entry.expect("dir entry").path();
+        if path.extension().is_some_and(|e| e == "vec") {
+            let stem = path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("")
+                .to_string();
+            if !LISTED.contains(&stem.as_str()) {
+                missing.push(stem);
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "vector files without a test: {missing:?}"
+    );
+}
