@@ -191,6 +191,16 @@ pub struct VmpDialect {
     stats: Stats,
 }
 
+/// The message being handled: when, from whom, its type, header echo and bytes.
+#[derive(Copy, Clone)]
+struct Msg<'a> {
+    now: Instant,
+    peer: Peer,
+    ty: MessageType,
+    echo: (u32, u64),
+    bytes: &'a [u8],
+}
+
 /// What the controller answers to one message.
 enum Reply {
     Feedback,
@@ -664,16 +674,14 @@ impl VmpDialect {
         self.reply(now, peer, refers, echo, Reply::Error(code, arg));
     }
 
-    fn refuse(
-        &mut self,
-        now: Instant,
-        peer: Peer,
-        ty: MessageType,
-        echo: (u32, u64),
-        code: ErrorCode,
-        arg: u16,
-        reason: String,
-    ) {
+    fn refuse(&mut self, m: &Msg, code: ErrorCode, arg: u16, reason: String) {
+        let Msg {
+            now,
+            peer,
+            ty,
+            echo,
+            ..
+        } = *m;
         self.stats.refused_commands += 1;
         self.reject(now, peer, reason);
         self.reply(now, peer, ty, echo, Reply::Error(code, arg));
@@ -691,6 +699,13 @@ impl VmpDialect {
     fn handle_frame(&mut self, now: Instant, peer: Peer, bytes: &[u8], frame: Frame) {
         let ty = frame.message.msg_type();
         let echo = (frame.seq, frame.time);
+        let m = Msg {
+            now,
+            peer,
+            ty,
+            echo,
+            bytes,
+        };
         let watchdog = self.settings.watchdog_ms.saturating_mul(1_000_000);
         // Sequence numbers: serial-number order per peer; a peer quiet for a watchdog period
         // may start afresh.
@@ -725,10 +740,7 @@ impl VmpDialect {
         );
         if stale && is_command {
             return self.refuse(
-                now,
-                peer,
-                ty,
-                echo,
+                &m,
                 ErrorCode::Stale,
                 0,
                 format!("stale sequence number {}", frame.seq),
@@ -745,17 +757,14 @@ impl VmpDialect {
                 bytes,
             );
             return self.refuse(
-                now,
-                peer,
-                ty,
-                echo,
+                &m,
                 ErrorCode::NotCommander,
                 0,
                 format!("{c} commands the platform"),
             );
         }
         match frame.message {
-            Message::Engage => self.on_engage(now, peer, bytes, echo),
+            Message::Engage => self.on_engage(&m),
             Message::Park => {
                 if matches!(self.state, State::Engaging | State::Engaged) {
                     self.start_parking(now, State::Parking);
@@ -775,17 +784,17 @@ impl VmpDialect {
                 self.command_event(now, peer, "reset", Vec::new());
                 self.reply(now, peer, ty, echo, Reply::Feedback);
             }
-            Message::Targets(v) => self.on_motion(now, peer, bytes, echo, ty, None, v),
+            Message::Targets(v) => self.on_motion(&m, None, v),
             Message::Pose(p) => {
                 let pose = p;
-                self.on_motion(now, peer, bytes, echo, ty, Some(pose), Vec::new())
+                self.on_motion(&m, Some(pose), Vec::new())
             }
             Message::Subscribe { rate_hz } => {
                 let max = self.settings.stream_max_hz;
                 if rate_hz == 0 || rate_hz > max {
                     let d = format!("subscribe rate {rate_hz} Hz outside 1..={max}");
                     self.violation(now, peer, rules::VALID_SUBSCRIBE_RATE, d.clone(), bytes);
-                    return self.refuse(now, peer, ty, echo, ErrorCode::BadRate, max, d);
+                    return self.refuse(&m, ErrorCode::BadRate, max, d);
                 }
                 let period = 1_000_000_000 / rate_hz as u64;
                 let ps = self.peer_mut(now, peer);
@@ -808,31 +817,21 @@ impl VmpDialect {
         }
     }
 
-    fn on_engage(&mut self, now: Instant, peer: Peer, bytes: &[u8], echo: (u32, u64)) {
-        let ty = MessageType::Engage;
+    fn on_engage(&mut self, m: &Msg) {
+        let Msg {
+            now,
+            peer,
+            ty,
+            echo,
+            bytes,
+        } = *m;
         if self.state == State::Fault || self.faults != 0 {
             let d = format!("faults 0x{:04x} latched: reset first", self.faults);
             self.violation(now, peer, rules::RESET_BEFORE_ENGAGE, d.clone(), bytes);
-            return self.refuse(
-                now,
-                peer,
-                ty,
-                echo,
-                ErrorCode::Faulted,
-                self.faults as u16,
-                d,
-            );
+            return self.refuse(m, ErrorCode::Faulted, self.faults as u16, d);
         }
         if self.shutting_down {
-            return self.refuse(
-                now,
-                peer,
-                ty,
-                echo,
-                ErrorCode::WrongState,
-                0,
-                "shutting down".into(),
-            );
+            return self.refuse(m, ErrorCode::WrongState, 0, "shutting down".into());
         }
         match self.state {
             State::Parked => {
@@ -849,21 +848,18 @@ impl VmpDialect {
         self.reply(now, peer, ty, echo, Reply::Feedback);
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn on_motion(
-        &mut self,
-        now: Instant,
-        peer: Peer,
-        bytes: &[u8],
-        echo: (u32, u64),
-        ty: MessageType,
-        pose: Option<Pose>,
-        targets: Vec<f64>,
-    ) {
+    fn on_motion(&mut self, m: &Msg, pose: Option<Pose>, targets: Vec<f64>) {
+        let Msg {
+            now,
+            peer,
+            ty,
+            echo,
+            bytes,
+        } = *m;
         if self.state != State::Engaged || self.commander != Some(peer) {
             let d = format!("{} command while {}", kind_name(ty), self.state.name());
             self.violation(now, peer, rules::ENGAGE_BEFORE_COMMAND, d.clone(), bytes);
-            return self.refuse(now, peer, ty, echo, ErrorCode::WrongState, 0, d);
+            return self.refuse(m, ErrorCode::WrongState, 0, d);
         }
         // Rate of motion commands from the commander.
         if self.settings.command_rate_hz > 0.0 {
@@ -890,11 +886,7 @@ impl VmpDialect {
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             let d = format!("{} value {i} is {}", kind_name(ty), values[i]);
             return self.refuse_fault(
-                now,
-                peer,
-                bytes,
-                echo,
-                ty,
+                m,
                 faults::NOT_FINITE,
                 rules::FINITE_VALUES,
                 ErrorCode::NotFinite,
@@ -918,11 +910,7 @@ impl VmpDialect {
                     if let Some(k) = over {
                         let d = format!("pose axis {k} steps {} from {}", p[k], last[k]);
                         return self.refuse_fault(
-                            now,
-                            peer,
-                            bytes,
-                            echo,
-                            ty,
+                            m,
                             faults::STEP_TOO_LARGE,
                             rules::WITHIN_STEP_LIMIT,
                             ErrorCode::StepTooLarge,
@@ -937,11 +925,7 @@ impl VmpDialect {
                         let arg = reach_index(&e);
                         let code = ErrorCode::from(&e);
                         return self.refuse_fault(
-                            now,
-                            peer,
-                            bytes,
-                            echo,
-                            ty,
+                            m,
                             faults::OUT_OF_REACH,
                             rules::WITHIN_REACH,
                             code,
@@ -960,11 +944,7 @@ impl VmpDialect {
                 self.n()
             );
             return self.refuse_fault(
-                now,
-                peer,
-                bytes,
-                echo,
-                ty,
+                m,
                 faults::OUT_OF_REACH,
                 rules::WITHIN_REACH,
                 ErrorCode::OutOfReach,
@@ -976,11 +956,7 @@ impl VmpDialect {
             let arg = reach_index(&e);
             let code = ErrorCode::from(&e);
             return self.refuse_fault(
-                now,
-                peer,
-                bytes,
-                echo,
-                ty,
+                m,
                 faults::OUT_OF_REACH,
                 rules::WITHIN_REACH,
                 code,
@@ -996,11 +972,7 @@ impl VmpDialect {
             if let Some(i) = over {
                 let d = format!("actuator {i} steps to {} from {}", targets[i], last[i]);
                 return self.refuse_fault(
-                    now,
-                    peer,
-                    bytes,
-                    echo,
-                    ty,
+                    m,
                     faults::STEP_TOO_LARGE,
                     rules::WITHIN_STEP_LIMIT,
                     ErrorCode::StepTooLarge,
@@ -1016,23 +988,18 @@ impl VmpDialect {
         self.reply(now, peer, ty, echo, Reply::Feedback);
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn refuse_fault(
         &mut self,
-        now: Instant,
-        peer: Peer,
-        bytes: &[u8],
-        echo: (u32, u64),
-        ty: MessageType,
+        m: &Msg,
         bit: u32,
         rule: &'static str,
         code: ErrorCode,
         arg: u16,
         detail: String,
     ) {
-        self.latch(now, bit, detail.clone());
-        self.violation(now, peer, rule, detail.clone(), bytes);
-        self.refuse(now, peer, ty, echo, code, arg, detail);
+        self.latch(m.now, bit, detail.clone());
+        self.violation(m.now, m.peer, rule, detail.clone(), m.bytes);
+        self.refuse(m, code, arg, detail);
     }
 
     fn watchdog_deadline(&self) -> Option<Instant> {

@@ -538,19 +538,19 @@ fn exact(code: u8, expected: usize, got: usize) -> Result<(), DecodeError> {
 
 /// Parse one whole message (a datagram, or a TCP frame without its length prefix).
 ///
-/// Checks, in this order: header length, magic, version, known type, exact length for the
-/// type (including its counts). Both directions are parsed (hosts use this too); the
-/// controller rejects controller-to-host types itself.
+/// Checks, in this order: header length, magic, at most [`MAX_MESSAGE_LEN`], version, known
+/// type, exact length for the type (including its counts). Both directions are parsed (hosts
+/// use this too); the controller rejects controller-to-host types itself.
 pub fn parse(bytes: &[u8]) -> Result<Frame, DecodeError> {
+    let p = Packet::new_checked(bytes)?;
+    if p.magic() != MAGIC {
+        return Err(DecodeError::BadMagic { found: p.magic() });
+    }
     if bytes.len() > MAX_MESSAGE_LEN {
         return Err(DecodeError::FrameTooLong {
             len: bytes.len(),
             max: MAX_MESSAGE_LEN,
         });
-    }
-    let p = Packet::new_checked(bytes)?;
-    if p.magic() != MAGIC {
-        return Err(DecodeError::BadMagic { found: p.magic() });
     }
     if p.version() != VERSION {
         return Err(DecodeError::BadVersion { found: p.version() });
