@@ -597,6 +597,21 @@ impl VmpDialect {
     /// One whole message from `peer` (a datagram or a reassembled TCP frame).
     fn handle_message(&mut self, now: Instant, peer: Peer, bytes: &[u8]) {
         self.stats.packets_in += 1;
+        // A controller-to-host type is refused as such, whatever its layout.
+        if let Ok(p) = wire::Packet::new_checked(bytes) {
+            let ty = p.msg_type();
+            if p.magic() == wire::MAGIC
+                && p.version() == wire::VERSION
+                && bytes.len() <= wire::MAX_MESSAGE_LEN
+                && matches!(
+                    ty,
+                    MessageType::Feedback | MessageType::Description | MessageType::Error
+                )
+            {
+                let e = DecodeError::WrongDirection { code: u8::from(ty) };
+                return self.decode_error(now, peer, bytes, e, Some((p.seq(), p.time())));
+            }
+        }
         match wire::parse(bytes) {
             Ok(frame) => {
                 if frame.message.msg_type().is_host_to_controller() {

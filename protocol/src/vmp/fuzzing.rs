@@ -172,8 +172,7 @@ pub fn vmp_stream(data: &[u8]) {
     check_vmp_outputs(&oa);
 }
 
-/// Encode vector inputs as datagram-target records (stream inputs become datagrams of their
-/// unframed messages are not recovered: they are skipped).
+/// Encode vector inputs as datagram-target records (time steps kept; stream inputs skipped).
 pub fn encode_records(inputs: &[Input]) -> Vec<u8> {
     let mut peers: Vec<Peer> = Vec::new();
     let mut out = Vec::new();
@@ -204,12 +203,15 @@ pub fn encode_records(inputs: &[Input]) -> Vec<u8> {
     out
 }
 
-/// The stream-target seed of vector inputs: chunk byte 0, then every TCP byte in order.
+/// The stream-target seed of vector inputs: chunk byte 0, then every TCP byte in order, with
+/// every datagram framed as a TCP message (so each vector gives a stream seed).
 pub fn stream_seed(inputs: &[Input]) -> Option<Vec<u8>> {
     let mut out = vec![0u8];
     for i in inputs {
-        if let Input::Stream(_, b) = i {
-            out.extend_from_slice(b);
+        match i {
+            Input::Stream(_, b) => out.extend_from_slice(b),
+            Input::Datagram(_, b) => out.extend_from_slice(&wire::frame_bytes(b)),
+            Input::At(_) => {}
         }
     }
     (out.len() > 1).then_some(out)

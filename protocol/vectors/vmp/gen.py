@@ -581,11 +581,12 @@ def _():
     bad(targets(11, 7, [0.0]*7), error(11, 0, (11, 7), "bad_count", T_TARGETS, 6))
     bad(hdr(T_TARGETS, 12, 7) + struct.pack("<H", 65535), error(12, 0, (12, 7), "bad_count", T_TARGETS, 6))
     bad(error(1, 0, (0, 0), "stale", 1), error(13, 0, (1, 0), "wrong_direction", T_ERROR))
+    bad(hdr(T_FEEDBACK, 14, 7), error(14, 0, (14, 7), "wrong_direction", T_FEEDBACK))  # and too short
     bad(bytes(range(0x9c, 0x9c + 40)))                  # random bytes
     lines += [
-        "stats packets_in=18 decode_errors=18 violations=18 refused_commands=0 packets_out=13",
+        "stats packets_in=19 decode_errors=19 violations=19 refused_commands=0 packets_out=14",
         f"in {A} {hx(empty(T_POLL, 1, 1))}",
-        f"out {A} {hx(feedback(14, 0, (1, 1), 'parked'))}",
+        f"out {A} {hx(feedback(15, 0, (1, 1), 'parked'))}",
         "state parked",
         "faults 0x0",
     ]
