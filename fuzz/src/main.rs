@@ -56,8 +56,12 @@ fn seeds(vec_dir: &str, seeder: Seeder) -> Result<Vec<(String, Vec<u8>)>, String
     let dir = root().join("../protocol/vectors").join(vec_dir);
     let mut out = Vec::new();
     for path in files(&dir, Some("vec")) {
-        let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("vector");
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("vector");
         if let Some(bytes) = seeder(&text) {
             out.push((format!("vec-{stem}"), bytes));
         }
@@ -96,9 +100,9 @@ fn replay(only: Option<&str>) -> Result<(), String> {
         for sub in ["corpus", "artifacts"] {
             for path in files(&root().join(sub).join(name), None) {
                 let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-                // A panic here aborts with the file's name printed first.
-                eprintln!("replay {}", path.display());
-                f(&bytes);
+                if std::panic::catch_unwind(|| f(&bytes)).is_err() {
+                    return Err(format!("{name}: {} fails", path.display()));
+                }
                 n += 1;
             }
         }

@@ -1044,8 +1044,8 @@ impl VmpDialect {
             };
             let lapsed = ps.last_heard.is_none_or(|h| now.since(h) >= timeout);
             if lapsed {
+                // The host went away without unsubscribing: stop quietly.
                 ps.subscription = None;
-                self.reject(now, peer, "subscription lapsed: host silent".into());
                 continue;
             }
             if let Some(sub) = ps.subscription.as_mut() {

@@ -550,8 +550,8 @@ def _():
         "at 20",
         "drop-out",
         "at 30",
-        "event rejected",
         "no-out",
+        "no-event",
         "timeout none",
     ]
 
