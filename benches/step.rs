@@ -93,7 +93,13 @@ fn main() {
             rtf,
             rtf_cpu,
             rod * 1e3,
-            if rtf >= target { "met" } else if rtf_cpu >= target { "met on CPU time (machine loaded)" } else { "NOT met" }
+            if rtf >= target {
+                "met"
+            } else if rtf_cpu >= target {
+                "met on CPU time (machine loaded)"
+            } else {
+                "NOT met"
+            }
         );
     }
 }

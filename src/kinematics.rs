@@ -38,6 +38,25 @@ pub enum Guide {
     /// Prismatic z → revolute y (pitch) → revolute x (roll), meeting at the plate origin: the
     /// plate moves in heave, roll and pitch only.
     HeavePitchRoll,
+    /// A universal joint at the plate origin, fixed to the base: revolute y (pitch) → revolute
+    /// x (roll). The plate moves in roll and pitch only (the 2-DoF seat mover).
+    PitchRoll,
+}
+
+impl Guide {
+    /// The number of legs a platform with this guide has.
+    pub fn legs(self) -> usize {
+        match self {
+            Guide::HeavePitchRoll => 3,
+            Guide::PitchRoll => 2,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Guide::HeavePitchRoll => "heave-pitch-roll",
+            Guide::PitchRoll => "pitch-roll",
+        }
+    }
 }
 
 /// Why inverse kinematics has no answer.
@@ -95,8 +114,12 @@ pub enum FkError {
 /// Why a geometry is not a platform.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GeometryError {
-    #[error("a guided (heave-pitch-roll) platform needs 3 legs, got {0}")]
-    GuidedLegCount(usize),
+    #[error("a platform with a {guide} guide needs {expected} legs, got {got}")]
+    GuidedLegCount {
+        guide: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("an unguided platform needs 6 legs, got {0}")]
     UnguidedLegCount(usize),
     #[error("leg {leg}: the rod ({rod} m) cannot reach the plate anchor with the crank at α = 0 (horizontal offset {offset:.4} m)")]
@@ -169,8 +192,12 @@ impl Kinematics {
         limits: Vec<(f64, f64)>,
     ) -> Result<Kinematics, GeometryError> {
         match guide {
-            Some(Guide::HeavePitchRoll) if legs.len() != 3 => {
-                return Err(GeometryError::GuidedLegCount(legs.len()))
+            Some(g) if legs.len() != g.legs() => {
+                return Err(GeometryError::GuidedLegCount {
+                    guide: g.name(),
+                    expected: g.legs(),
+                    got: legs.len(),
+                })
             }
             None if legs.len() != 6 => return Err(GeometryError::UnguidedLegCount(legs.len())),
             _ => {}
@@ -247,6 +274,7 @@ impl Kinematics {
         match self.guide {
             None => [true; 6],
             Some(Guide::HeavePitchRoll) => [false, false, true, true, true, false],
+            Some(Guide::PitchRoll) => [false, false, false, true, true, false],
         }
     }
 

@@ -214,3 +214,43 @@ fn the_same_input_twice_gives_byte_identical_output() {
     assert!(a.len() > 1_000_000);
     assert!(a == b, "outputs differ");
 }
+
+#[test]
+fn the_seat_mover_rolls_and_pitches_on_its_universal_joint() {
+    let p = platform("smc3-2dof");
+    assert_eq!(
+        p.kinematics.free_axes(),
+        [false, false, false, true, true, false]
+    );
+    let text = "t,x,y,z,roll,pitch,yaw\n0,0,0,0,0,0,0\n0.5,0,0,0,0.05,0.04,0\n";
+    let cmds = parse_commands(text, "inline", &p).unwrap();
+    let mut last = None;
+    simulate(
+        &p,
+        &cmds,
+        &RunOptions {
+            duration: Some(3.0),
+            every: 1,
+        },
+        |s, _| {
+            assert_finite(s);
+            // The universal joint holds the seat origin in place and yaw at 0.
+            for k in [0, 1, 2, 5] {
+                assert!(
+                    s.pose[k].abs() < 1e-4,
+                    "axis {k} moved to {} at t = {}",
+                    s.pose[k],
+                    s.time
+                );
+            }
+            last = Some(*s);
+            Ok(())
+        },
+    )
+    .unwrap();
+    let s = last.unwrap();
+    assert!((s.pose[3] - 0.05).abs() < 2e-3, "roll {}", s.pose[3]);
+    assert!((s.pose[4] - 0.04).abs() < 2e-3, "pitch {}", s.pose[4]);
+    let fk = p.kinematics.forward(s.theta(), &[0.0; 6]).unwrap();
+    assert!((fk[3] - s.pose[3]).abs() < 1e-4 && (fk[4] - s.pose[4]).abs() < 1e-4);
+}

@@ -170,15 +170,19 @@ fn default_com_fraction() -> f64 {
     0.5
 }
 
-/// The T1R2's centre guide: prismatic along world z → revolute about the slider's y (pitch) →
-/// revolute about the gimbal's x (roll), all meeting at the plate origin.
+/// A centre guide. `heave-pitch-roll` (the T1R2's): prismatic along world z → revolute about
+/// the slider's y (pitch) → revolute about the gimbal's x (roll), all meeting at the plate
+/// origin. `pitch-roll` (a seat mover's universal joint): revolute y → revolute x at the plate
+/// origin, fixed to the base; it has no slider.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GuideSection {
     #[serde(rename = "type")]
     pub kind: GuideKind,
-    pub slider_mass: f64,
-    pub slider_inertia: [f64; 3],
+    #[serde(default)]
+    pub slider_mass: Option<f64>,
+    #[serde(default)]
+    pub slider_inertia: Option<[f64; 3]>,
     pub gimbal_mass: f64,
     pub gimbal_inertia: [f64; 3],
 }
@@ -187,6 +191,7 @@ pub struct GuideSection {
 #[serde(rename_all = "kebab-case")]
 pub enum GuideKind {
     HeavePitchRoll,
+    PitchRoll,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -487,12 +492,28 @@ impl Validator<'_> {
         let guide = match &f.guide {
             None => None,
             Some(gs) => {
-                self.positive("guide.slider_mass", gs.slider_mass)?;
-                self.inertia("guide.slider_inertia", &gs.slider_inertia)?;
+                match (gs.kind, gs.slider_mass, gs.slider_inertia) {
+                    (GuideKind::HeavePitchRoll, Some(m), Some(i)) => {
+                        self.positive("guide.slider_mass", m)?;
+                        self.inertia("guide.slider_inertia", &i)?;
+                    }
+                    (GuideKind::HeavePitchRoll, _, _) => {
+                        return Err(self.err(
+                            "guide.slider_mass",
+                            "a heave-pitch-roll guide needs slider_mass and slider_inertia",
+                        ))
+                    }
+                    (GuideKind::PitchRoll, None, None) => {}
+                    (GuideKind::PitchRoll, _, _) => return Err(self.err(
+                        "guide.slider_mass",
+                        "a pitch-roll guide has no slider: remove slider_mass and slider_inertia",
+                    )),
+                }
                 self.positive("guide.gimbal_mass", gs.gimbal_mass)?;
                 self.inertia("guide.gimbal_inertia", &gs.gimbal_inertia)?;
                 Some(match gs.kind {
                     GuideKind::HeavePitchRoll => Guide::HeavePitchRoll,
+                    GuideKind::PitchRoll => Guide::PitchRoll,
                 })
             }
         };
@@ -633,10 +654,13 @@ impl Validator<'_> {
                 out
             }
         };
-        if legs.len() != 3 && legs.len() != 6 {
+        if !(2..=6).contains(&legs.len()) {
             return Err(self.err(
                 "geometry.legs",
-                format!("expected 3 legs (with a guide) or 6, got {}", legs.len()),
+                format!(
+                    "expected 6 legs, or 3 (heave-pitch-roll guide) or 2 (pitch-roll guide), got {}",
+                    legs.len()
+                ),
             ));
         }
         Ok(legs)

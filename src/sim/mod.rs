@@ -249,7 +249,7 @@ impl Sim {
         }
 
         // Centre guide.
-        if let (Some(Guide::HeavePitchRoll), Some(gs)) = (kin.guide(), &f.guide) {
+        if let (Some(guide), Some(gs)) = (kin.guide(), &f.guide) {
             let origin = Vector::new(0.0, 0.0, h0);
             let mk = |world: &mut PhysicsWorld, mass: f64, inertia: [f64; 3]| {
                 world.insert_body(
@@ -265,18 +265,25 @@ impl Sim {
                         .build(),
                 )
             };
-            let slider = mk(&mut world, gs.slider_mass, gs.slider_inertia);
+            // The body the pitch joint hangs from, and where its anchor is in that body.
+            let (pitch_parent, pitch_anchor) = match (guide, gs.slider_mass, gs.slider_inertia) {
+                (Guide::HeavePitchRoll, Some(m), Some(i)) => {
+                    let slider = mk(&mut world, m, i);
+                    let prismatic = PrismaticJointBuilder::new(Vector::Z)
+                        .local_anchor1(origin)
+                        .local_anchor2(Vector::ZERO)
+                        .build();
+                    world.insert_impulse_joint(ground, slider, prismatic);
+                    (slider, Vector::ZERO)
+                }
+                _ => (ground, origin),
+            };
             let gimbal = mk(&mut world, gs.gimbal_mass, gs.gimbal_inertia);
-            let prismatic = PrismaticJointBuilder::new(Vector::Z)
-                .local_anchor1(origin)
-                .local_anchor2(Vector::ZERO)
-                .build();
-            world.insert_impulse_joint(ground, slider, prismatic);
             let pitch = RevoluteJointBuilder::new(Vector::Y)
-                .local_anchor1(Vector::ZERO)
+                .local_anchor1(pitch_anchor)
                 .local_anchor2(Vector::ZERO)
                 .build();
-            world.insert_impulse_joint(slider, gimbal, pitch);
+            world.insert_impulse_joint(pitch_parent, gimbal, pitch);
             let roll = RevoluteJointBuilder::new(Vector::X)
                 .local_anchor1(Vector::ZERO)
                 .local_anchor2(Vector::ZERO)
