@@ -234,10 +234,11 @@ fn the_seat_mover_rolls_and_pitches_on_its_universal_joint() {
         },
         |s, _| {
             assert_finite(s);
-            // The universal joint holds the seat origin in place and yaw at 0.
+            // The universal joint holds the seat origin in place (to its compliance, a
+            // fraction of a mm under the seat's weight) and yaw at 0.
             for k in [0, 1, 2, 5] {
                 assert!(
-                    s.pose[k].abs() < 1e-4,
+                    s.pose[k].abs() < 5e-4,
                     "axis {k} moved to {} at t = {}",
                     s.pose[k],
                     s.time
