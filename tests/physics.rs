@@ -253,5 +253,11 @@ fn the_seat_mover_rolls_and_pitches_on_its_universal_joint() {
     assert!((s.pose[3] - 0.05).abs() < 2e-3, "roll {}", s.pose[3]);
     assert!((s.pose[4] - 0.04).abs() < 2e-3, "pitch {}", s.pose[4]);
     let fk = p.kinematics.forward(s.theta(), &[0.0; 6]).unwrap();
-    assert!((fk[3] - s.pose[3]).abs() < 1e-4 && (fk[4] - s.pose[4]).abs() < 1e-4);
+    // FK assumes the joint holds the seat origin exactly; its sag (< 0.05 mm over a 0.38 m
+    // lever) is the difference.
+    assert!(
+        (fk[3] - s.pose[3]).abs() < 2e-4 && (fk[4] - s.pose[4]).abs() < 2e-4,
+        "{fk:?} vs {:?}",
+        s.pose
+    );
 }
