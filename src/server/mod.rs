@@ -1,1 +1,3 @@
 //! The real-time daemon.
+
+pub mod serial;
