@@ -1,0 +1,322 @@
+#!/usr/bin/env bash
+# The container image check CI runs: build the static vmp binary, package it into the image with
+# podman (docker/Dockerfile.prebuilt, no registry needed), export the image's file system without
+# running a container, and check what is in it and that it works:
+#
+#   - the image holds /vmp and /config/* (byte-identical to the build and to config/), nothing else;
+#   - /vmp is statically linked (no ELF interpreter, no DT_NEEDED) and runs from the exported tree;
+#   - `vmp check` passes on every shipped config file, run as the image's user from that tree;
+#   - the image's user is non-root, its ports, health check, entrypoint and command are set,
+#     and the health check's command itself passes from the exported tree;
+#   - both Dockerfiles have the same runtime stage;
+#   - serve and answer: `vmp serve` from the exported tree answers a vmp `poll` and `describe` over
+#     UDP, answers an unknown type with an error and stays up, and exits on SIGTERM
+#     (skipped, with a message, while the binary has no `serve` subcommand).
+#
+# Usage: bash .ci/image-check.sh            (as root: apt-get, chroot)
+# Environment:
+#   VMP_IMAGE                    image tag to build (default localhost/vmp:ci)
+#   VMP_IMAGE_CHECK_PODMAN       required (default) | optional: without podman, `optional` runs the
+#                                binary checks on a tree laid out like the image and exits 0 with a
+#                                SKIP line for the image checks; `required` fails.
+#   VMP_PODMAN_INSTALL_TIMEOUT   seconds allowed for apt-get update + install podman (default 600)
+#   VMP_SERVE_PORT               vmp protocol UDP port of `vmp serve` (default 7400)
+#   VMP_SERVE_CONFIG             platform file served, inside the image (default /config/t3r3.toml)
+#
+# Timing here (2 cores): podman install ≈ 1 min, release build from scratch several minutes
+# (seconds when up to date), image build + checks < 30 s.
+set -euo pipefail
+
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+IMAGE=${VMP_IMAGE:-localhost/vmp:ci}
+PODMAN_MODE=${VMP_IMAGE_CHECK_PODMAN:-required}
+INSTALL_TIMEOUT=${VMP_PODMAN_INSTALL_TIMEOUT:-600}
+SERVE_PORT=${VMP_SERVE_PORT:-7400}
+SERVE_CONFIG=${VMP_SERVE_CONFIG:-/config/t3r3.toml}
+TRIPLE=x86_64-unknown-linux-gnu
+TARGET_DIR=${CARGO_TARGET_DIR:-$ROOT/target}
+BIN=$TARGET_DIR/$TRIPLE/release/vmp
+IMAGE_UID=65532
+IMAGE_GID=65532
+EXPECTED_PORTS="7400/tcp 7400/udp 7410/tcp 991/udp"
+EXPECTED_HEALTH='["CMD","/vmp","check","/config/t3r3.toml"]'
+
+T0=$SECONDS
+PASSED=0
+FAILED=0
+SKIPPED=0
+WORK=$(mktemp -d /tmp/vmp-image-check.XXXXXX)
+CID=""
+SERVE_PID=""
+
+cleanup() {
+    if [[ -n $SERVE_PID ]] && kill -0 "$SERVE_PID" 2>/dev/null; then
+        kill -KILL "$SERVE_PID" 2>/dev/null || true
+    fi
+    if [[ -n $CID ]]; then
+        podman rm -f "$CID" >/dev/null 2>&1 || true
+    fi
+    rm -rf "$WORK"
+}
+trap cleanup EXIT
+
+step() { printf '\n== %s (t=%ds)\n' "$*" "$((SECONDS - T0))"; }
+pass() { printf 'ok   %s\n' "$*"; PASSED=$((PASSED + 1)); }
+fail() { printf 'FAIL %s\n' "$*"; FAILED=$((FAILED + 1)); }
+skip() { printf 'SKIP %s\n' "$*"; SKIPPED=$((SKIPPED + 1)); }
+die() { printf 'FAIL %s\n' "$*"; FAILED=$((FAILED + 1)); summary; exit 1; }
+summary() {
+    printf '\nimage check: %ds in all\n' "$((SECONDS - T0))"
+    printf 'image-check: %d passed, %d failed, %d skipped\n' "$PASSED" "$FAILED" "$SKIPPED"
+}
+# check DESCRIPTION COMMAND...: one assertion, the command's output shown on failure.
+check() {
+    local what=$1 out
+    shift
+    if out=$("$@" 2>&1); then
+        pass "$what"
+    else
+        fail "$what"
+        printf '%s\n' "$out" | sed 's/^/     | /' | head -40
+    fi
+}
+
+# ---------------------------------------------------------------------------------------------
+step "podman"
+HAVE_PODMAN=0
+if command -v podman >/dev/null 2>&1; then
+    HAVE_PODMAN=1
+    pass "podman present: $(podman --version)"
+else
+    echo "podman missing: apt-get update && apt-get install -y podman (at most ${INSTALL_TIMEOUT}s)"
+    t=$SECONDS
+    if timeout "$INSTALL_TIMEOUT" bash -c \
+        'apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq podman' \
+        >"$WORK/apt.log" 2>&1 && command -v podman >/dev/null 2>&1; then
+        HAVE_PODMAN=1
+        pass "podman installed in $((SECONDS - t))s: $(podman --version)"
+    else
+        rc=$?
+        tail -20 "$WORK/apt.log" | sed 's/^/     | /'
+        if [[ $rc -eq 124 ]]; then
+            msg="podman install TIMED OUT after ${INSTALL_TIMEOUT}s"
+        else
+            msg="podman install FAILED (exit $rc) after $((SECONDS - t))s"
+        fi
+        if [[ $PODMAN_MODE == required ]]; then
+            die "$msg; the image cannot be built (VMP_IMAGE_CHECK_PODMAN=optional checks the binary only)"
+        fi
+        skip "$msg; VMP_IMAGE_CHECK_PODMAN=optional: image build and metadata checks skipped," \
+            "binary checked on a tree laid out like the image"
+    fi
+fi
+
+# ---------------------------------------------------------------------------------------------
+step "static release binary"
+t=$SECONDS
+# --target: RUSTFLAGS then apply to the vmp binary only, not to build scripts and proc macros.
+if ! RUSTFLAGS="-C target-feature=+crt-static" \
+    cargo build --release --locked --target "$TRIPLE" --bin vmp; then
+    die "cargo build of the static binary"
+fi
+pass "built $BIN in $((SECONDS - t))s"
+echo "file: $(file -b "$BIN")"
+check "no ELF interpreter (PT_INTERP)" bash -c "! readelf -lW '$BIN' | grep -q INTERP"
+check "no shared library needed (DT_NEEDED)" bash -c "! readelf -dW '$BIN' | grep -q NEEDED"
+check "ldd: not dynamic" bash -c "ldd '$BIN' 2>&1 | grep -E -q 'not a dynamic executable|statically linked'"
+
+# ---------------------------------------------------------------------------------------------
+step "Dockerfiles: one runtime stage"
+# From `COPY config/` to the end, docker/Dockerfile and docker/Dockerfile.prebuilt must agree.
+runtime_tail() { sed -n '/^COPY config\/ \/config\/$/,$p' "$1"; }
+check "runtime stages of Dockerfile and Dockerfile.prebuilt are identical" \
+    diff <(runtime_tail docker/Dockerfile) <(runtime_tail docker/Dockerfile.prebuilt)
+check "runtime stage found" test "$(runtime_tail docker/Dockerfile | wc -l)" -gt 5
+
+# ---------------------------------------------------------------------------------------------
+ROOTFS=$WORK/rootfs
+mkdir -p "$ROOTFS"
+if [[ $HAVE_PODMAN == 1 ]]; then
+    step "podman build (docker/Dockerfile.prebuilt)"
+    t=$SECONDS
+    if [[ $BIN == "$ROOT/target/$TRIPLE/release/vmp" ]]; then
+        CONTEXT=$ROOT
+        build_args=(--ignorefile docker/Dockerfile.prebuilt.dockerignore)
+    else
+        # CARGO_TARGET_DIR elsewhere: a context with just what ships.
+        CONTEXT=$WORK/context
+        mkdir -p "$CONTEXT"
+        cp "$BIN" "$CONTEXT/vmp"
+        cp -r config "$CONTEXT/config"
+        build_args=(--build-arg VMP_BINARY=vmp)
+    fi
+    # --format docker: the OCI format has no HEALTHCHECK (podman would drop it).
+    if ! podman build --format docker "${build_args[@]}" -f docker/Dockerfile.prebuilt \
+        -t "$IMAGE" "$CONTEXT" >"$WORK/build.log" 2>&1; then
+        sed 's/^/     | /' "$WORK/build.log"
+        die "podman build"
+    fi
+    if grep -qi "not supported for OCI" "$WORK/build.log"; then
+        fail "podman build warned that something is not supported:"
+        grep -i "not supported" "$WORK/build.log" | sed 's/^/     | /'
+    fi
+    pass "podman build -t $IMAGE in $((SECONDS - t))s"
+
+    step "export the image's file system"
+    # podman create (no start) + export: works without a container runtime.
+    CID=$(podman create "$IMAGE" 2>"$WORK/create.log") || {
+        sed 's/^/     | /' "$WORK/create.log"
+        die "podman create"
+    }
+    podman export -o "$WORK/rootfs.tar" "$CID"
+    podman rm "$CID" >/dev/null 2>&1 || true # (its healthcheck timer has no systemd here: harmless)
+    CID=""
+    tar -tvf "$WORK/rootfs.tar" | sed 's/^/     /'
+    tar -xpf "$WORK/rootfs.tar" -C "$ROOTFS"
+    pass "exported $(tar -tf "$WORK/rootfs.tar" | wc -l) entries"
+
+    step "image contents"
+    expected=$({
+        echo vmp
+        find config -mindepth 1 \( -type d -printf '%p/\n' \) -o -printf '%p\n'
+        echo config/
+    } | sort -u)
+    actual=$(tar -tf "$WORK/rootfs.tar" | sed 's|^\./||; /^$/d' | sort -u)
+    check "only /vmp and /config/ (as in config/) in the image" diff <(echo "$expected") <(echo "$actual")
+    check "/vmp is the binary just built" cmp "$BIN" "$ROOTFS/vmp"
+    check "/config is config/" diff -r config "$ROOTFS/config"
+    check "/vmp executable, owned by root, not writable by others" \
+        bash -c "tar -tvf '$WORK/rootfs.tar' | grep -E -q '^-rwxr-xr-x 0/0 .* vmp$'"
+    check "nothing in the image writable by group or others" \
+        bash -c "! tar -tvf '$WORK/rootfs.tar' | awk '{print \$1}' | grep -E -q '^.....w|^........w'"
+
+    step "image configuration (podman image inspect)"
+    inspect() { podman image inspect "$IMAGE" --format "$1"; }
+    user=$(inspect '{{.Config.User}}')
+    uid=${user%%:*}
+    check "user is $IMAGE_UID:$IMAGE_GID (got '$user')" test "$user" = "$IMAGE_UID:$IMAGE_GID"
+    check "user is not root (uid '$uid')" bash -c "[[ '$uid' =~ ^[0-9]+$ && '$uid' -ne 0 ]]"
+    ports=$(inspect '{{range $p, $v := .Config.ExposedPorts}}{{$p}} {{end}}' | tr ' ' '\n' | sed '/^$/d' | sort | xargs)
+    check "exposed ports '$ports' = '$EXPECTED_PORTS'" test "$ports" = "$EXPECTED_PORTS"
+    health=$(inspect '{{json .HealthCheck.Test}}')
+    check "health check $health" test "$health" = "$EXPECTED_HEALTH"
+    interval=$(inspect '{{.HealthCheck.Interval}}')
+    check "health check interval set ($interval)" test "$interval" = "30s"
+    entry=$(inspect '{{json .Config.Entrypoint}}')
+    check "entrypoint $entry" test "$entry" = '["/vmp"]'
+    cmd=$(inspect '{{json .Config.Cmd}}')
+    check "command $cmd" test "$cmd" = '["serve","--config","/config/t3r3.toml"]'
+else
+    step "tree laid out like the image (no podman)"
+    install -D -m 0755 "$BIN" "$ROOTFS/vmp"
+    cp -r config "$ROOTFS/config"
+    skip "image build, contents and configuration (no podman)"
+fi
+
+# ---------------------------------------------------------------------------------------------
+step "run from the exported tree (chroot, as $IMAGE_UID:$IMAGE_GID, no /proc, /dev or /etc)"
+in_image() { chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" "$@"; }
+check "vmp --version: $(in_image /vmp --version 2>&1 | head -1)" in_image /vmp --version
+for f in config/*.toml; do
+    check "vmp check /$f" in_image /vmp check "/$f"
+done
+# The health check's own command (EXPECTED_HEALTH), from the tree.
+check "health check command passes" in_image /vmp check /config/t3r3.toml
+# and a broken file fails it (the probe can fail).
+printf '[platform]\nname = "broken"\nno_such_key = 1\n' >"$ROOTFS/config/broken.toml"
+check "vmp check fails on a broken file" bash -c "! chroot --userspec=$IMAGE_UID:$IMAGE_GID '$ROOTFS' /vmp check /config/broken.toml"
+rm -f "$ROOTFS/config/broken.toml"
+
+# ---------------------------------------------------------------------------------------------
+step "serve and answer (UDP 127.0.0.1:$SERVE_PORT)"
+if ! in_image /vmp serve --help >"$WORK/serve-help.txt" 2>&1; then
+    skip "serve-and-answer: this vmp has no 'serve' subcommand yet ($(head -1 "$WORK/serve-help.txt"))"
+else
+    # chroot execs vmp: $! is the daemon itself.
+    chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" /vmp serve --config "$SERVE_CONFIG" \
+        >"$WORK/serve.log" 2>&1 &
+    SERVE_PID=$!
+    if python3 - "$SERVE_PORT" "$SERVE_PID" <<'PY' 2>&1 | sed 's/^/     /'; then
+import os, socket, struct, sys, time
+
+port, pid = int(sys.argv[1]), int(sys.argv[2])
+ok = True
+
+def alive():
+    try:
+        os.kill(pid, 0)
+        return True
+    except OSError:
+        return False
+
+def header(kind, seq, ts):
+    return b"VM\x01" + bytes([kind]) + struct.pack("<IQ", seq, ts)
+
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.settimeout(0.5)
+deadline = time.monotonic() + 20.0
+seq = 0
+
+def ask(kind, label):
+    """Send one message (retrying until the daemon is up, 20 s at most); return the reply."""
+    global seq
+    while time.monotonic() < deadline and alive():
+        seq += 1
+        ts = 0x1122334455667788 + seq
+        s.sendto(header(kind, seq, ts), ("127.0.0.1", port))
+        try:
+            data, _ = s.recvfrom(65536)
+        except (socket.timeout, ConnectionRefusedError):
+            continue
+        print(f"{label}: {len(data)} bytes, type 0x{data[3]:02x}" if len(data) > 3 else f"{label}: {data!r}")
+        return data, seq, ts
+    print(f"{label}: no reply ({'daemon exited' if not alive() else 'timed out'})")
+    return None, seq, 0
+
+def expect(cond, what):
+    global ok
+    print(("ok   " if cond else "FAIL ") + what)
+    ok = ok and cond
+
+data, sq, ts = ask(0x09, "poll")
+if data is None:
+    sys.exit(1)
+expect(data[:3] == b"VM\x01" and data[3] == 0x81, "poll answered with feedback (0x81)")
+if len(data) >= 32:
+    n = struct.unpack_from("<H", data, 30)[0]
+    expect(len(data) == 188 + 33 * n, f"feedback length {len(data)} = 188 + 33·{n}")
+    expect(struct.unpack_from("<I", data, 16)[0] == sq, "feedback echoes the sequence number")
+    expect(struct.unpack_from("<Q", data, 20)[0] == ts, "feedback echoes the timestamp")
+data, sq, ts = ask(0x08, "describe")
+expect(data is not None and data[:4] == b"VM\x01\x82", "describe answered with a description (0x82)")
+if data is not None and len(data) > 229:
+    L = data[228]
+    print("platform name:", data[229:229 + L].decode("utf-8", "replace"))
+data, sq, ts = ask(0x7E, "unknown type 0x7e")
+expect(data is not None and data[:4] == b"VM\x01\x83" and len(data) == 32,
+       "unknown type answered with a 32-byte error (0x83)")
+s.sendto(b"\x00" * 3, ("127.0.0.1", port))  # garbage: no answer required, must not kill it
+time.sleep(0.3)
+expect(alive(), "daemon still up after bad input")
+sys.exit(0 if ok else 1)
+PY
+        pass "vmp serve answered on UDP $SERVE_PORT"
+    else
+        fail "vmp serve did not answer as expected; its log:"
+        sed 's/^/     | /' "$WORK/serve.log" | tail -40
+    fi
+    if kill -0 "$SERVE_PID" 2>/dev/null; then
+        kill -TERM "$SERVE_PID"
+        for _ in $(seq 50); do kill -0 "$SERVE_PID" 2>/dev/null || break; sleep 0.1; done
+        if kill -0 "$SERVE_PID" 2>/dev/null; then
+            fail "vmp serve still running 5 s after SIGTERM"
+        else
+            pass "vmp serve exited on SIGTERM"
+        fi
+    fi
+    SERVE_PID=""
+fi
+
+summary
+[[ $FAILED -eq 0 ]]
