@@ -54,6 +54,9 @@ cleanup() {
     if [[ -n $SERVE_PID ]] && kill -0 "$SERVE_PID" 2>/dev/null; then
         kill -KILL "$SERVE_PID" 2>/dev/null || true
     fi
+    if [[ -n ${NS:-} ]]; then
+        ip netns del "$NS" 2>/dev/null || true
+    fi
     if [[ -n $CID ]]; then
         podman rm -f "$CID" >/dev/null 2>&1 || true
     fi
@@ -229,15 +232,39 @@ check "vmp check fails on a broken file" bash -c "! chroot --userspec=$IMAGE_UID
 rm -f "$ROOTFS/config/broken.toml"
 
 # ---------------------------------------------------------------------------------------------
-step "serve and answer (UDP 127.0.0.1:$SERVE_PORT)"
+step "network namespace like a container's (compose: ip_unprivileged_port_start=0)"
+# The daemon runs in a network namespace of its own, as in a container: it binds what the image
+# says (Moog's 991 included) without touching the host's ports or sysctls.
+NS=vmp-image-check-$$
+IN_NS=()
+if ip netns add "$NS" 2>"$WORK/netns.log"; then
+    IN_NS=(ip netns exec "$NS")
+    "${IN_NS[@]}" ip link set lo up
+    BIND991='import socket; socket.socket(socket.AF_INET, socket.SOCK_DGRAM).bind(("127.0.0.1", 991))'
+    if [[ -x /usr/bin/python3 ]]; then
+        as_user=(setpriv --reuid="$IMAGE_UID" --regid="$IMAGE_GID" --clear-groups /usr/bin/python3 -c "$BIND991")
+        check "uid $IMAGE_UID cannot bind 991/udp by default" bash -c "! $(printf '%q ' "${IN_NS[@]}" "${as_user[@]}") 2>/dev/null"
+        "${IN_NS[@]}" sysctl -qw net.ipv4.ip_unprivileged_port_start=0
+        check "uid $IMAGE_UID binds 991/udp with net.ipv4.ip_unprivileged_port_start=0" "${IN_NS[@]}" "${as_user[@]}"
+    else
+        "${IN_NS[@]}" sysctl -qw net.ipv4.ip_unprivileged_port_start=0
+        skip "bind test of 991/udp (no /usr/bin/python3 that uid $IMAGE_UID may run)"
+    fi
+else
+    NS=""
+    skip "no network namespace ($(head -1 "$WORK/netns.log")): the daemon shares the host's network"
+fi
+
+# ---------------------------------------------------------------------------------------------
+step "serve and answer (UDP 127.0.0.1:$SERVE_PORT${NS:+ in netns $NS})"
 if ! in_image /vmp serve --help >"$WORK/serve-help.txt" 2>&1; then
     skip "serve-and-answer: this vmp has no 'serve' subcommand yet ($(head -1 "$WORK/serve-help.txt"))"
 else
-    # chroot execs vmp: $! is the daemon itself.
-    chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" /vmp serve --config "$SERVE_CONFIG" \
-        >"$WORK/serve.log" 2>&1 &
+    # ip netns exec and chroot both exec: $! is the daemon itself.
+    "${IN_NS[@]}" chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" \
+        /vmp serve --config "$SERVE_CONFIG" >"$WORK/serve.log" 2>&1 &
     SERVE_PID=$!
-    if python3 - "$SERVE_PORT" "$SERVE_PID" <<'PY' 2>&1 | sed 's/^/     /'; then
+    if "${IN_NS[@]}" python3 - "$SERVE_PORT" "$SERVE_PID" <<'PY' 2>&1 | sed 's/^/     /'; then
 import os, socket, struct, sys, time
 
 port, pid = int(sys.argv[1]), int(sys.argv[2])
