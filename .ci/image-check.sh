@@ -221,9 +221,15 @@ fi
 step "run from the exported tree (chroot, as $IMAGE_UID:$IMAGE_GID, no /proc, /dev or /etc)"
 in_image() { chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" "$@"; }
 check "vmp --version: $(in_image /vmp --version 2>&1 | head -1)" in_image /vmp --version
+# Every shipped platform file (a [platform] table; server-only files such as
+# server-default.toml are not platform files).
+n_platform=0
 for f in config/*.toml; do
+    grep -q '^\[platform\]' "$f" || { echo "     (not a platform file: $f)"; continue; }
     check "vmp check /$f" in_image /vmp check "/$f"
+    n_platform=$((n_platform + 1))
 done
+check "at least one platform file in config/ ($n_platform)" test "$n_platform" -gt 0
 # The health check's own command (EXPECTED_HEALTH), from the tree.
 check "health check command passes" in_image /vmp check /config/t3r3.toml
 # and a broken file fails it (the probe can fail).
@@ -256,19 +262,46 @@ else
 fi
 
 # ---------------------------------------------------------------------------------------------
-step "serve and answer (UDP 127.0.0.1:$SERVE_PORT${NS:+ in netns $NS})"
+step "serve and answer${NS:+ (in netns $NS)}"
 if ! in_image /vmp serve --help >"$WORK/serve-help.txt" 2>&1; then
     skip "serve-and-answer: this vmp has no 'serve' subcommand yet ($(head -1 "$WORK/serve-help.txt"))"
 else
+    # What the image's command listens on: the [server] table of the served file, else the
+    # daemon's defaults (config/server-default.toml); without either, vmp on 127.0.0.1:7400.
+    # 0.0.0.0 / [::] are probed on loopback.
+    targets=$(python3 - "$ROOTFS$SERVE_CONFIG" "$ROOTFS/config/server-default.toml" "$SERVE_PORT" <<'PY'
+import sys, tomllib
+served, default, port = sys.argv[1], sys.argv[2], sys.argv[3]
+def server_table(path):
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f).get("server")
+    except FileNotFoundError:
+        return None
+srv = server_table(served) or server_table(default) or {"dialect": "vmp", "udp": [f"127.0.0.1:{port}"]}
+base = server_table(default) or {}
+dialect = srv.get("dialect", base.get("dialect", "vmp"))
+for addr in srv.get("udp", base.get("udp", [])):
+    host, _, p = addr.rpartition(":")
+    host = {"0.0.0.0": "127.0.0.1", "[::]": "::1"}.get(host, host).strip("[]")
+    print(f"{dialect} {host} {p}")
+PY
+    )
+    echo "probing: ${targets:-nothing}"
     # ip netns exec and chroot both exec: $! is the daemon itself.
     "${IN_NS[@]}" chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" \
         /vmp serve --config "$SERVE_CONFIG" >"$WORK/serve.log" 2>&1 &
     SERVE_PID=$!
-    if "${IN_NS[@]}" python3 - "$SERVE_PORT" "$SERVE_PID" <<'PY' 2>&1 | sed 's/^/     /'; then
+    if [[ -z $targets ]]; then
+        fail "no UDP address to probe in $SERVE_CONFIG or config/server-default.toml"
+    elif "${IN_NS[@]}" python3 - "$SERVE_PID" $targets <<'PY' 2>&1 | sed 's/^/     /'; then
 import os, socket, struct, sys, time
 
-port, pid = int(sys.argv[1]), int(sys.argv[2])
+pid = int(sys.argv[1])
+args = sys.argv[2:]
+targets = [(args[i], args[i + 1], int(args[i + 2])) for i in range(0, len(args), 3)]
 ok = True
+deadline = time.monotonic() + 20.0  # for the daemon to come up
 
 def alive():
     try:
@@ -277,67 +310,88 @@ def alive():
     except OSError:
         return False
 
-def header(kind, seq, ts):
-    return b"VM\x01" + bytes([kind]) + struct.pack("<IQ", seq, ts)
-
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-s.settimeout(0.5)
-deadline = time.monotonic() + 20.0
-seq = 0
-
-def ask(kind, label):
-    """Send one message (retrying until the daemon is up, 20 s at most); return the reply."""
-    global seq
-    while time.monotonic() < deadline and alive():
-        seq += 1
-        ts = 0x1122334455667788 + seq
-        s.sendto(header(kind, seq, ts), ("127.0.0.1", port))
-        try:
-            data, _ = s.recvfrom(65536)
-        except (socket.timeout, ConnectionRefusedError):
-            continue
-        print(f"{label}: {len(data)} bytes, type 0x{data[3]:02x}" if len(data) > 3 else f"{label}: {data!r}")
-        return data, seq, ts
-    print(f"{label}: no reply ({'daemon exited' if not alive() else 'timed out'})")
-    return None, seq, 0
-
 def expect(cond, what):
     global ok
     print(("ok   " if cond else "FAIL ") + what)
     ok = ok and cond
 
-data, sq, ts = ask(0x09, "poll")
-if data is None:
-    sys.exit(1)
-expect(data[:3] == b"VM\x01" and data[3] == 0x81, "poll answered with feedback (0x81)")
-if len(data) >= 32:
-    n = struct.unpack_from("<H", data, 30)[0]
-    expect(len(data) == 188 + 33 * n, f"feedback length {len(data)} = 188 + 33·{n}")
-    expect(struct.unpack_from("<I", data, 16)[0] == sq, "feedback echoes the sequence number")
-    expect(struct.unpack_from("<Q", data, 20)[0] == ts, "feedback echoes the timestamp")
-data, sq, ts = ask(0x08, "describe")
-expect(data is not None and data[:4] == b"VM\x01\x82", "describe answered with a description (0x82)")
-if data is not None and len(data) > 229:
-    L = data[228]
-    print("platform name:", data[229:229 + L].decode("utf-8", "replace"))
-data, sq, ts = ask(0x7E, "unknown type 0x7e")
-expect(data is not None and data[:4] == b"VM\x01\x83" and len(data) == 32,
-       "unknown type answered with a 32-byte error (0x83)")
-s.sendto(b"\x00" * 3, ("127.0.0.1", port))  # garbage: no answer required, must not kill it
-time.sleep(0.3)
-expect(alive(), "daemon still up after bad input")
+def ask(addr, payload, label):
+    """Send one datagram (resent until the daemon is up, 20 s at most); return the reply."""
+    fam = socket.AF_INET6 if ":" in addr[0] else socket.AF_INET
+    with socket.socket(fam, socket.SOCK_DGRAM) as s:
+        s.settimeout(0.5)
+        while time.monotonic() < deadline and alive():
+            data = payload() if callable(payload) else payload
+            s.sendto(data, addr)
+            try:
+                reply, _ = s.recvfrom(65536)
+            except (socket.timeout, ConnectionRefusedError):
+                continue
+            print(f"{label}: {len(reply)} bytes: {reply[:16].hex()}…")
+            return reply, data
+    print(f"{label}: no reply ({'daemon exited' if not alive() else 'timed out'})")
+    return None, None
+
+seq = 0
+def vmp_msg(kind):
+    def make():
+        global seq
+        seq += 1
+        return b"VM\x01" + bytes([kind]) + struct.pack("<IQ", seq, 0x1122334455667788 + seq)
+    return make
+
+def probe_vmp(addr):
+    r, sent = ask(addr, vmp_msg(0x09), "vmp poll")
+    expect(r is not None and r[:4] == b"VM\x01\x81", "poll answered with feedback (0x81)")
+    if r is not None and len(r) >= 32:
+        n = struct.unpack_from("<H", r, 30)[0]
+        expect(len(r) == 188 + 33 * n, f"feedback length {len(r)} = 188 + 33·{n}")
+        expect(r[16:28] == sent[4:16], "feedback echoes the sequence number and timestamp")
+    r, _ = ask(addr, vmp_msg(0x08), "vmp describe")
+    expect(r is not None and r[:4] == b"VM\x01\x82", "describe answered with a description (0x82)")
+    if r is not None and len(r) > 229:
+        print("     platform name:", r[229:229 + r[228]].decode("utf-8", "replace"))
+    r, _ = ask(addr, vmp_msg(0x7E), "vmp unknown type 0x7e")
+    expect(r is not None and r[:4] == b"VM\x01\x83" and len(r) == 32,
+           "unknown type answered with a 32-byte error (0x83)")
+
+MOOG_STATES = {0, 1, 2, 3, 7, 8, 9, 10, 11, 12}
+def probe_moog(addr):
+    # MCW 0 is no command: answered with feedback, INVALID FRAME (0x0100) latched.
+    r, _ = ask(addr, bytes(32), "moog unknown MCW 0")
+    expect(r is not None and len(r) == 40, "answered with a 40-byte feedback")
+    if r is not None and len(r) == 40:
+        fault, _io, status = struct.unpack_from(">III", r, 0)
+        expect(fault & 0x0100 != 0, f"INVALID FRAME latched (fault word 0x{fault:08x})")
+        expect(status & 0x0F in MOOG_STATES, f"a known state (status word 0x{status:08x})")
+    r, _ = ask(addr, b"\x00" * 5, "moog 5-byte datagram")
+    expect(r is not None and len(r) == 40, "malformed datagram answered with a 40-byte feedback")
+
+PROBES = {"vmp": probe_vmp, "moog-6dof2000e": probe_moog}
+for dialect, host, port in targets:
+    print(f"-- {dialect} on {host}:{port}")
+    if dialect not in PROBES:
+        expect(False, f"no probe for dialect {dialect!r} (add one to .ci/image-check.sh)")
+        continue
+    PROBES[dialect]((host, port))
+    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(fam, socket.SOCK_DGRAM) as s:
+        s.sendto(b"\xff" * 3, (host, port))  # garbage: must not kill it
+    time.sleep(0.3)
+    expect(alive(), "daemon still up after bad input")
 sys.exit(0 if ok else 1)
 PY
-        pass "vmp serve answered on UDP $SERVE_PORT"
+        pass "vmp serve (the image's command) answered on every UDP address it serves"
     else
         fail "vmp serve did not answer as expected; its log:"
         sed 's/^/     | /' "$WORK/serve.log" | tail -40
     fi
     if kill -0 "$SERVE_PID" 2>/dev/null; then
+        # It parks first (shutdown_timeout_s); never engaged here, so it should be quick.
         kill -TERM "$SERVE_PID"
-        for _ in $(seq 50); do kill -0 "$SERVE_PID" 2>/dev/null || break; sleep 0.1; done
+        for _ in $(seq 150); do kill -0 "$SERVE_PID" 2>/dev/null || break; sleep 0.1; done
         if kill -0 "$SERVE_PID" 2>/dev/null; then
-            fail "vmp serve still running 5 s after SIGTERM"
+            fail "vmp serve still running 15 s after SIGTERM"
         else
             pass "vmp serve exited on SIGTERM"
         fi

@@ -25,7 +25,8 @@ COPY . .
 RUN RUSTFLAGS="-C target-feature=+crt-static" \
         cargo build --release --locked --target x86_64-unknown-linux-gnu --bin vmp \
  && install -D -m 0755 target/x86_64-unknown-linux-gnu/release/vmp /out/vmp \
- && ldd /out/vmp 2>&1 | grep -q "not a dynamic executable" \
+ && ldd /out/vmp 2>&1 | grep -E -q "statically linked|not a dynamic executable" \
+ && ! readelf -lW /out/vmp | grep -q INTERP \
  && /out/vmp check config/*.toml >/dev/null
 
 # --- runtime stage (keep identical to docker/Dockerfile.prebuilt) -----------------------------
