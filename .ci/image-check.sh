@@ -138,6 +138,48 @@ check "runtime stages of Dockerfile and Dockerfile.prebuilt are identical" \
 check "runtime stage found" test "$(runtime_tail docker/Dockerfile | wc -l)" -gt 5
 
 # ---------------------------------------------------------------------------------------------
+step "docker/compose.yaml"
+# docker-compose (v1, Debian) validates the file against the compose schema without an engine.
+if ! command -v docker-compose >/dev/null 2>&1; then
+    t=$SECONDS
+    timeout "$INSTALL_TIMEOUT" bash -c 'DEBIAN_FRONTEND=noninteractive apt-get install -y -qq docker-compose' \
+        >"$WORK/apt-compose.log" 2>&1 || true
+    command -v docker-compose >/dev/null 2>&1 && echo "docker-compose installed in $((SECONDS - t))s"
+fi
+if command -v docker-compose >/dev/null 2>&1 && [[ -x /usr/bin/python3 ]]; then
+    if docker-compose -f docker/compose.yaml config >"$WORK/compose.yaml" 2>"$WORK/compose.err"; then
+        pass "compose.yaml is valid ($(docker-compose version --short 2>/dev/null))"
+        check "compose: mounts config/ read-only at /config, user, ports, sysctl, health check as the image" \
+            /usr/bin/python3 - "$WORK/compose.yaml" "$ROOT/config" "$EXPECTED_PORTS" "$EXPECTED_HEALTH" "$IMAGE_UID:$IMAGE_GID" <<'PY'
+import json, sys, yaml
+doc, config_dir, ports, health, user = sys.argv[1:]
+svc = yaml.safe_load(open(doc))["services"]["vmp"]
+errors = []
+if f"{config_dir}:/config:ro" not in svc.get("volumes", []):
+    errors.append(f"volumes {svc.get('volumes')}: no {config_dir}:/config:ro")
+got = sorted(f"{p['target']}/{p['protocol']}" for p in svc.get("ports", []))
+if got != sorted(ports.split()) or any(p["published"] != p["target"] for p in svc["ports"]):
+    errors.append(f"ports {got} != {sorted(ports.split())} (published = target)")
+if svc.get("user") != user:
+    errors.append(f"user {svc.get('user')!r} != {user!r}")
+if svc.get("sysctls", {}).get("net.ipv4.ip_unprivileged_port_start") != "0":
+    errors.append(f"sysctls {svc.get('sysctls')}: no net.ipv4.ip_unprivileged_port_start=0")
+if svc.get("healthcheck", {}).get("test") != json.loads(health):
+    errors.append(f"healthcheck {svc.get('healthcheck')} != {health}")
+if svc.get("restart") not in ("always", "unless-stopped"):
+    errors.append(f"restart {svc.get('restart')!r}")
+print("\n".join(errors))
+sys.exit(1 if errors else 0)
+PY
+    else
+        fail "compose.yaml is invalid:"
+        sed 's/^/     | /' "$WORK/compose.err"
+    fi
+else
+    skip "compose.yaml not validated: docker-compose could not be installed ($(tail -1 "$WORK/apt-compose.log" 2>/dev/null))"
+fi
+
+# ---------------------------------------------------------------------------------------------
 ROOTFS=$WORK/rootfs
 mkdir -p "$ROOTFS"
 if [[ $HAVE_PODMAN == 1 ]]; then

@@ -1,10 +1,9 @@
 # vmp as a service. From the repository root:
 #
-#   docker compose -f docker/compose.yaml up -d        (or: podman-compose -f docker/compose.yaml up -d)
+#   docker compose -p vmp -f docker/compose.yaml up -d      (or: podman-compose -p vmp -f …)
 #
 # Relative paths are resolved against this file's directory (docker/), hence `../config`.
 # Build the image first (docker/README.md), or let compose build it from source (needs a registry).
-name: vmp
 
 services:
   vmp:
@@ -12,7 +11,8 @@ services:
     build:
       context: ..
       dockerfile: docker/Dockerfile
-    # The platform file to serve; any file in the mounted config directory.
+    # The platform file to serve; any file in the mounted config directory. Its [server] table
+    # must listen on 0.0.0.0 (not 127.0.0.1) for the published ports to reach it.
     command: ["serve", "--config", "/config/t3r3.toml"]
     volumes:
       - ../config:/config:ro
@@ -38,6 +38,7 @@ services:
       timeout: 10s
       start_period: 5s
       retries: 3
-    # A real PID 1 that forwards SIGTERM on `docker compose stop`.
+    # A real PID 1 that forwards SIGTERM on `docker compose stop`; the daemon parks the
+    # platform before it exits (shutdown_timeout_s, 30 s by default).
     init: true
-    stop_grace_period: 10s
+    stop_grace_period: 35s
