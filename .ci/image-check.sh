@@ -9,8 +9,12 @@
 #   - the image's user is non-root, its ports, health check, entrypoint and command are set,
 #     and the health check's command itself passes from the exported tree;
 #   - both Dockerfiles have the same runtime stage;
-#   - serve and answer: `vmp serve` from the exported tree answers a vmp `poll` and `describe` over
-#     UDP, answers an unknown type with an error and stays up, and exits on SIGTERM
+#   - docker/compose.yaml is valid (docker-compose config) and agrees with the image;
+#   - serve and answer: the image's command, `vmp serve --config /config/t3r3.toml`, run from the
+#     exported tree as the image's user in a network namespace of its own (as a container, with
+#     compose's net.ipv4.ip_unprivileged_port_start=0), answers on every UDP address it serves
+#     (from the file's [server] table or config/server-default.toml): vmp poll/describe/unknown
+#     type, or Moog unknown MCW and a malformed datagram; survives garbage; exits on SIGTERM
 #     (skipped, with a message, while the binary has no `serve` subcommand).
 #
 # Usage: bash .ci/image-check.sh            (as root: apt-get, chroot)
@@ -20,11 +24,14 @@
 #                                binary checks on a tree laid out like the image and exits 0 with a
 #                                SKIP line for the image checks; `required` fails.
 #   VMP_PODMAN_INSTALL_TIMEOUT   seconds allowed for apt-get update + install podman (default 600)
-#   VMP_SERVE_PORT               vmp protocol UDP port of `vmp serve` (default 7400)
+#   VMP_KEEP_IMAGE               1: keep the image afterwards (default: removed)
+#   VMP_SERVE_PORT               vmp protocol UDP port when neither the served file nor
+#                                config/server-default.toml names one (default 7400)
 #   VMP_SERVE_CONFIG             platform file served, inside the image (default /config/t3r3.toml)
 #
-# Timing here (2 cores): podman install ≈ 1 min, release build from scratch several minutes
-# (seconds when up to date), image build + checks < 30 s.
+# Timing here (2 cores shared): apt-get update + podman ≈ 1 min, docker-compose ≈ 20 s, the static
+# release build from scratch 12.5 min under load (4.5 min of CPU; seconds when up to date), the
+# image build and all checks ≈ 10 s.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -59,6 +66,10 @@ cleanup() {
     fi
     if [[ -n $CID ]]; then
         podman rm -f "$CID" >/dev/null 2>&1 || true
+    fi
+    # Each run's image is 40 MB of layers; keep it only when asked.
+    if [[ ${VMP_KEEP_IMAGE:-0} != 1 ]] && command -v podman >/dev/null 2>&1; then
+        podman rmi -f "$IMAGE" >/dev/null 2>&1 || true
     fi
     rm -rf "$WORK"
 }
@@ -142,7 +153,9 @@ step "docker/compose.yaml"
 # docker-compose (v1, Debian) validates the file against the compose schema without an engine.
 if ! command -v docker-compose >/dev/null 2>&1; then
     t=$SECONDS
-    timeout "$INSTALL_TIMEOUT" bash -c 'DEBIAN_FRONTEND=noninteractive apt-get install -y -qq docker-compose' \
+    timeout "$INSTALL_TIMEOUT" bash -c 'export DEBIAN_FRONTEND=noninteractive
+        apt-get install -y -qq docker-compose ||
+            { apt-get update -qq && apt-get install -y -qq docker-compose; }' \
         >"$WORK/apt-compose.log" 2>&1 || true
     command -v docker-compose >/dev/null 2>&1 && echo "docker-compose installed in $((SECONDS - t))s"
 fi
