@@ -255,6 +255,7 @@ if [[ $HAVE_PODMAN == 1 ]]; then
     uid=${user%%:*}
     check "user is $IMAGE_UID:$IMAGE_GID (got '$user')" test "$user" = "$IMAGE_UID:$IMAGE_GID"
     check "user is not root (uid '$uid')" bash -c "[[ '$uid' =~ ^[0-9]+$ && '$uid' -ne 0 ]]"
+    # shellcheck disable=SC2016 # a Go template, not a shell expansion
     ports=$(inspect '{{range $p, $v := .Config.ExposedPorts}}{{$p}} {{end}}' | tr ' ' '\n' | sed '/^$/d' | sort | xargs)
     check "exposed ports '$ports' = '$EXPECTED_PORTS'" test "$ports" = "$EXPECTED_PORTS"
     health=$(inspect '{{json .HealthCheck.Test}}')
@@ -343,13 +344,14 @@ for addr in srv.get("udp", base.get("udp", [])):
 PY
     )
     echo "probing: ${targets:-nothing}"
+    read -r -d "" -a target_args <<<"$targets" || true # every line: dialect host port
     # ip netns exec and chroot both exec: $! is the daemon itself.
     "${IN_NS[@]}" chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" \
         /vmp serve --config "$SERVE_CONFIG" >"$WORK/serve.log" 2>&1 &
     SERVE_PID=$!
     if [[ -z $targets ]]; then
         fail "no UDP address to probe in $SERVE_CONFIG or config/server-default.toml"
-    elif "${IN_NS[@]}" python3 - "$SERVE_PID" $targets <<'PY' 2>&1 | sed 's/^/     /'; then
+    elif "${IN_NS[@]}" python3 - "$SERVE_PID" "${target_args[@]}" <<'PY' 2>&1 | sed 's/^/     /'; then
 import os, socket, struct, sys, time
 
 pid = int(sys.argv[1])
