@@ -322,9 +322,9 @@ step "serve and answer${NS:+ (in netns $NS)}"
 if ! in_image /vmp serve --help >"$WORK/serve-help.txt" 2>&1; then
     skip "serve-and-answer: this vmp has no 'serve' subcommand yet ($(head -1 "$WORK/serve-help.txt"))"
 else
-    # What the image's command listens on: the [server] table of the served file, else the
-    # daemon's defaults (config/server-default.toml); without either, vmp on 127.0.0.1:7400.
-    # 0.0.0.0 / [::] are probed on loopback.
+    # What the image's command listens on: the [server] table of the served file, keys it
+    # leaves out from the daemon's defaults (config/server-default.toml); without either, vmp
+    # on UDP 127.0.0.1:7400. 0.0.0.0 / [::] are probed on loopback.
     targets=$(python3 - "$ROOTFS$SERVE_CONFIG" "$ROOTFS/config/server-default.toml" "$SERVE_PORT" <<'PY'
 import sys, tomllib
 served, default, port = sys.argv[1], sys.argv[2], sys.argv[3]
@@ -337,26 +337,27 @@ def server_table(path):
 srv = server_table(served) or server_table(default) or {"dialect": "vmp", "udp": [f"127.0.0.1:{port}"]}
 base = server_table(default) or {}
 dialect = srv.get("dialect", base.get("dialect", "vmp"))
-for addr in srv.get("udp", base.get("udp", [])):
-    host, _, p = addr.rpartition(":")
-    host = {"0.0.0.0": "127.0.0.1", "[::]": "::1"}.get(host, host).strip("[]")
-    print(f"{dialect} {host} {p}")
+for transport in ("udp", "tcp"):
+    for addr in srv.get(transport, base.get(transport, [])):
+        host, _, p = addr.rpartition(":")
+        host = {"0.0.0.0": "127.0.0.1", "[::]": "::1"}.get(host, host).strip("[]")
+        print(f"{dialect} {transport} {host} {p}")
 PY
     )
     echo "probing: ${targets:-nothing}"
-    read -r -d "" -a target_args <<<"$targets" || true # every line: dialect host port
+    read -r -d "" -a target_args <<<"$targets" || true # every line: dialect transport host port
     # ip netns exec and chroot both exec: $! is the daemon itself.
     "${IN_NS[@]}" chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" \
         /vmp serve --config "$SERVE_CONFIG" >"$WORK/serve.log" 2>&1 &
     SERVE_PID=$!
     if [[ -z $targets ]]; then
-        fail "no UDP address to probe in $SERVE_CONFIG or config/server-default.toml"
+        fail "no address to probe in $SERVE_CONFIG or config/server-default.toml"
     elif "${IN_NS[@]}" python3 - "$SERVE_PID" "${target_args[@]}" <<'PY' 2>&1 | sed 's/^/     /'; then
 import os, socket, struct, sys, time
 
 pid = int(sys.argv[1])
 args = sys.argv[2:]
-targets = [(args[i], args[i + 1], int(args[i + 2])) for i in range(0, len(args), 3)]
+targets = [(args[i], args[i + 1], args[i + 2], int(args[i + 3])) for i in range(0, len(args), 4)]
 ok = True
 deadline = time.monotonic() + 20.0  # for the daemon to come up
 
@@ -372,10 +373,41 @@ def expect(cond, what):
     print(("ok   " if cond else "FAIL ") + what)
     ok = ok and cond
 
-def ask(addr, payload, label):
+def family(host):
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+def ask_tcp(addr, payload, label):
+    """One message over TCP with vmp's u16 LE length prefix (connect retried until the daemon
+    is up, 20 s at most); return the reply's message."""
+    while time.monotonic() < deadline and alive():
+        try:
+            with socket.create_connection(addr, timeout=2.0) as c:
+                data = payload() if callable(payload) else payload
+                c.sendall(struct.pack("<H", len(data)) + data)
+                buf = b""
+                while len(buf) < 2 or len(buf) < 2 + struct.unpack_from("<H", buf)[0]:
+                    chunk = c.recv(65536)
+                    if not chunk:
+                        break
+                    buf += chunk
+        except (ConnectionRefusedError, socket.timeout):
+            time.sleep(0.2)
+            continue
+        if len(buf) < 2:
+            print(f"{label}: connection closed without a reply")
+            return None, None
+        n = struct.unpack_from("<H", buf)[0]
+        reply = buf[2:2 + n]
+        print(f"{label}: {len(reply)} bytes (prefix {n}): {reply[:16].hex()}…")
+        return (reply, data) if len(reply) == n else (None, None)
+    print(f"{label}: no connection ({'daemon exited' if not alive() else 'timed out'})")
+    return None, None
+
+def ask(addr, payload, label, transport="udp"):
     """Send one datagram (resent until the daemon is up, 20 s at most); return the reply."""
-    fam = socket.AF_INET6 if ":" in addr[0] else socket.AF_INET
-    with socket.socket(fam, socket.SOCK_DGRAM) as s:
+    if transport == "tcp":
+        return ask_tcp(addr, payload, label)
+    with socket.socket(family(addr[0]), socket.SOCK_DGRAM) as s:
         s.settimeout(0.5)
         while time.monotonic() < deadline and alive():
             data = payload() if callable(payload) else payload
@@ -397,23 +429,26 @@ def vmp_msg(kind):
         return b"VM\x01" + bytes([kind]) + struct.pack("<IQ", seq, 0x1122334455667788 + seq)
     return make
 
-def probe_vmp(addr):
-    r, sent = ask(addr, vmp_msg(0x09), "vmp poll")
+def probe_vmp(addr, transport):
+    r, sent = ask(addr, vmp_msg(0x09), "vmp poll", transport)
     expect(r is not None and r[:4] == b"VM\x01\x81", "poll answered with feedback (0x81)")
     if r is not None and len(r) >= 32:
         n = struct.unpack_from("<H", r, 30)[0]
         expect(len(r) == 188 + 33 * n, f"feedback length {len(r)} = 188 + 33·{n}")
         expect(r[16:28] == sent[4:16], "feedback echoes the sequence number and timestamp")
-    r, _ = ask(addr, vmp_msg(0x08), "vmp describe")
+    r, _ = ask(addr, vmp_msg(0x08), "vmp describe", transport)
     expect(r is not None and r[:4] == b"VM\x01\x82", "describe answered with a description (0x82)")
     if r is not None and len(r) > 229:
         print("     platform name:", r[229:229 + r[228]].decode("utf-8", "replace"))
-    r, _ = ask(addr, vmp_msg(0x7E), "vmp unknown type 0x7e")
+    r, _ = ask(addr, vmp_msg(0x7E), "vmp unknown type 0x7e", transport)
     expect(r is not None and r[:4] == b"VM\x01\x83" and len(r) == 32,
            "unknown type answered with a 32-byte error (0x83)")
 
 MOOG_STATES = {0, 1, 2, 3, 7, 8, 9, 10, 11, 12}
-def probe_moog(addr):
+def probe_moog(addr, transport):
+    if transport != "udp":
+        expect(False, f"moog-6dof2000e is UDP only, but {transport} is configured")
+        return
     # MCW 0 is no command: answered with feedback, INVALID FRAME (0x0100) latched.
     r, _ = ask(addr, bytes(32), "moog unknown MCW 0")
     expect(r is not None and len(r) == 40, "answered with a 40-byte feedback")
@@ -425,20 +460,27 @@ def probe_moog(addr):
     expect(r is not None and len(r) == 40, "malformed datagram answered with a 40-byte feedback")
 
 PROBES = {"vmp": probe_vmp, "moog-6dof2000e": probe_moog}
-for dialect, host, port in targets:
-    print(f"-- {dialect} on {host}:{port}")
+for dialect, transport, host, port in targets:
+    print(f"-- {dialect} on {transport} {host}:{port}")
     if dialect not in PROBES:
         expect(False, f"no probe for dialect {dialect!r} (add one to .ci/image-check.sh)")
         continue
-    PROBES[dialect]((host, port))
-    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(fam, socket.SOCK_DGRAM) as s:
-        s.sendto(b"\xff" * 3, (host, port))  # garbage: must not kill it
+    PROBES[dialect]((host, port), transport)
+    # garbage: must not kill it
+    if transport == "udp":
+        with socket.socket(family(host), socket.SOCK_DGRAM) as s:
+            s.sendto(b"\xff" * 3, (host, port))
+    else:
+        try:
+            with socket.create_connection((host, port), timeout=2.0) as c:
+                c.sendall(b"\xff" * 64)
+        except OSError as e:
+            print(f"garbage over tcp: {e}")
     time.sleep(0.3)
     expect(alive(), "daemon still up after bad input")
 sys.exit(0 if ok else 1)
 PY
-        pass "vmp serve (the image's command) answered on every UDP address it serves"
+        pass "vmp serve (the image's command) answered on every address it serves"
     else
         fail "vmp serve did not answer as expected; its log:"
         sed 's/^/     | /' "$WORK/serve.log" | tail -40
