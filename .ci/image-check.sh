@@ -53,6 +53,7 @@ T0=$SECONDS
 PASSED=0
 FAILED=0
 SKIPPED=0
+WARNINGS=()
 WORK=$(mktemp -d /tmp/vmp-image-check.XXXXXX)
 CID=""
 SERVE_PID=""
@@ -79,9 +80,12 @@ step() { printf '\n== %s (t=%ds)\n' "$*" "$((SECONDS - T0))"; }
 pass() { printf 'ok   %s\n' "$*"; PASSED=$((PASSED + 1)); }
 fail() { printf 'FAIL %s\n' "$*"; FAILED=$((FAILED + 1)); }
 skip() { printf 'SKIP %s\n' "$*"; SKIPPED=$((SKIPPED + 1)); }
+warn() { printf 'WARN %s\n' "$*"; WARNINGS+=("$*"); }
 die() { printf 'FAIL %s\n' "$*"; FAILED=$((FAILED + 1)); summary; exit 1; }
 summary() {
     printf '\nimage check: %ds in all\n' "$((SECONDS - T0))"
+    local w
+    for w in "${WARNINGS[@]}"; do printf 'WARN %s\n' "$w"; done
     printf 'image-check: %d passed, %d failed, %d skipped\n' "$PASSED" "$FAILED" "$SKIPPED"
 }
 # check DESCRIPTION COMMAND...: one assertion, the command's output shown on failure.
@@ -325,7 +329,7 @@ else
     # What the image's command listens on: the [server] table of the served file, keys it
     # leaves out from the daemon's defaults (config/server-default.toml); without either, vmp
     # on UDP 127.0.0.1:7400. 0.0.0.0 / [::] are probed on loopback.
-    targets=$(python3 - "$ROOTFS$SERVE_CONFIG" "$ROOTFS/config/server-default.toml" "$SERVE_PORT" <<'PY'
+    listen=$(python3 - "$ROOTFS$SERVE_CONFIG" "$ROOTFS/config/server-default.toml" "$SERVE_PORT" <<'PY'
 import sys, tomllib
 served, default, port = sys.argv[1], sys.argv[2], sys.argv[3]
 def server_table(path):
@@ -340,11 +344,22 @@ dialect = srv.get("dialect", base.get("dialect", "vmp"))
 for transport in ("udp", "tcp"):
     for addr in srv.get(transport, base.get(transport, [])):
         host, _, p = addr.rpartition(":")
+        wildcard = host in ("0.0.0.0", "[::]")
         host = {"0.0.0.0": "127.0.0.1", "[::]": "::1"}.get(host, host).strip("[]")
         print(f"{dialect} {transport} {host} {p}")
+        if wildcard:
+            print(f"all-addresses {transport} {host} {p}")
 PY
-    )
+    ) || true
+    targets=$(grep -v '^all-addresses ' <<<"$listen" || true)
     echo "probing: ${targets:-nothing}"
+    # In a container, 127.0.0.1 is the container's own loopback: published ports reach only
+    # sockets on 0.0.0.0 / [::] (or the container's address).
+    if [[ -n $targets ]] && ! grep -q '^all-addresses ' <<<"$listen" &&
+        ! grep -q -v -E ' (127\.[0-9.]+|::1) [0-9]+$' <<<"$targets"; then
+        warn "the image's command ($SERVE_CONFIG) listens on loopback only: unreachable through" \
+            "published ports; serve a file whose [server] table listens on 0.0.0.0 (docker/README.md)"
+    fi
     read -r -d "" -a target_args <<<"$targets" || true # every line: dialect transport host port
     # ip netns exec and chroot both exec: $! is the daemon itself.
     "${IN_NS[@]}" chroot --userspec="$IMAGE_UID:$IMAGE_GID" "$ROOTFS" \
