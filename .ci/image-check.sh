@@ -214,7 +214,8 @@ if [[ $HAVE_PODMAN == 1 ]]; then
         build_args=(--build-arg VMP_BINARY=vmp)
     fi
     # --format docker: the OCI format has no HEALTHCHECK (podman would drop it).
-    if ! podman build --format docker "${build_args[@]}" -f docker/Dockerfile.prebuilt \
+    # --layers=false: no intermediate images left behind.
+    if ! podman build --format docker --layers=false "${build_args[@]}" -f docker/Dockerfile.prebuilt \
         -t "$IMAGE" "$CONTEXT" >"$WORK/build.log" 2>&1; then
         sed 's/^/     | /' "$WORK/build.log"
         die "podman build"
