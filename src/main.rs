@@ -29,6 +29,9 @@ enum Command {
     },
     /// Compare two recordings channel by channel (NRMSE, max difference, delay).
     Compare(vmp::batch::compare::CompareArgs),
+    /// Run many variants of a platform over the same inputs, in parallel; one summary row per
+    /// variant × input (`vmp sweep merge` joins shard summaries).
+    Sweep(vmp::batch::sweep::SweepArgs),
 }
 
 #[derive(clap::Args)]
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(&args),
         Command::Check { files } => cmd_check(&files),
         Command::Compare(args) => vmp::batch::compare::run(&args),
+        Command::Sweep(args) => vmp::batch::sweep::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,289 @@
+//! `vmp sweep`: many variants of a platform over the same inputs, in parallel, one summary row
+//! per variant × input.
+//!
+//! ```text
+//! vmp sweep examples/t1r2_torque.sweep.toml --output torque.csv
+//! vmp sweep FILE.sweep.toml --output part0.csv --shard 0/4 --no-timing
+//! vmp sweep merge part*.csv --output all.csv
+//! vmp sweep FILE.sweep.toml --output t.csv --find-min actuators.torque_peak --where "saturated_pct < 1"
+//! ```
+//!
+//! - The sweep file: [`spec`] (base config, inputs, `[[vary]]` parameters by config path,
+//!   `grid` or `one-at-a-time`).
+//! - Every variant is checked first — config validation, the actuator count, every input
+//!   parsed (IK for pose inputs) — and if any is invalid the sweep lists them by name
+//!   (`actuators.torque_peak=-5`) and does not start.
+//! - The runs go on a rayon pool (`--jobs N`, default all cores); each is a fresh [`Sim`]
+//!   and deterministic, so the summary is the same whatever the thread count (apart from
+//!   `wall_s`; `--no-timing` leaves that column out and the file is then byte for byte
+//!   reproducible).
+//! - The summary columns: [`metrics`]; the file format, `merge` and `--find-min`: [`table`].
+//! - `--shard I/N` runs the variants with index ≡ I (mod N), 0 ≤ I < N (shard 0 of 4 runs
+//!   variants 0, 4, 8, …); every shard still validates every variant, so all shards refuse
+//!   the same bad sweep.
+//! - A run that fails midway (the physics diverged) is a row with that `status` and the
+//!   figures of the ticks it ran; it does not stop the sweep.
+//!
+//! [`Sim`]: crate::sim::Sim
+
+pub mod exec;
+pub mod metrics;
+pub mod spec;
+pub mod table;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context as _;
+
+pub use exec::{prepare, run_sweep, validate, SweepError, SweepOptions};
+pub use spec::{Mode, SpecError, Sweep, Variant};
+pub use table::{find_min, merge, parse_where, MergeOptions, Table, TableError};
+
+const AFTER_HELP: &str = "\
+The sweep file (TOML; paths relative to it):
+  base = \"../config/t1r2.toml\"     inputs = [\"a.csv\", \"b.csv\"]
+  mode = \"grid\" | \"one-at-a-time\"  duration = 10.0 (optional)
+  unreachable = \"refuse\" | \"hold\"  unset = [\"geometry.home_height\"]   [set] \"controller.kd\" = 120.0
+  [[vary]] path = \"actuators.torque_peak\"  values = [100, 200]  | from = 100, to = 400, step = 25 | count = 13
+
+Summary (--output): a `# vmp sweep:` comment line, then CSV: variant, the parameters, input,
+status, ticks, per actuator i track_rms/track_max (rad), tau_peak/tau_rms (N*m), sat_pct,
+speed_pct (% of ticks), endstop_ticks (ticks), endstop_hits (entries), omega_peak (rad/s); the
+same overall (saturated_pct/speed_limited_pct: ticks with any actuator so), pose_pos_rms/max
+(m), pose_ang_rms/max (rad) against the commanded pose (pose inputs), unreachable (rows skipped
+with unreachable = \"hold\"), lin_acc_peak (m/s^2), ang_acc_peak (rad/s^2), rod_err_max (m),
+wall_s. Rows in variant order, then input order.
+
+Exit status: 0 = done (and --find-min found a variant), 1 = --find-min found none,
+2 = error (bad sweep file, invalid variant, unknown parameter path, ...).";
+
+/// `vmp sweep`: arguments.
+#[derive(clap::Args, Debug, Clone)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = AFTER_HELP
+)]
+pub struct SweepArgs {
+    #[command(subcommand)]
+    pub command: Option<SweepCommand>,
+    /// The sweep file.
+    #[arg(value_name = "FILE.sweep.toml", required = true)]
+    pub file: Option<PathBuf>,
+    /// The summary CSV.
+    #[arg(long, value_name = "FILE.csv", required = true)]
+    pub output: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub jobs: Option<u64>,
+    /// Run only every N-th variant starting at I (0-based): indices ≡ I (mod N).
+    #[arg(long, value_name = "I/N", value_parser = table::parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// Leave out the wall-time column (the file is then reproducible byte for byte).
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Also write each run's full recording (`vmp run` columns) into DIR as
+    /// `<variant>_<input stem>.csv`.
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
+    /// Check every variant and list them, run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Print the variant whose value of this parameter is smallest among those meeting
+    /// --where on every input.
+    #[arg(long, value_name = "PATH", requires = "where_")]
+    pub find_min: Option<String>,
+    /// Conditions for --find-min: `column OP number`, joined by `&&`, e.g. "saturated_pct < 1".
+    #[arg(long = "where", value_name = "EXPR", requires = "find_min")]
+    pub where_: Option<String>,
+    /// No progress bar and no table on stdout.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `vmp sweep merge`.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum SweepCommand {
+    /// Join shard summaries into one (checks they are of one sweep, orders rows by variant).
+    Merge(MergeArgs),
+}
+
+/// `vmp sweep merge`: arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct MergeArgs {
+    /// Shard summaries.
+    #[arg(value_name = "A.csv", required = true)]
+    pub files: Vec<PathBuf>,
+    /// The merged summary.
+    #[arg(long, value_name = "ALL.csv")]
+    pub output: PathBuf,
+    /// Merge even if variants are missing.
+    #[arg(long)]
+    pub allow_gaps: bool,
+    /// Merge even if a variant × input appears twice (the first one is kept).
+    #[arg(long)]
+    pub allow_duplicates: bool,
+    /// As for `vmp sweep`.
+    #[arg(long, value_name = "PATH", requires = "where_")]
+    pub find_min: Option<String>,
+    /// As for `vmp sweep`.
+    #[arg(long = "where", value_name = "EXPR", requires = "find_min")]
+    pub where_: Option<String>,
+}
+
+/// `vmp sweep …`.
+pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
+    if let Some(SweepCommand::Merge(m)) = &args.command {
+        return run_merge(m);
+    }
+    let (Some(file), Some(output)) = (&args.file, &args.output) else {
+        anyhow::bail!("expected a sweep file and --output (or `vmp sweep merge`)");
+    };
+    let conds = match &args.where_ {
+        Some(w) => Some(parse_where(w).map_err(|m| anyhow::anyhow!("--where: {m}"))?),
+        None => None,
+    };
+    let sweep = Sweep::load(file)?;
+    if let Some(p) = &args.find_min {
+        if !sweep.parameters.iter().any(|q| q.path == *p) {
+            anyhow::bail!("--find-min: `{p}` is not a parameter the sweep varies");
+        }
+    }
+    let jobs = args.jobs.map(|j| j as usize);
+    let variants = sweep.variants();
+    if args.dry_run {
+        validate(&sweep, jobs)?;
+        for v in &variants {
+            println!("{:>4}  {}", v.index, sweep.name(v));
+        }
+        eprintln!(
+            "{} variants × {} inputs: all valid",
+            variants.len(),
+            sweep.inputs.len()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let opts = SweepOptions {
+        jobs,
+        shard: args.shard,
+        timing: !args.no_timing,
+        record_dir: args.record_dir.clone(),
+        progress: !args.quiet,
+    };
+    let threads = jobs.unwrap_or_else(rayon::current_num_threads);
+    let started = Instant::now();
+    let table = run_sweep(&sweep, &opts)?;
+    let wall = started.elapsed().as_secs_f64();
+    table.write(output)?;
+    let runs = table.rows.len();
+    let bad = table
+        .column("status")
+        .map(|c| table.rows.iter().filter(|r| r[c] != "ok").count())
+        .unwrap_or(0);
+    if !args.quiet {
+        if runs <= 200 {
+            print!("{}", table.markdown(sweep.parameters.len()));
+        } else {
+            println!("{runs} rows written to {}", output.display());
+        }
+    }
+    eprintln!(
+        "{} runs ({} variants{} × {} inputs) in {wall:.2} s on {threads} threads: {:.2} runs/s{}",
+        runs,
+        runs / sweep.inputs.len().max(1),
+        match args.shard {
+            Some((i, n)) => format!(", shard {i}/{n} of {}", variants.len()),
+            None => String::new(),
+        },
+        sweep.inputs.len(),
+        runs as f64 / wall.max(1e-9),
+        if bad > 0 {
+            format!("; {bad} runs did not finish (see `status`)")
+        } else {
+            String::new()
+        }
+    );
+    match (&args.find_min, conds) {
+        (Some(p), Some(c)) => report_min(&table, p, &c),
+        _ => Ok(ExitCode::SUCCESS),
+    }
+}
+
+fn report_min(table: &Table, param: &str, conds: &[table::Condition]) -> anyhow::Result<ExitCode> {
+    let r = find_min(table, param, conds)?;
+    let cond = conds
+        .iter()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(" && ");
+    let inputs = table.comment.inputs;
+    match r.best {
+        Some((x, v)) => {
+            println!(
+                "smallest {param} with {cond} on every input ({inputs}): {x} (variant {v}; {} of {} variants qualify)",
+                r.qualifying, r.variants
+            );
+            if r.larger_failing.is_empty() {
+                println!("every variant with a larger {param} also qualifies");
+            } else {
+                let list: Vec<String> = r
+                    .larger_failing
+                    .iter()
+                    .take(10)
+                    .map(|(v, x)| format!("variant {v} ({param}={x})"))
+                    .collect();
+                println!(
+                    "note: {} variants with a larger {param} do not qualify: {}",
+                    r.larger_failing.len(),
+                    list.join(", ")
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        None => {
+            println!(
+                "no variant has {cond} on every input ({} variants)",
+                r.variants
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+fn run_merge(m: &MergeArgs) -> anyhow::Result<ExitCode> {
+    let conds = match &m.where_ {
+        Some(w) => Some(parse_where(w).map_err(|e| anyhow::anyhow!("--where: {e}"))?),
+        None => None,
+    };
+    let mut tables = Vec::new();
+    for f in &m.files {
+        tables.push((f.display().to_string(), Table::read(f)?));
+    }
+    let (t, dups) = merge(
+        &tables,
+        MergeOptions {
+            allow_gaps: m.allow_gaps,
+            allow_duplicates: m.allow_duplicates,
+        },
+    )?;
+    t.write(&m.output)
+        .with_context(|| format!("merge into {}", m.output.display()))?;
+    eprintln!(
+        "merged {} files: {} rows of {} variants × {} inputs{}",
+        m.files.len(),
+        t.rows.len(),
+        t.comment.variants,
+        t.comment.inputs,
+        if dups > 0 {
+            format!(" ({dups} duplicate rows dropped)")
+        } else {
+            String::new()
+        }
+    );
+    match (&m.find_min, conds) {
+        (Some(p), Some(c)) => report_min(&t, p, &c),
+        _ => Ok(ExitCode::SUCCESS),
+    }
+}

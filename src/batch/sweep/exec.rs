@@ -1,0 +1,544 @@
+//! Validating every variant, then running them in parallel.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::metrics::{self, Metrics};
+use super::spec::{fmt_value, Input, Sweep, Unreachable, Variant};
+use super::table::{Comment, Table};
+use crate::batch::run::{self, Commands, InputError, InputKind, RunOptions};
+use crate::config::Platform;
+use crate::kinematics::Pose;
+
+/// Why a sweep did not run (or stopped).
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("{}", fmt_invalid(.invalid, *.total))]
+    Invalid {
+        /// (variant index, name, error) of every invalid variant, in index order.
+        invalid: Vec<(usize, String, String)>,
+        total: usize,
+    },
+    #[error("shard {index}/{count}: expected 0 ≤ I < N")]
+    Shard { index: usize, count: usize },
+    #[error("--jobs: {0}")]
+    Jobs(String),
+    #[error("cannot write {path}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("--record-dir needs input files with distinct names; `{0}` appears twice")]
+    RecordNames(String),
+}
+
+fn fmt_invalid(invalid: &[(usize, String, String)], total: usize) -> String {
+    let mut s = format!(
+        "{} of {} variants are invalid; nothing was run:",
+        invalid.len(),
+        total
+    );
+    for (i, name, e) in invalid.iter().take(20) {
+        s.push_str(&format!("\n  variant {i} `{name}`: {e}"));
+    }
+    if invalid.len() > 20 {
+        s.push_str(&format!("\n  … and {} more", invalid.len() - 20));
+    }
+    s
+}
+
+/// How to run a sweep.
+#[derive(Debug, Clone, Default)]
+pub struct SweepOptions {
+    /// Worker threads (default: all cores).
+    pub jobs: Option<usize>,
+    /// `(I, N)`: run only the variants with index ≡ I (mod N).
+    pub shard: Option<(usize, usize)>,
+    /// Write the `wall_s` column.
+    pub timing: bool,
+    /// Write each run's full recording (`vmp run` columns) here.
+    pub record_dir: Option<PathBuf>,
+    /// Show a progress bar (only drawn on a terminal).
+    pub progress: bool,
+}
+
+/// A command file made ready for one variant.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub commands: Commands,
+    /// Every row's (tick, commanded pose), reachable or not (pose inputs).
+    pub schedule: Option<Vec<(u64, Pose)>>,
+    pub unreachable: u64,
+    /// Simulated duration, s.
+    pub duration: f64,
+}
+
+/// Parse an input for a variant (IK per row for pose inputs), as the sweep's `unreachable`
+/// setting says.
+pub fn prepare(sweep: &Sweep, platform: &Platform, input: &Input) -> Result<Prepared, String> {
+    let origin = input.path.display().to_string();
+    let (commands, unreachable, all) = match sweep.unreachable {
+        Unreachable::Refuse => {
+            let c =
+                run::parse_commands(&input.text, &origin, platform).map_err(|e| e.to_string())?;
+            let all: Vec<(f64, Pose)> = c
+                .times
+                .iter()
+                .copied()
+                .zip(c.poses.iter().copied())
+                .collect();
+            (c, 0, all)
+        }
+        Unreachable::Hold => parse_holding(&input.text, &origin, platform)?,
+    };
+    let rate = platform.file.controller.rate_hz;
+    let last = all
+        .last()
+        .map(|r| r.0)
+        .unwrap_or_else(|| commands.last_time());
+    let schedule = (commands.kind == InputKind::Poses).then(|| {
+        all.iter()
+            .map(|(t, p)| (run::tick_of(*t, rate), *p))
+            .collect()
+    });
+    Ok(Prepared {
+        commands,
+        schedule,
+        unreachable,
+        duration: sweep.duration.unwrap_or(last),
+    })
+}
+
+/// The reachable commands, the count of rows skipped, and every row's (t, pose).
+type Holding = (Commands, u64, Vec<(f64, Pose)>);
+
+/// Parse a command file, skipping (and counting) the pose rows the IK refuses. Returns the
+/// reachable commands, the count, and every row's (t, pose).
+fn parse_holding(text: &str, origin: &str, platform: &Platform) -> Result<Holding, String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let Some(h) = lines.iter().position(|l| !l.trim().is_empty()) else {
+        return run::parse_commands(text, origin, platform)
+            .map(|c| (c, 0, Vec::new()))
+            .map_err(|e| e.to_string());
+    };
+    // The text of lines[from..to] with the header, line numbers kept.
+    let segment = |from: usize, to: usize| {
+        let mut s = String::with_capacity(16 + (to - from) * 64);
+        for _ in 0..h {
+            s.push('\n');
+        }
+        s.push_str(lines[h]);
+        s.push('\n');
+        for _ in h + 1..from {
+            s.push('\n');
+        }
+        for l in &lines[from..to] {
+            s.push_str(l);
+            s.push('\n');
+        }
+        s
+    };
+    let mut out: Option<Commands> = None;
+    let mut rows: Vec<(f64, Pose)> = Vec::new();
+    let mut skipped = 0u64;
+    let mut from = h + 1;
+    let append = |out: &mut Option<Commands>,
+                  rows: &mut Vec<(f64, Pose)>,
+                  c: Commands|
+     -> Result<(), String> {
+        if let (Some(&(prev, _)), Some(&first)) = (rows.last(), c.times.first()) {
+            if first <= prev {
+                return Err(format!(
+                    "{origin}: t = {first} is not after the previous row's {prev}"
+                ));
+            }
+        }
+        rows.extend(c.times.iter().copied().zip(c.poses.iter().copied()));
+        match out {
+            None => *out = Some(c),
+            Some(o) => {
+                o.times.extend(c.times);
+                o.ticks.extend(c.ticks);
+                o.targets.extend(c.targets);
+                o.poses.extend(c.poses);
+            }
+        }
+        Ok(())
+    };
+    let has_rows = |from: usize, to: usize| lines[from..to].iter().any(|l| !l.trim().is_empty());
+    loop {
+        match run::parse_commands(&segment(from, lines.len()), origin, platform) {
+            Ok(c) => {
+                append(&mut out, &mut rows, c)?;
+                break;
+            }
+            Err(InputError::NoRows { .. }) if out.is_some() || skipped > 0 => break,
+            Err(InputError::Unreachable { line, t, .. }) => {
+                let at = line - 1;
+                if has_rows(from, at) {
+                    let c = run::parse_commands(&segment(from, at), origin, platform)
+                        .map_err(|e| e.to_string())?;
+                    append(&mut out, &mut rows, c)?;
+                } else if let Some(&(prev, _)) = rows.last() {
+                    if t <= prev {
+                        return Err(format!(
+                            "{origin}:{line}: t = {t} is not after the previous row's {prev}"
+                        ));
+                    }
+                }
+                let cells: Vec<f64> = lines[at]
+                    .split(',')
+                    .filter_map(|c| c.trim().parse().ok())
+                    .collect();
+                let [_, x, y, z, r, p, w] = cells[..] else {
+                    return Err(format!("{origin}:{line}: expected 7 numbers"));
+                };
+                rows.push((t, [x, y, z, r, p, w]));
+                skipped += 1;
+                from = at + 1;
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    let commands = out.unwrap_or(Commands {
+        kind: InputKind::Poses,
+        times: Vec::new(),
+        ticks: Vec::new(),
+        targets: Vec::new(),
+        poses: Vec::new(),
+    });
+    Ok((commands, skipped, rows))
+}
+
+/// Check every variant (config, actuator count, each input) before anything runs.
+pub fn validate(sweep: &Sweep, jobs: Option<usize>) -> Result<(), SweepError> {
+    let variants = sweep.variants();
+    let n0 = match variants.first().map(|v| sweep.platform(v)) {
+        Some(Ok(p)) => Some(p.actuator_count()),
+        _ => None,
+    };
+    let check = |v: &Variant| -> Option<(usize, String, String)> {
+        let fail = |e: String| Some((v.index, sweep.name(v), e));
+        let p = match sweep.platform(v) {
+            Ok(p) => p,
+            Err(e) => return fail(format!("{:#}", anyhow::Error::from(e))),
+        };
+        if let Some(n) = n0 {
+            if p.actuator_count() != n {
+                return fail(format!(
+                    "{} actuators where variant 0 has {n}: a sweep's summary needs one count",
+                    p.actuator_count()
+                ));
+            }
+        }
+        for i in &sweep.inputs {
+            if let Err(e) = prepare(sweep, &p, i) {
+                return fail(e);
+            }
+        }
+        None
+    };
+    let invalid: Vec<_> = pool(jobs)?.install(|| variants.par_iter().filter_map(check).collect());
+    if invalid.is_empty() {
+        Ok(())
+    } else {
+        Err(SweepError::Invalid {
+            invalid,
+            total: variants.len(),
+        })
+    }
+}
+
+fn pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, SweepError> {
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = jobs {
+        b = b.num_threads(j);
+    }
+    b.build().map_err(|e| SweepError::Jobs(e.to_string()))
+}
+
+/// The outcome of one run.
+struct RunResult {
+    cells: Vec<String>,
+    status: String,
+    wall_s: f64,
+    ticks: u64,
+}
+
+/// The summary's leading columns.
+pub fn header(sweep: &Sweep, n: usize, timing: bool) -> Vec<String> {
+    let mut h = vec!["variant".to_string()];
+    h.extend(sweep.parameters.iter().map(|p| p.path.clone()));
+    h.extend(["input", "status", "ticks"].map(String::from));
+    h.extend(metrics::columns(n));
+    if timing {
+        h.push("wall_s".to_string());
+    }
+    h
+}
+
+fn record_path(dir: &Path, variant: usize, width: usize, input: &Input) -> PathBuf {
+    let stem = input
+        .path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "input".into());
+    dir.join(format!("{variant:0width$}_{stem}.csv"))
+}
+
+fn run_one(
+    sweep: &Sweep,
+    v: &Variant,
+    input: &Input,
+    record: Option<PathBuf>,
+    mut progress: impl FnMut(u64),
+) -> Result<RunResult, SweepError> {
+    let started = Instant::now();
+    // Validated before: these cannot fail now, but a failure is still a row, not a panic.
+    let platform = match sweep.platform(v) {
+        Ok(p) => p,
+        Err(e) => return Ok(failed(format!("{e}"), started)),
+    };
+    let prep = match prepare(sweep, &platform, input) {
+        Ok(p) => p,
+        Err(e) => return Ok(failed(e, started)),
+    };
+    let n = platform.actuator_count();
+    let rate = platform.file.controller.rate_hz;
+    let mut m = Metrics::new(n, platform.dt());
+    m.unreachable = prep.unreachable;
+    let mut writer = match &record {
+        Some(path) => {
+            let f = File::create(path).map_err(|source| SweepError::Write {
+                path: path.clone(),
+                source,
+            })?;
+            let mut w = BufWriter::new(f);
+            writeln!(w, "{}", run::header(n)).map_err(|source| SweepError::Write {
+                path: path.clone(),
+                source,
+            })?;
+            Some(w)
+        }
+        None => None,
+    };
+    let schedule = prep.schedule.as_deref();
+    let mut next = 0usize;
+    let mut commanded: Pose = [0.0; 6];
+    let opts = RunOptions {
+        duration: Some(prep.duration),
+        every: 1,
+    };
+    let result = run::simulate(&platform, &prep.commands, &opts, |s, _| {
+        let c = match schedule {
+            Some(rows) => {
+                while next < rows.len() && rows[next].0 <= s.tick {
+                    commanded = rows[next].1;
+                    next += 1;
+                }
+                Some(&commanded)
+            }
+            None => None,
+        };
+        m.add(s, c);
+        if let Some(w) = writer.as_mut() {
+            run::write_row(w, s, rate)?;
+        }
+        if s.tick % 1000 == 999 {
+            progress(1000);
+        }
+        Ok(())
+    });
+    progress(m.ticks % 1000);
+    if let (Some(w), Some(path)) = (writer.as_mut(), &record) {
+        w.flush().map_err(|source| SweepError::Write {
+            path: path.clone(),
+            source,
+        })?;
+    }
+    let status = match result {
+        Ok(_) => "ok".to_string(),
+        Err(run::RunError::Write(source)) => {
+            return Err(SweepError::Write {
+                path: record.unwrap_or_default(),
+                source,
+            })
+        }
+        Err(e) => e.to_string(),
+    };
+    let mut cells = Vec::new();
+    m.write_cells(&mut cells, prep.schedule.is_some());
+    Ok(RunResult {
+        cells,
+        status,
+        wall_s: started.elapsed().as_secs_f64(),
+        ticks: m.ticks,
+    })
+}
+
+fn failed(status: String, started: Instant) -> RunResult {
+    RunResult {
+        cells: Vec::new(),
+        status,
+        wall_s: started.elapsed().as_secs_f64(),
+        ticks: 0,
+    }
+}
+
+/// The ticks a run of a variant over an input takes (for the progress bar).
+fn ticks_of(sweep: &Sweep, input: &Input, rate: f64) -> u64 {
+    let last = sweep.duration.unwrap_or_else(|| {
+        input
+            .text
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .and_then(|l| l.split(',').next())
+            .and_then(|c| c.trim().parse::<f64>().ok())
+            .unwrap_or(0.0)
+    });
+    run::tick_of(last, rate) + 1
+}
+
+/// Validate, then run the sweep (or its shard). Rows come out in variant order, then input
+/// order, whatever order the runs finish in.
+pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<Table, SweepError> {
+    let (si, sn) = opts.shard.unwrap_or((0, 1));
+    if sn == 0 || si >= sn {
+        return Err(SweepError::Shard {
+            index: si,
+            count: sn,
+        });
+    }
+    if let Some(0) = opts.jobs {
+        return Err(SweepError::Jobs("expected at least 1".into()));
+    }
+    if opts.record_dir.is_some() {
+        let mut seen = std::collections::HashSet::new();
+        for i in &sweep.inputs {
+            let stem = i
+                .path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            if !seen.insert(stem.clone()) {
+                return Err(SweepError::RecordNames(stem));
+            }
+        }
+    }
+    validate(sweep, opts.jobs)?;
+    let variants = sweep.variants();
+    let base = sweep
+        .platform(&variants[0])
+        .map_err(|e| SweepError::Invalid {
+            invalid: vec![(0, sweep.name(&variants[0]), e.to_string())],
+            total: variants.len(),
+        })?;
+    let n = base.actuator_count();
+    let rate = base.file.controller.rate_hz;
+    if let Some(dir) = &opts.record_dir {
+        std::fs::create_dir_all(dir).map_err(|source| SweepError::Write {
+            path: dir.clone(),
+            source,
+        })?;
+    }
+    let width = 4.max(variants.len().saturating_sub(1).to_string().len());
+    let items: Vec<(usize, usize)> = variants
+        .iter()
+        .filter(|v| v.index % sn == si)
+        .flat_map(|v| (0..sweep.inputs.len()).map(move |j| (v.index, j)))
+        .collect();
+    let total_ticks: u64 = items
+        .iter()
+        .map(|&(_, j)| ticks_of(sweep, &sweep.inputs[j], rate))
+        .sum();
+    let bar = progress_bar(opts.progress, total_ticks);
+    let stop = AtomicBool::new(false);
+    let results: Vec<Result<RunResult, SweepError>> = pool(opts.jobs)?.install(|| {
+        items
+            .par_iter()
+            .map(|&(vi, j)| {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(failed(
+                        "not run (an earlier run could not be written)".into(),
+                        Instant::now(),
+                    ));
+                }
+                let input = &sweep.inputs[j];
+                let record = opts
+                    .record_dir
+                    .as_ref()
+                    .map(|d| record_path(d, vi, width, input));
+                let r = run_one(sweep, &variants[vi], input, record, |k| {
+                    if let Some(b) = &bar {
+                        b.inc(k);
+                    }
+                });
+                if r.is_err() {
+                    stop.store(true, Ordering::Relaxed);
+                }
+                r
+            })
+            .collect()
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let mut rows = Vec::with_capacity(items.len());
+    for (&(vi, j), r) in items.iter().zip(results) {
+        let r = r?;
+        let v = &variants[vi];
+        let mut cells = vec![vi.to_string()];
+        cells.extend((0..sweep.parameters.len()).map(|k| fmt_value(sweep.value(v, k))));
+        cells.push(sweep.inputs[j].name.clone());
+        cells.push(r.status);
+        cells.push(r.ticks.to_string());
+        let metric_count = metrics::columns(n).len();
+        let mut m = r.cells;
+        m.resize(metric_count, String::new());
+        cells.extend(m);
+        if opts.timing {
+            cells.push(format!("{:.3}", r.wall_s));
+        }
+        rows.push(cells);
+    }
+    Ok(Table {
+        comment: Comment {
+            sweep: sweep_name(&sweep.origin),
+            fingerprint: sweep.fingerprint(),
+            variants: variants.len(),
+            inputs: sweep.inputs.len(),
+            shard: opts.shard.filter(|&(_, n)| n > 1),
+        },
+        header: header(sweep, n, opts.timing),
+        rows,
+    })
+}
+
+fn sweep_name(origin: &str) -> String {
+    Path::new(origin)
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| origin.to_string())
+}
+
+fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if !enabled || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let b = indicatif::ProgressBar::new(total);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% of {len} ticks ({per_sec}, {eta} left)",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(b)
+}
