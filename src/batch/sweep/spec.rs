@@ -71,7 +71,7 @@ pub enum SpecError {
         path: String,
         reason: String,
     },
-    #[error("the base platform: {0}")]
+    #[error("the base platform")]
     Base(#[source] ConfigError),
 }
 
