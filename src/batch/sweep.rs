@@ -190,14 +190,13 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
         }
     }
     eprintln!(
-        "{} runs ({} variants{} × {} inputs) in {wall:.2} s on {threads} threads: {:.2} runs/s{}",
-        runs,
+        "{runs} runs ({} variants × {} inputs{}) in {wall:.2} s on {threads} threads: {:.2} runs/s{}",
         runs / sweep.inputs.len().max(1),
+        sweep.inputs.len(),
         match args.shard {
-            Some((i, n)) => format!(", shard {i}/{n} of {}", variants.len()),
+            Some((i, n)) => format!("; shard {i}/{n} of {} variants", variants.len()),
             None => String::new(),
         },
-        sweep.inputs.len(),
         runs as f64 / wall.max(1e-9),
         if bad > 0 {
             format!("; {bad} runs did not finish (see `status`)")

@@ -536,7 +536,7 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
     let b = indicatif::ProgressBar::new(total);
     b.set_style(
         indicatif::ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% of {len} ticks ({per_sec}, {eta} left)",
+            "{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% of {human_len} ticks, {eta} left",
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );

@@ -224,8 +224,8 @@ impl Table {
         };
         add("input", "input", 1.0, usize::MAX);
         add("status", "status", 1.0, usize::MAX);
-        add("saturated_pct", "saturated %", 1.0, 2);
-        add("speed_limited_pct", "speed-limited %", 1.0, 2);
+        add("saturated_pct", "saturated %", 1.0, 3);
+        add("speed_limited_pct", "speed-limited %", 1.0, 3);
         add("tau_peak", "peak τ N·m", 1.0, 1);
         add("tau_rms", "RMS τ N·m", 1.0, 1);
         add("track_rms", "track RMS mrad", 1e3, 2);
