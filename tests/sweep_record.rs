@@ -133,7 +133,45 @@ fn recordings_equal_vmp_run_and_the_summary_agrees_with_them() {
     close(get("track_max"), max, "track_max");
     close(get("tau_peak"), tau, "tau_peak");
     assert!(get("tau_peak") <= 120.0 + 1e-9);
-    // Pose error against the commanded pose (z, roll, pitch: the T1R2's axes).
-    assert!(get("pose_pos_max") > 0.0 && get("pose_pos_max") < 0.05);
+    // Pose error against the commanded pose: the input row in force at each tick (rows at
+    // 100 Hz, ticks at 1 kHz; before the first row, home).
+    let rows: Vec<Vec<f64>> = input
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    let (x, y, z) = (t.col("x"), t.col("y"), t.col("z"));
+    let (roll, pitch, yaw) = (t.col("roll"), t.col("pitch"), t.col("yaw"));
+    let (mut pos_sq, mut pos_max, mut ang_max) = (0.0, 0.0f64, 0.0f64);
+    let mut next = 0;
+    let mut cmd = vec![0.0; 7];
+    for k in 0..n {
+        while next < rows.len() && (rows[next][0] * 1000.0).round() as usize <= k {
+            cmd = rows[next].clone();
+            next += 1;
+        }
+        let d =
+            ((x[k] - cmd[1]).powi(2) + (y[k] - cmd[2]).powi(2) + (z[k] - cmd[3]).powi(2)).sqrt();
+        pos_sq += d * d;
+        pos_max = pos_max.max(d);
+        let qc = nalgebra::UnitQuaternion::from_euler_angles(cmd[4], cmd[5], cmd[6]);
+        let qa = nalgebra::UnitQuaternion::from_euler_angles(roll[k], pitch[k], yaw[k]);
+        ang_max = ang_max.max(qc.angle_to(&qa));
+    }
+    close(
+        get("pose_pos_rms"),
+        (pos_sq / n as f64).sqrt(),
+        "pose_pos_rms",
+    );
+    close(get("pose_pos_max"), pos_max, "pose_pos_max");
+    assert!(
+        (get("pose_ang_max") - ang_max).abs() < 1e-7,
+        "pose_ang_max {} vs {ang_max}",
+        get("pose_ang_max")
+    );
+    assert!(
+        pos_max > 1e-3 && ang_max > 1e-3,
+        "the motion should lag: {pos_max} m, {ang_max} rad"
+    );
     assert_eq!(get("unreachable"), 0.0);
 }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use vmp::batch::sweep::{run_sweep, Sweep, SweepOptions, Table};
+use vmp::batch::sweep::{find_min, parse_where, run_sweep, Sweep, SweepOptions, Table};
 
 /// 3 s of heave at 2 Hz and roll at 1.5 Hz, ramped in over 0.5 s (100 Hz rows).
 fn heave_input() -> String {
@@ -76,6 +76,31 @@ fn more_torque_never_tracks_worse_on_a_saturating_input() {
             );
         }
     }
+    // --find-min: the smallest torque meeting the bar, and that every larger one does too.
+    let r = find_min(
+        &t,
+        "actuators.torque_peak",
+        &parse_where("saturated_pct < 1").unwrap(),
+    )
+    .unwrap();
+    let first_ok = sat.iter().position(|&x| x < 1.0).unwrap();
+    assert_eq!(r.best, Some((torque[first_ok], first_ok)));
+    assert!(r.larger_failing.is_empty());
+    let r = find_min(
+        &t,
+        "actuators.torque_peak",
+        &parse_where("saturated_pct < 0 && track_rms >= 0").unwrap(),
+    )
+    .unwrap();
+    assert_eq!(r.best, None);
+    assert!(find_min(
+        &t,
+        "actuators.torque_peak",
+        &parse_where("nope < 1").unwrap()
+    )
+    .is_err());
+    assert!(parse_where("saturated_pct ~ 1").is_err());
+    assert!(parse_where("saturated_pct < one").is_err());
     // … and every tick's torque stays within each variant's peak.
     for (peak, got) in torque.iter().zip(col(&t, "tau_peak")) {
         assert!(
