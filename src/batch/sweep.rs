@@ -73,7 +73,7 @@ pub struct SweepArgs {
     #[arg(value_name = "FILE.sweep.toml", required = true)]
     pub file: Option<PathBuf>,
     /// The summary CSV.
-    #[arg(long, value_name = "FILE.csv", required = true)]
+    #[arg(long, value_name = "FILE.csv", required_unless_present = "dry_run")]
     pub output: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
@@ -138,8 +138,8 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
     if let Some(SweepCommand::Merge(m)) = &args.command {
         return run_merge(m);
     }
-    let (Some(file), Some(output)) = (&args.file, &args.output) else {
-        anyhow::bail!("expected a sweep file and --output (or `vmp sweep merge`)");
+    let Some(file) = &args.file else {
+        anyhow::bail!("expected a sweep file (or `vmp sweep merge`)");
     };
     let conds = match &args.where_ {
         Some(w) => Some(parse_where(w).map_err(|m| anyhow::anyhow!("--where: {m}"))?),
@@ -164,6 +164,19 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
             sweep.inputs.len()
         );
         return Ok(ExitCode::SUCCESS);
+    }
+    let Some(output) = &args.output else {
+        anyhow::bail!("expected --output FILE.csv");
+    };
+    // Fail before the runs, not after, when the summary cannot be written there.
+    if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            anyhow::bail!(
+                "--output {}: no directory {}",
+                output.display(),
+                dir.display()
+            );
+        }
     }
     let opts = SweepOptions {
         jobs,
