@@ -282,3 +282,75 @@ pub fn columns(n: usize) -> Vec<String> {
     c.extend(OVERALL.iter().map(|m| m.to_string()));
     c
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn snap(tick: u64, flag: u8, twist_z: f64) -> Snapshot {
+        let mut s = Snapshot {
+            tick,
+            time: tick as f64 * 1e-3,
+            n: 2,
+            theta: [0.0; MAX_ACTUATORS],
+            measured: [0.0; MAX_ACTUATORS],
+            speed: [0.0; MAX_ACTUATORS],
+            torque: [0.0; MAX_ACTUATORS],
+            target: [0.0; MAX_ACTUATORS],
+            flags: [0; MAX_ACTUATORS],
+            pose: [0.0; 6],
+            twist: [0.0; 6],
+            specific_force: [0.0; 3],
+            angular_velocity: [0.0; 3],
+            rod_error: 0.0,
+        };
+        s.flags[0] = flag;
+        s.twist[2] = twist_z;
+        s.target[1] = 0.01 * tick as f64;
+        s.torque[1] = -(tick as f64);
+        s
+    }
+
+    fn cell(m: &Metrics, pose: bool, name: &str) -> String {
+        let mut c = Vec::new();
+        m.write_cells(&mut c, pose);
+        let cols = columns(2);
+        assert_eq!(c.len(), cols.len());
+        c[cols.iter().position(|x| x == name).unwrap()].clone()
+    }
+
+    #[test]
+    fn end_stops_count_ticks_and_entries_and_the_rest_adds_up() {
+        let stop = flags::AT_END_STOP;
+        let sat = flags::TORQUE_SATURATED;
+        let mut m = Metrics::new(2, 1e-3);
+        // Flags of actuator 1 over 5 ticks; the plate's heave speed steps by 0.002 m/s at tick 3.
+        for (k, f) in [0, stop, stop | sat, 0, stop].into_iter().enumerate() {
+            let vz = if k >= 3 { 0.002 } else { 0.0 };
+            m.add(
+                &snap(k as u64, f, vz),
+                Some(&[0.0, 0.0, 0.0, 0.1, 0.0, 0.0]),
+            );
+        }
+        assert_eq!(cell(&m, true, "endstop_ticks1"), "3");
+        assert_eq!(cell(&m, true, "endstop_hits1"), "2");
+        assert_eq!(cell(&m, true, "endstop_hits"), "2");
+        assert_eq!(cell(&m, true, "endstop_ticks2"), "0");
+        assert_eq!(cell(&m, true, "sat_pct1"), "20");
+        assert_eq!(cell(&m, true, "saturated_pct"), "20");
+        // Actuator 2: errors 0, .01, .02, .03, .04; torque magnitudes 0..4.
+        assert_eq!(cell(&m, true, "track_max2").parse::<f64>().unwrap(), 0.04);
+        let rms: f64 = cell(&m, true, "track_rms2").parse().unwrap();
+        assert!((rms - (0.003f64 / 5.0).sqrt()).abs() < 1e-15, "{rms}");
+        assert_eq!(cell(&m, true, "tau_peak"), "4");
+        // 0.002 m/s in one 1 ms tick: 2 m/s².
+        let acc: f64 = cell(&m, true, "lin_acc_peak").parse().unwrap();
+        assert!((acc - 2.0).abs() < 1e-12, "{acc}");
+        // Commanded roll 0.1 rad, plate level: 0.1 rad of angle error, no position error.
+        let ang: f64 = cell(&m, true, "pose_ang_max").parse().unwrap();
+        assert!((ang - 0.1).abs() < 1e-12, "{ang}");
+        assert_eq!(cell(&m, true, "pose_pos_max"), "0");
+        // Target inputs: the pose cells are empty.
+        assert_eq!(cell(&m, false, "pose_ang_max"), "");
+    }
+}
