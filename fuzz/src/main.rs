@@ -6,32 +6,64 @@
 //!   (and the seeds, computed afresh) through the same target functions the fuzzer calls; a
 //!   panic fails the run. Usable in CI.
 //!
-//! A new target: add its function to `vmp_protocol` (like `vmp::fuzzing::vmp_datagram`), a
+//! A new target: add its function to `vmp_protocol` (like `moog::fuzzing::moog_datagram`), a
 //! file in `fuzz_targets/`, a `[[bin]]` in Cargo.toml and a line in `TARGETS` below.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use vmp_protocol::vmp::fuzzing;
+use vmp_protocol::moog::fuzzing as moog;
+use vmp_protocol::smc3::fuzzing as smc3;
+use vmp_protocol::vmp::fuzzing as vmp;
 use vmp_protocol::vmp::testkit::vector_inputs;
 
 type Target = fn(&[u8]);
-type Seeder = fn(&str) -> Option<Vec<u8>>;
+/// Seeds of one vector file: (name suffix, bytes); an empty suffix names the seed after the
+/// file alone.
+type Seeder = fn(&str) -> Result<Vec<(String, Vec<u8>)>, String>;
 
-fn seed_datagram(text: &str) -> Option<Vec<u8>> {
-    let inputs = vector_inputs(text).ok()?;
-    let r = fuzzing::encode_records(&inputs);
-    (!r.is_empty()).then_some(r)
+fn one(seed: Option<Vec<u8>>) -> Vec<(String, Vec<u8>)> {
+    seed.map(|b| vec![(String::new(), b)]).unwrap_or_default()
 }
 
-fn seed_stream(text: &str) -> Option<Vec<u8>> {
-    fuzzing::stream_seed(&vector_inputs(text).ok()?)
+fn seed_vmp_datagram(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
+    let r = vmp::encode_records(&vector_inputs(text)?);
+    Ok(one((!r.is_empty()).then_some(r)))
+}
+
+fn seed_vmp_stream(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
+    Ok(one(vmp::stream_seed(&vector_inputs(text)?)))
+}
+
+fn seed_moog_datagram(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
+    Ok(moog::datagram_seeds(&moog::parse_vector(text)?))
+}
+
+fn seed_moog_packet(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
+    Ok(moog::packet_seeds(&moog::parse_vector(text)?))
+}
+
+fn seed_smc3_stream(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
+    Ok(one(smc3::stream_seed(text)?))
 }
 
 /// (name, function, vector directory, seeder)
 const TARGETS: &[(&str, Target, &str, Seeder)] = &[
-    ("vmp_datagram", fuzzing::vmp_datagram, "vmp", seed_datagram),
-    ("vmp_stream", fuzzing::vmp_stream, "vmp", seed_stream),
+    ("vmp_datagram", vmp::vmp_datagram, "vmp", seed_vmp_datagram),
+    ("vmp_stream", vmp::vmp_stream, "vmp", seed_vmp_stream),
+    (
+        "moog_datagram",
+        moog::moog_datagram,
+        "moog-6dof2000e",
+        seed_moog_datagram,
+    ),
+    (
+        "moog_packet",
+        moog::moog_packet,
+        "moog-6dof2000e",
+        seed_moog_packet,
+    ),
+    ("smc3_stream", smc3::smc3_stream, "smc3", seed_smc3_stream),
 ];
 
 fn root() -> PathBuf {
@@ -62,8 +94,13 @@ fn seeds(vec_dir: &str, seeder: Seeder) -> Result<Vec<(String, Vec<u8>)>, String
             .file_stem()
             .and_then(|s| s.to_str())
             .unwrap_or("vector");
-        if let Some(bytes) = seeder(&text) {
-            out.push((format!("vec-{stem}"), bytes));
+        for (suffix, bytes) in seeder(&text).map_err(|e| format!("{}: {e}", path.display()))? {
+            let name = if suffix.is_empty() {
+                format!("vec-{stem}")
+            } else {
+                format!("vec-{stem}-{suffix}")
+            };
+            out.push((name, bytes));
         }
     }
     if out.is_empty() {
@@ -93,8 +130,10 @@ fn replay(only: Option<&str>) -> Result<(), String> {
         }
         any = true;
         let mut n = 0usize;
-        for (_, bytes) in seeds(vec_dir, *seeder)? {
-            f(&bytes);
+        for (seed, bytes) in seeds(vec_dir, *seeder)? {
+            if std::panic::catch_unwind(|| f(&bytes)).is_err() {
+                return Err(format!("{name}: seed {seed} fails"));
+            }
             n += 1;
         }
         for sub in ["corpus", "artifacts"] {

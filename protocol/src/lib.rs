@@ -18,6 +18,7 @@
 use std::fmt;
 use std::net::SocketAddr;
 
+pub mod fuzzing;
 pub mod moog;
 pub mod smc3;
 pub mod vmp;

@@ -9,6 +9,7 @@
 
 pub mod dialect;
 pub mod frame;
+pub mod fuzzing;
 pub mod settings;
 pub mod wire;
 

@@ -12,6 +12,7 @@
 pub mod command;
 mod dialect;
 pub mod frame;
+pub mod fuzzing;
 pub mod settings;
 
 pub use command::{Command, Motor, Param, Reply};

@@ -1,102 +1,57 @@
-//! Bodies of the fuzz targets in `fuzz/` (cargo-fuzz on nightly, or the stable replay binary
-//! and test over the corpus). Every target is a plain function of `&[u8]` that must never
-//! panic; the checks inside panic when an invariant breaks. Other dialects add targets the same
-//! way: a function here (or in their module) driving their `Dialect` with [`drive_records`].
+//! Bodies of the vmp fuzz targets in `fuzz/` (cargo-fuzz with libFuzzer, or the stable replay
+//! binary and test over the corpus). The record format, [`Outputs`] and the driver are the
+//! dialect-independent ones of [`crate::fuzzing`]; this module adds the vmp fixture's harness
+//! and checks.
 //!
-//! Record format of the datagram target (also produced by [`encode_records`]):
-//! `[op u8][len u16 LE][payload; len]`, repeated. `op & 3` is the peer (0..4), `op >> 2 & 3`
-//! the kind: 0 datagram, 1 advance `len` ms and run due timeouts, 2 plant snapshot (the
-//! fixture's; a payload of ≥ 48 bytes replaces the measured positions by 6 f64 LE), 3
-//! shutdown. A truncated last record takes what is left.
+//! Records of the datagram target (see [`crate::fuzzing`], also produced by
+//! [`encode_records`]): `op & 3` is the peer (0..4, UDP, or TCP for the stream variant), kinds
+//! 0 datagram, 1 advance `len` ms, 2 plant snapshot (the fixture's; a payload of ≥ 48 bytes
+//! replaces the measured positions by 6 f64 LE), 3 shutdown.
 
 use super::testkit::{fixture_dialect, fixture_info, fixture_plant, Input};
 use super::{wire, VmpSettings};
-use crate::{Dialect, Event, Instant, Peer, Stats, Transmit};
-use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use crate::fuzzing::{self as common, push_advance, push_input, Harness};
+use crate::{Dialect, Instant, Peer, PlantState};
 
-/// The i-th fuzz peer (10.0.0.(i+1):5000), over UDP or TCP.
-pub fn fuzz_peer(i: u8, stream: bool) -> Peer {
-    let a = SocketAddr::new(IpAddr::V4(Ipv4Addr::new(10, 0, 0, 1 + (i & 3))), 5000);
-    if stream {
-        Peer::Tcp(a)
-    } else {
-        Peer::Udp(a)
-    }
+pub use crate::fuzzing::{drain, fuzz_peer, Outputs};
+
+/// The vmp fixture's harness: peers [`fuzz_peer`] over UDP or TCP, the fixture plant,
+/// control = shutdown.
+struct VmpHarness {
+    stream: bool,
 }
 
-/// Everything a dialect produced, for comparisons and invariant checks.
-#[derive(Debug, Default, PartialEq)]
-pub struct Outputs {
-    pub transmits: Vec<Transmit>,
-    pub demands: Vec<Vec<f64>>,
-    pub events: Vec<Event>,
-    pub stats: Stats,
-}
-
-/// Drain a dialect into `out`.
-pub fn drain(d: &mut dyn Dialect, out: &mut Outputs) {
-    while let Some(t) = d.poll_transmit() {
-        out.transmits.push(t);
+impl Harness for VmpHarness {
+    type D = dyn Dialect;
+    fn peer(&self, op: u8) -> Peer {
+        fuzz_peer(op & 3, self.stream)
     }
-    while let Some(x) = d.poll_demand() {
-        out.demands.push(x.targets);
-    }
-    while let Some(e) = d.poll_event() {
-        out.events.push(e);
-    }
-    out.stats = d.stats();
-}
-
-/// Drive any dialect with records (see the module doc). `stream` selects TCP peers.
-pub fn drive_records(d: &mut dyn Dialect, data: &[u8], stream: bool, out: &mut Outputs) {
-    let mut now = Instant::ZERO;
-    let mut rest = data;
-    while let Some((&op, tail)) = rest.split_first() {
-        let (len, tail) = match tail {
-            [a, b, t @ ..] => (u16::from_le_bytes([*a, *b]) as usize, t),
-            _ => (tail.len(), &tail[tail.len()..]),
-        };
-        let take = len.min(tail.len());
-        let (payload, next) = tail.split_at(take);
-        rest = next;
-        let peer = fuzz_peer(op & 3, stream);
-        match (op >> 2) & 3 {
-            0 if stream => d.handle_stream(now, peer, payload),
-            0 => d.handle_datagram(now, peer, payload),
-            1 => {
-                let target = now.add_nanos(len as u64 * 1_000_000);
-                let mut guard = 0;
-                while let Some(t) = d.poll_timeout() {
-                    if t > target || guard > 100_000 {
-                        break;
-                    }
-                    guard += 1;
-                    now = t.max(now);
-                    d.handle_timeout(now);
-                    drain(d, out);
-                }
-                assert!(guard <= 100_000, "poll_timeout does not advance");
-                now = target;
-            }
-            2 => {
-                let mut p = fixture_plant();
-                p.time = now.as_secs_f64();
-                if payload.len() >= 48 {
-                    p.measured = payload[..48]
-                        .chunks(8)
-                        .map(|c| {
-                            let mut a = [0u8; 8];
-                            a.copy_from_slice(c);
-                            f64::from_le_bytes(a)
-                        })
-                        .collect();
-                }
-                d.handle_plant(now, &p);
-            }
-            _ => d.shutdown(now),
+    fn plant(&self, now: Instant, payload: &[u8]) -> PlantState {
+        let mut p = fixture_plant();
+        p.time = now.as_secs_f64();
+        if payload.len() >= 48 {
+            p.measured = payload[..48]
+                .chunks(8)
+                .map(|c| {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(c);
+                    f64::from_le_bytes(a)
+                })
+                .collect();
         }
-        drain(d, out);
+        p
     }
+}
+
+/// Drive any dialect with records (see the module doc) and the vmp fixture's plant. `stream`
+/// selects TCP peers.
+pub fn drive_records(
+    d: &mut (dyn Dialect + 'static),
+    data: &[u8],
+    stream: bool,
+    out: &mut Outputs,
+) {
+    common::drive_records(&mut VmpHarness { stream }, d, data, out);
 }
 
 /// Invariants of the vmp fixture's outputs: every transmit parses as a controller message,
@@ -123,15 +78,7 @@ pub fn check_vmp_outputs(out: &Outputs) {
             "controller sent an invalid message: {f:?}"
         );
     }
-    for d in &out.demands {
-        assert_eq!(d.len(), info.actuators.len());
-        for (v, a) in d.iter().zip(&info.actuators) {
-            assert!(
-                v.is_finite() && *v >= a.min && *v <= a.max,
-                "demand {d:?} out of limits"
-            );
-        }
-    }
+    common::check_demands_in_limits(&info, out);
 }
 
 fn settings() -> VmpSettings {
@@ -172,7 +119,8 @@ pub fn vmp_stream(data: &[u8]) {
     check_vmp_outputs(&oa);
 }
 
-/// Encode vector inputs as datagram-target records (time steps kept; stream inputs skipped).
+/// Encode vector inputs as datagram-target records (time steps kept, each with its `len`
+/// bytes as the format has them; stream inputs skipped).
 pub fn encode_records(inputs: &[Input]) -> Vec<u8> {
     let mut peers: Vec<Peer> = Vec::new();
     let mut out = Vec::new();
@@ -187,15 +135,12 @@ pub fn encode_records(inputs: &[Input]) -> Vec<u8> {
                         peers.len() - 1
                     }
                 };
-                out.push((idx & 3) as u8);
-                out.extend_from_slice(&(bytes.len().min(u16::MAX as usize) as u16).to_le_bytes());
-                out.extend_from_slice(&bytes[..bytes.len().min(u16::MAX as usize)]);
+                push_input(&mut out, (idx & 3) as u8, 0, bytes);
             }
             Input::At(ms) => {
-                let dt = ms.saturating_sub(now_ms).min(u16::MAX as u64);
+                let dt = ms.saturating_sub(now_ms);
                 now_ms = now_ms.max(*ms);
-                out.push(1 << 2);
-                out.extend_from_slice(&(dt as u16).to_le_bytes());
+                push_advance(&mut out, dt);
             }
             Input::Stream(..) => {}
         }
