@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Build and run every fuzz target for SECONDS each (default 60), seeded from the vectors.
+# Build and run every fuzz target (`fuzz-tool list`: vmp, moog, smc3) for SECONDS each
+# (default 60), seeded from the vectors.
 # Uses cargo-fuzz (libFuzzer, AddressSanitizer) on the stable toolchain via RUSTC_BOOTSTRAP=1;
 # if cargo-fuzz is missing or the build fails, replays the corpus with the stable fuzz-tool
 # instead (and says so). FUZZ_REPLAY_ONLY=1 forces the replay (CI without cargo-fuzz).
@@ -13,10 +14,10 @@ cargo run -q --no-default-features --features tool --bin fuzz-tool -- seed
 targets=$(cargo run -q --no-default-features --features tool --bin fuzz-tool -- list)
 
 if [ -z "${FUZZ_REPLAY_ONLY:-}" ] && command -v cargo-fuzz >/dev/null 2>&1 \
-        && RUSTC_BOOTSTRAP=1 cargo fuzz build -O; then
+        && RUSTC_BOOTSTRAP=1 cargo fuzz build -O --fuzz-dir "$PWD"; then
     for t in $targets; do
         echo "== fuzzing $t for ${secs} s"
-        RUSTC_BOOTSTRAP=1 cargo fuzz run -O "$t" "corpus/$t" -- \
+        RUSTC_BOOTSTRAP=1 cargo fuzz run -O --fuzz-dir "$PWD" "$t" "corpus/$t" -- \
             -max_total_time="$secs" -print_final_stats=1
     done
     # Whatever the fuzzers found, replayed on the stable build too.

@@ -6,6 +6,7 @@
 //! - [`frame`]: the Moog frame (x forward, y right, z down) ⇄ the vmp frame.
 //! - [`settings`]: [`MoogSettings`], every *unknown* of the fact sheet a host could depend on.
 //! - [`dialect`]: [`MoogDialect`], the base's state machine behind the [`crate::Dialect`] trait.
+//! - [`fuzzing`]: the fuzz targets' bodies, their fixture and seeds (for `fuzz/` and the tests).
 
 pub mod dialect;
 pub mod frame;

@@ -236,6 +236,10 @@ pub fn smc3_stream(data: &[u8]) {
     }
 }
 
+/// `send-repeat` counts are cut to this in seeds: the flood vector's 100 000 bytes would make
+/// every fuzz run slow; the queue limits it tests stay covered by the vector itself.
+pub const MAX_SEED_REPEAT: usize = 256;
+
 /// Bytes written as a mix of quoted strings (with `\xNN`, `\\`, `\"` escapes) and bare hex
 /// bytes, as in the vector files (`protocol/vectors/smc3/README.md`).
 pub fn parse_bytes(s: &str) -> Result<Vec<u8>, String> {
@@ -281,7 +285,8 @@ pub fn parse_bytes(s: &str) -> Result<Vec<u8>, String> {
 
 /// The `smc3_stream` seed of a vector file: chunk byte 0, the set-up byte (2 motors if the
 /// file says `actuators 2`; a plant state at 0 rad if it has a `plant` line), then every byte
-/// the file sends (`send`, `send-repeat`), from any peer, in order. `None` if it sends nothing.
+/// the file sends (`send`, `send-repeat` at most [`MAX_SEED_REPEAT`] times), from any peer, in
+/// order. `None` if it sends nothing.
 pub fn stream_seed(text: &str) -> Result<Option<Vec<u8>>, String> {
     let mut flags = 0u8;
     let mut stream = Vec::new();
@@ -306,7 +311,7 @@ pub fn stream_seed(text: &str) -> Result<Option<Vec<u8>>, String> {
                     .split_once(' ')
                     .ok_or_else(|| err("send-repeat: peer".into()))?;
                 let n: usize = n.parse().map_err(|e| err(format!("count: {e}")))?;
-                stream.extend(parse_bytes(b).map_err(err)?.repeat(n.min(4096)));
+                stream.extend(parse_bytes(b).map_err(err)?.repeat(n.min(MAX_SEED_REPEAT)));
             }
             _ => {}
         }

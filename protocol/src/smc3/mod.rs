@@ -8,6 +8,7 @@
 //! - [`command`]: typed host commands and controller replies; unknown codes are values.
 //! - [`settings`]: [`Smc3Settings`] (serde, unknown keys refused).
 //! - [`Smc3Dialect`]: the controller state machine behind [`crate::Dialect`].
+//! - [`fuzzing`]: the fuzz target's body, its fixture and seeds (for `fuzz/` and the tests).
 
 pub mod command;
 mod dialect;
