@@ -2,14 +2,16 @@
 # What CI runs for the fuzz crate (stable toolchain only, no nightly):
 #   1. builds the stable replay tool (no libFuzzer, no C++), writes the seed corpus from the
 #      conformance vectors and replays every target over seeds, corpus/ and artifacts/;
-#   2. if cargo-fuzz is on PATH, builds the libFuzzer targets (RUSTC_BOOTSTRAP=1 lets the stable
-#      compiler take cargo-fuzz's -Z sanitizer flags), runs each for FUZZ_SECONDS (default 20)
-#      from its seeds, and replays whatever they found on the stable build.
+#   2. with cargo-fuzz (installed if missing, below), builds the libFuzzer targets
+#      (RUSTC_BOOTSTRAP=1 lets the stable compiler take cargo-fuzz's -Z sanitizer flags), runs
+#      each for FUZZ_SECONDS (default 20) from its seeds, and replays whatever they found on the
+#      stable build.
 # If cargo-fuzz is missing it is installed from crates.io (pinned, --locked): measured here at
 # 1 min 35 s wall (54 s CPU) on 2 shared, busy cores, within the ~2 min allowed for it; the
 # install is bounded by FUZZ_INSTALL_TIMEOUT (default 300 s) and FUZZ_INSTALL=0 skips it. If it
 # cannot be installed, step 2 is skipped with a message and step 1 decides.
-# Run time: see fuzz/README.md (measured with this script); well under CI's 30 min.
+# Run time measured here: 258 s from a fresh clone (cargo-fuzz installed), 122 s warm; add the
+# install when it is missing. Well under CI's 30 min.
 # Exit status: non-zero on a failed replay, a crash (artifacts/<target>/crash-* kept for upload)
 # or a build error.
 set -euo pipefail
