@@ -24,10 +24,8 @@
 //! the format is the same for every kind, so any mutation of a length stays a valid input.
 //! [`push_advance`] writes those bytes (zeros).
 
-use crate::{Demand, Dialect, Instant, Peer, PlantState, PlatformInfo, Stats, Transmit};
+use crate::{Demand, Dialect, Event, Instant, Peer, PlantState, PlatformInfo, Stats, Transmit};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
-
-pub use crate::Event;
 
 /// Record kinds (`op >> 2 & 3`).
 pub const KIND_INPUT: u8 = 0;
