@@ -1,10 +1,14 @@
-//! Kinematics of crank-and-rod platforms: the closed-form inverse and a Newton forward solution.
+//! Kinematics of crank-and-rod platforms and of linear-actuator (UPS) hexapods: the closed-form
+//! inverse and a Newton forward solution.
 //!
 //! Conventions (see `reference-platforms.md`): world z up; a pose is
 //! `[x, y, z, roll, pitch, yaw]` of the plate frame relative to home (plate origin at
 //! (0, 0, h0), axes parallel to the world's), with R = Rz(yaw)·Ry(pitch)·Rx(roll). Crank i turns
 //! about n_i = d_i × z through pivot b_i; its tip is A_i(α) = b_i + a·(cos α·d_i + sin α·z).
 //! A rod of fixed length l joins A_i to the plate anchor P_i = t + R·p_i.
+//!
+//! A linear leg (the U-P-S leg of an electric hexapod) joins a base joint b_i to the plate
+//! anchor P_i; its actuator position is its joint-to-joint length l_i = |t + R·p_i − b_i| (m).
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
@@ -32,6 +36,25 @@ impl RotaryLeg {
     }
 }
 
+/// One linear (ball-screw) leg: a joint on the base and a joint on the plate; the actuator's
+/// position is the distance between them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinearLeg {
+    /// Base joint b_i (base frame).
+    pub base: Vector3<f64>,
+    /// Plate anchor p_i (plate frame).
+    pub anchor: Vector3<f64>,
+}
+
+/// What the actuators of a platform are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LegKind {
+    /// Cranks (positions in rad) and rods of fixed length.
+    Rotary,
+    /// Linear actuators between base and plate (positions are lengths, m).
+    Linear,
+}
+
 /// A centre guide that constrains some axes of the plate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Guide {
@@ -56,6 +79,13 @@ pub enum IkError {
         reach: f64,
         distance: f64,
     },
+    #[error("actuator {actuator}: length {length:.5} m is outside its travel {min:.4}…{max:.4} m")]
+    OutOfStroke {
+        actuator: usize,
+        length: f64,
+        min: f64,
+        max: f64,
+    },
     #[error("actuator {actuator}: crank angle {angle_deg:.2}° is outside its travel {min_deg:.1}…{max_deg:.1}°")]
     OutOfTravel {
         actuator: usize,
@@ -69,9 +99,9 @@ impl IkError {
     /// The actuator concerned (1-based), where there is one.
     pub fn actuator(&self) -> Option<usize> {
         match self {
-            IkError::NoSolution { actuator, .. } | IkError::OutOfTravel { actuator, .. } => {
-                Some(*actuator)
-            }
+            IkError::NoSolution { actuator, .. }
+            | IkError::OutOfTravel { actuator, .. }
+            | IkError::OutOfStroke { actuator, .. } => Some(*actuator),
             _ => None,
         }
     }
@@ -84,6 +114,8 @@ pub enum FkError {
     Count { expected: usize, got: usize },
     #[error("crank angle {index} is not finite")]
     NotFinite { index: usize },
+    #[error("actuator length {index} is not a finite length > 0 ({value})")]
+    BadLength { index: usize, value: f64 },
     #[error(
         "Newton iteration did not converge (residual {residual:e} after {iterations} iterations)"
     )]
@@ -103,6 +135,14 @@ pub enum GeometryError {
     NoHome { leg: usize, rod: f64, offset: f64 },
     #[error("the home heights of the legs disagree ({0:.6} m vs {1:.6} m): give anchors that put every crank at α = 0 at one height")]
     InconsistentHome(f64, f64),
+    #[error("leg {leg}: the mid-stroke length {length} m cannot reach the plate anchor (horizontal offset {offset:.4} m)")]
+    NoLinearHome {
+        leg: usize,
+        length: f64,
+        offset: f64,
+    },
+    #[error("the home heights of the legs disagree ({0:.6} m vs {1:.6} m): give joints that put every actuator at mid-stroke at one height")]
+    InconsistentLinearHome(f64, f64),
     #[error("expected {expected} travel limits, got {got}")]
     Limits { expected: usize, got: usize },
 }
@@ -110,7 +150,11 @@ pub enum GeometryError {
 /// The kinematics of one platform.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Kinematics {
+    kind: LegKind,
+    /// The legs of a rotary platform (empty for a linear one).
     legs: Vec<RotaryLeg>,
+    /// The legs of a linear platform (empty for a rotary one).
+    linear: Vec<LinearLeg>,
     crank: f64,
     rod: f64,
     home_height: f64,
@@ -202,9 +246,65 @@ impl Kinematics {
             }
         }
         Ok(Kinematics {
+            kind: LegKind::Rotary,
             legs,
+            linear: Vec::new(),
             crank,
             rod,
+            home_height: h0.unwrap_or(0.0),
+            guide,
+            limits,
+        })
+    }
+
+    /// A linear-actuator platform (6-UPS, or 3 legs with a centre guide). `limits` are the
+    /// travel of each actuator (joint-to-joint lengths, m), checked by
+    /// [`Kinematics::inverse`]. The home height is derived: every actuator at `mid_length`.
+    pub fn linear(
+        legs: Vec<LinearLeg>,
+        mid_length: f64,
+        guide: Option<Guide>,
+        limits: Vec<(f64, f64)>,
+    ) -> Result<Kinematics, GeometryError> {
+        match guide {
+            Some(Guide::HeavePitchRoll) if legs.len() != 3 => {
+                return Err(GeometryError::GuidedLegCount(legs.len()))
+            }
+            None if legs.len() != 6 => return Err(GeometryError::UnguidedLegCount(legs.len())),
+            _ => {}
+        }
+        if limits.len() != legs.len() {
+            return Err(GeometryError::Limits {
+                expected: legs.len(),
+                got: limits.len(),
+            });
+        }
+        let mut h0: Option<f64> = None;
+        for (i, leg) in legs.iter().enumerate() {
+            let horiz =
+                Vector3::new(leg.anchor.x - leg.base.x, leg.anchor.y - leg.base.y, 0.0).norm();
+            if horiz >= mid_length {
+                return Err(GeometryError::NoLinearHome {
+                    leg: i + 1,
+                    length: mid_length,
+                    offset: horiz,
+                });
+            }
+            let h = (mid_length * mid_length - horiz * horiz).sqrt() + leg.base.z - leg.anchor.z;
+            match h0 {
+                None => h0 = Some(h),
+                Some(h_first) if (h - h_first).abs() > 1e-9 => {
+                    return Err(GeometryError::InconsistentLinearHome(h_first, h))
+                }
+                _ => {}
+            }
+        }
+        Ok(Kinematics {
+            kind: LegKind::Linear,
+            legs: Vec::new(),
+            linear: legs,
+            crank: 0.0,
+            rod: 0.0,
             home_height: h0.unwrap_or(0.0),
             guide,
             limits,
@@ -217,12 +317,23 @@ impl Kinematics {
         self
     }
 
+    /// What the actuators are.
+    pub fn kind(&self) -> LegKind {
+        self.kind
+    }
+    /// The legs of a rotary platform (empty for a linear one).
     pub fn legs(&self) -> &[RotaryLeg] {
         &self.legs
     }
+    /// The legs of a linear platform (empty for a rotary one).
+    pub fn linear_legs(&self) -> &[LinearLeg] {
+        &self.linear
+    }
+    /// Crank length a (0 for a linear platform).
     pub fn crank_length(&self) -> f64 {
         self.crank
     }
+    /// Rod length l (0 for a linear platform).
     pub fn rod_length(&self) -> f64 {
         self.rod
     }
@@ -236,7 +347,10 @@ impl Kinematics {
         &self.limits
     }
     pub fn actuator_count(&self) -> usize {
-        self.legs.len()
+        match self.kind {
+            LegKind::Rotary => self.legs.len(),
+            LegKind::Linear => self.linear.len(),
+        }
     }
     /// Degrees of freedom of the plate.
     pub fn dof(&self) -> usize {
@@ -250,8 +364,12 @@ impl Kinematics {
         }
     }
 
-    /// Crank tip A_i(α) in the world frame (i 0-based).
+    /// Crank tip A_i(α) in the world frame (i 0-based). For a linear leg: its base joint b_i
+    /// (the fixed end of the leg), whatever `alpha`.
     pub fn crank_tip(&self, i: usize, alpha: f64) -> Vector3<f64> {
+        if self.kind == LegKind::Linear {
+            return self.linear[i].base;
+        }
         let leg = &self.legs[i];
         let (s, c) = alpha.sin_cos();
         leg.pivot + self.crank * (c * leg.direction + s * Vector3::z())
@@ -264,7 +382,11 @@ impl Kinematics {
 
     /// Plate anchor P_i in the world frame for a pose.
     pub fn anchor_world(&self, i: usize, pose: &Pose) -> Vector3<f64> {
-        self.translation(pose) + rotation(pose[3], pose[4], pose[5]) * self.legs[i].anchor
+        let anchor = match self.kind {
+            LegKind::Rotary => self.legs[i].anchor,
+            LegKind::Linear => self.linear[i].anchor,
+        };
+        self.translation(pose) + rotation(pose[3], pose[4], pose[5]) * anchor
     }
 
     /// Closed-form inverse kinematics: the crank angles that put the plate at `pose`, checked
@@ -272,6 +394,14 @@ impl Kinematics {
     pub fn inverse(&self, pose: &Pose) -> Result<Vec<f64>, IkError> {
         let q = self.inverse_unchecked(pose)?;
         for (i, (&alpha, &(lo, hi))) in q.iter().zip(&self.limits).enumerate() {
+            if self.kind == LegKind::Linear && !(alpha >= lo && alpha <= hi) {
+                return Err(IkError::OutOfStroke {
+                    actuator: i + 1,
+                    length: alpha,
+                    min: lo,
+                    max: hi,
+                });
+            }
             if alpha < lo || alpha > hi {
                 return Err(IkError::OutOfTravel {
                     actuator: i + 1,
@@ -304,6 +434,13 @@ impl Kinematics {
         }
         let t = self.translation(pose);
         let r = rotation(pose[3], pose[4], pose[5]);
+        if self.kind == LegKind::Linear {
+            return Ok(self
+                .linear
+                .iter()
+                .map(|leg| (t + r * leg.anchor - leg.base).norm())
+                .collect());
+        }
         let a = self.crank;
         let mut q = Vec::with_capacity(self.legs.len());
         for (i, leg) in self.legs.iter().enumerate() {
@@ -325,17 +462,24 @@ impl Kinematics {
         Ok(q)
     }
 
-    /// Rod length errors |P_i − A_i| − l (m) for a pose and crank angles.
+    /// Rod length errors |P_i − A_i| − l (m) for a pose and crank angles; for a linear platform
+    /// the leg length errors |P_i − b_i| − l_i.
     pub fn rod_length_errors(&self, q: &[f64], pose: &Pose) -> Vec<f64> {
+        if self.kind == LegKind::Linear {
+            return (0..self.linear.len().min(q.len()))
+                .map(|i| (self.anchor_world(i, pose) - self.linear[i].base).norm() - q[i])
+                .collect();
+        }
         (0..self.legs.len().min(q.len()))
             .map(|i| (self.anchor_world(i, pose) - self.crank_tip(i, q[i])).norm() - self.rod)
             .collect()
     }
 
-    /// Forward kinematics by Newton's method from measured crank angles, starting at `guess`
-    /// (the previous pose, or home). Converges to |Δpose| < 1e-13.
+    /// Forward kinematics by Newton's method from measured crank angles (or actuator lengths,
+    /// m, for a linear platform), starting at `guess` (the previous pose, or home). Converges to
+    /// |Δpose| < 1e-13.
     pub fn forward(&self, q: &[f64], guess: &Pose) -> Result<Pose, FkError> {
-        let n = self.legs.len();
+        let n = self.actuator_count();
         if q.len() != n {
             return Err(FkError::Count {
                 expected: n,
@@ -345,12 +489,25 @@ impl Kinematics {
         if let Some(index) = q.iter().position(|x| !x.is_finite()) {
             return Err(FkError::NotFinite { index });
         }
+        if self.kind == LegKind::Linear {
+            if let Some(index) = q.iter().position(|&x| x <= 0.0) {
+                return Err(FkError::BadLength {
+                    index,
+                    value: q[index],
+                });
+            }
+        }
         let free: Vec<usize> = (0..6).filter(|&k| self.free_axes()[k]).collect();
         let mut pose = [0.0; 6];
         for &k in &free {
             pose[k] = if guess[k].is_finite() { guess[k] } else { 0.0 };
         }
+        // Each leg: a fixed end (crank tip, or base joint) and a length (rod, or actuator).
         let tips: Vec<Vector3<f64>> = (0..n).map(|i| self.crank_tip(i, q[i])).collect();
+        let lengths: Vec<f64> = match self.kind {
+            LegKind::Rotary => vec![self.rod; n],
+            LegKind::Linear => q.to_vec(),
+        };
         const MAX_ITER: usize = 60;
         let mut last_residual = f64::INFINITY;
         for iter in 0..MAX_ITER {
@@ -361,9 +518,12 @@ impl Kinematics {
             let mut jac = nalgebra::DMatrix::<f64>::zeros(n, free.len());
             let mut res = nalgebra::DVector::<f64>::zeros(n);
             for i in 0..n {
-                let p = &self.legs[i].anchor;
+                let p = match self.kind {
+                    LegKind::Rotary => &self.legs[i].anchor,
+                    LegKind::Linear => &self.linear[i].anchor,
+                };
                 let l = t + r * p - tips[i];
-                res[i] = l.norm_squared() - self.rod * self.rod;
+                res[i] = l.norm_squared() - lengths[i] * lengths[i];
                 for (c, &k) in free.iter().enumerate() {
                     let dl = match k {
                         0 => Vector3::x(),
@@ -405,7 +565,13 @@ impl Kinematics {
             if !free[axis] {
                 continue;
             }
-            let max_extent = if axis < 3 { 2.0 * self.rod } else { 1.5 };
+            let max_extent = match (self.kind, axis < 3) {
+                (LegKind::Rotary, true) => 2.0 * self.rod,
+                (LegKind::Linear, true) => {
+                    2.0 * self.limits.iter().map(|l| l.1).fold(0.0, f64::max)
+                }
+                (_, false) => 1.5,
+            };
             for (side, sign) in [(0usize, -1.0), (1usize, 1.0)] {
                 let ok = |v: f64| {
                     let mut p = [0.0; 6];
@@ -445,7 +611,7 @@ impl Kinematics {
     /// The Jacobian ∂α/∂pose over the free axes at a pose (by central differences of the IK).
     pub fn jacobian(&self, pose: &Pose) -> Result<nalgebra::DMatrix<f64>, IkError> {
         let free: Vec<usize> = (0..6).filter(|&k| self.free_axes()[k]).collect();
-        let n = self.legs.len();
+        let n = self.actuator_count();
         let mut j = nalgebra::DMatrix::<f64>::zeros(n, free.len());
         let h = 1e-6;
         for (c, &k) in free.iter().enumerate() {

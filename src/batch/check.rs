@@ -3,7 +3,8 @@
 use std::fmt::Write;
 
 use crate::config::Platform;
-use crate::kinematics::AXES;
+use crate::kinematics::{LegKind, AXES};
+use crate::sim::actuator::Transmission;
 
 /// The summary `vmp check` prints.
 pub fn summary(p: &Platform) -> String {
@@ -20,9 +21,13 @@ pub fn summary(p: &Platform) -> String {
         .filter(|(_, f)| *f)
         .map(|(a, _)| *a)
         .collect();
+    let kind = match k.kind() {
+        LegKind::Rotary => "rotary",
+        LegKind::Linear => "linear",
+    };
     let _ = writeln!(
         s,
-        "  {} DoF ({}), {} rotary actuators{}",
+        "  {} DoF ({}), {} {kind} actuators{}",
         k.dof(),
         free.join(", "),
         k.actuator_count(),
@@ -32,19 +37,73 @@ pub fn summary(p: &Platform) -> String {
             ""
         }
     );
-    let _ = writeln!(
-        s,
-        "  crank {} m, rod {} m, home height {:.10} m",
-        k.crank_length(),
-        k.rod_length(),
-        k.home_height()
-    );
     let a = &f.actuators;
-    let _ = writeln!(
-        s,
-        "  motors: {} N·m peak, {} rad/s no-load, J_r {} kg·m², b {} N·m·s/rad, {}-bit encoder, travel {:?}°, end stops {:?}°",
-        a.torque_peak, a.no_load_speed, a.reflected_inertia, a.viscous_friction, a.encoder_bits, a.travel_deg, a.end_stops_deg
-    );
+    let d = p.drive();
+    match (k.kind(), d.transmission) {
+        (LegKind::Linear, Transmission::Screw { lead, efficiency }) => {
+            let _ = writeln!(
+                s,
+                "  linear legs (base joint → plate joint), neutral at mid-stroke, home height {:.10} m",
+                k.home_height()
+            );
+            let (lo, hi) = d.end_stops;
+            let (t0, t1) = d.travel;
+            let _ = writeln!(
+                s,
+                "  stroke {:.4} m: {:.4} … {:.4} m joint to joint (mid {:.4} m), travel {:.4} … {:.4} m",
+                hi - lo,
+                lo,
+                hi,
+                0.5 * (lo + hi),
+                t0,
+                t1
+            );
+            let _ = writeln!(
+                s,
+                "  screw: lead {} mm, efficiency {}; motor {} N·m peak, {} rad/s ({:.0} rpm) no-load, J {} kg·m², b {} N·m·s/rad",
+                lead * 1e3,
+                efficiency,
+                a.torque_peak,
+                a.no_load_speed,
+                a.no_load_speed * 60.0 / std::f64::consts::TAU,
+                d.motor.inertia,
+                a.viscous_friction
+            );
+            let _ = writeln!(
+                s,
+                "  actuators: {:.0} N peak force, {:.3} m/s no-load speed, reflected mass {:.1} kg, friction {:.1} N·s/m, encoder {} counts/rev = {:.3} µm",
+                d.effort_peak,
+                d.no_load_speed,
+                d.inertia,
+                d.damping,
+                d.motor.counts_per_rev,
+                d.quantum * 1e6
+            );
+            if let (Some(c), Some(pi)) = (&f.cylinder, &f.piston) {
+                let _ = writeln!(s, "  parts: cylinder {} kg, piston {} kg", c.mass, pi.mass);
+            }
+        }
+        _ => {
+            let _ = writeln!(
+                s,
+                "  crank {} m, rod {} m, home height {:.10} m",
+                k.crank_length(),
+                k.rod_length(),
+                k.home_height()
+            );
+            let _ = writeln!(
+                s,
+                "  motors: {} N·m peak, {} rad/s no-load, J_r {} kg·m², b {} N·m·s/rad, {}-bit encoder, travel {:?}°, end stops {:?}°",
+                a.torque_peak,
+                a.no_load_speed,
+                d.inertia,
+                a.viscous_friction,
+                a.encoder_bits(),
+                a.travel_deg(),
+                a.end_stops_deg()
+            );
+        }
+    }
     let c = &f.controller;
     let _ = writeln!(
         s,

@@ -9,6 +9,15 @@
 //! - `[plate]`, `[crank]` bodies (mass, centre of mass, inertia about the centre of mass);
 //! - `[guide]` optional centre guide (the T1R2's prismatic z → revolute y → revolute x);
 //! - `[actuators]` the motor model, `[controller]` gains and rate, `[simulation]` step;
+//!
+//! A platform with linear actuators (`[actuators] kind = "linear"`, see
+//! `config/moog-6dof2000e.toml`) has no crank or rod length: its legs are base joints and plate
+//! anchors (`[[geometry.legs]]` with `base` and `anchor`, or `[geometry.pattern] type =
+//! "hexapod"`), its home is every actuator at mid-stroke, and `[cylinder]` and `[piston]`
+//! describe the lower and upper part of each actuator instead of `[crank]`. The actuator keys
+//! are then those of a motor turning a ball screw (`lead`, `efficiency`, `stroke` or
+//! `mid_length` ± `half_stroke`, motor `torque_peak`, `no_load_speed`, `rotor_inertia`,
+//! `viscous_friction`, `encoder_counts`).
 //! - `[sensor]` the sensing point (head or IMU) for specific force and angular velocity;
 //! - `[server]` the daemon's settings (read by `vmp serve`, ignored by `vmp run`).
 //!
@@ -21,7 +30,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
-use crate::kinematics::{Guide, Kinematics, RotaryLeg};
+use crate::kinematics::{Guide, Kinematics, LinearLeg, RotaryLeg};
+use crate::sim::actuator::{Drive, Motor, Transmission};
 
 /// Why a config could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -62,7 +72,15 @@ pub struct PlatformFile {
     pub platform: PlatformSection,
     pub geometry: GeometrySection,
     pub plate: BodySection,
-    pub crank: CrankSection,
+    /// Each crank (rotary actuators).
+    #[serde(default)]
+    pub crank: Option<CrankSection>,
+    /// The lower part of each linear actuator (motor, housing, screw), on the base joint.
+    #[serde(default)]
+    pub cylinder: Option<PartSection>,
+    /// The upper part of each linear actuator (thrust tube, nut, rod end), on the plate joint.
+    #[serde(default)]
+    pub piston: Option<PartSection>,
     #[serde(default)]
     pub guide: Option<GuideSection>,
     pub actuators: ActuatorSection,
@@ -97,12 +115,15 @@ impl Default for PlatformSection {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GeometrySection {
-    /// Crank length a, m.
-    pub crank_length: f64,
-    /// Rod length l, m.
-    pub rod_length: f64,
+    /// Crank length a, m (rotary actuators only).
+    #[serde(default)]
+    pub crank_length: Option<f64>,
+    /// Rod length l, m (rotary actuators only).
+    #[serde(default)]
+    pub rod_length: Option<f64>,
     /// Home height h0, m. When absent, derived so that every rod has length l with every crank
-    /// at α = 0. When given, checked against that.
+    /// at α = 0 (linear actuators: every actuator at mid-stroke). When given, checked against
+    /// that.
     #[serde(default)]
     pub home_height: Option<f64>,
     /// Legs listed one by one.
@@ -116,16 +137,26 @@ pub struct GeometrySection {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LegSection {
-    /// Crank pivot b_i in the base frame (z = 0), m.
-    pub pivot: [f64; 3],
-    /// Crank direction d_i at α = 0 (horizontal; normalised).
-    pub direction: [f64; 3],
+    /// Crank pivot b_i in the base frame (z = 0), m (rotary).
+    #[serde(default)]
+    pub pivot: Option<[f64; 3]>,
+    /// Crank direction d_i at α = 0 (horizontal; normalised) (rotary).
+    #[serde(default)]
+    pub direction: Option<[f64; 3]>,
+    /// Base joint b_i in the base frame, m (linear).
+    #[serde(default)]
+    pub base: Option<[f64; 3]>,
     /// Plate anchor p_i in the plate frame, m.
     pub anchor: [f64; 3],
 }
 
 /// Leg patterns: `radial` (one leg per angle, crank pointing outward) or `paired` (pairs at
-/// 0°, 120°, 240°, each leg's crank tangential, pointing away from its pair's centre).
+/// 0°, 120°, 240°, each leg's crank tangential, pointing away from its pair's centre) for
+/// cranks; `hexapod` for linear actuators: base joints in pairs at 0°, 120°, 240° ± the base
+/// half angle β, plate joints in pairs at 60°, 180°, 300° ± the plate half angle γ, leg (k, s)
+/// from the base joint at 120°·k + s·β to the plate joint at 120°·k + s·(60° − γ) (k = 0, 1, 2;
+/// s = +1, −1; actuator 2k + 1 for s = +1, 2k + 2 for s = −1). γ = 0 is the 6-3 layout (the
+/// plate joints meet in pairs), γ > 0 the 6-6.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, tag = "type", rename_all = "snake_case")]
 pub enum PatternSection {
@@ -141,6 +172,16 @@ pub enum PatternSection {
         anchor_radius: f64,
         /// Half the angle between a pair's anchors, degrees.
         anchor_half_angle_deg: f64,
+    },
+    Hexapod {
+        /// Radius of the base joints' circle, m.
+        base_radius: f64,
+        /// Half the angle between a pair's base joints, degrees (0 < β < 60).
+        base_half_angle_deg: f64,
+        /// Radius of the plate joints' circle, m.
+        plate_radius: f64,
+        /// Half the angle between a pair's plate joints, degrees (0 ≤ γ < 60; 0 is a 6-3).
+        plate_half_angle_deg: f64,
     },
 }
 
@@ -170,6 +211,21 @@ fn default_com_fraction() -> f64 {
     0.5
 }
 
+/// One part of a linear actuator, an axisymmetric body on the actuator's axis.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartSection {
+    pub mass: f64,
+    /// Centre of mass on the axis, measured from the part's own joint toward the other joint
+    /// (the base joint for the cylinder, the plate joint for the piston), m.
+    pub com: f64,
+    /// Moment of inertia about an axis through the centre of mass across the actuator, kg·m².
+    pub transverse_inertia: f64,
+    /// Moment of inertia about the actuator's axis, kg·m² (> 0: the actuator may spin about
+    /// its own axis between its two spherical joints, and must not do so without inertia).
+    pub axial_inertia: f64,
+}
+
 /// The T1R2's centre guide: prismatic along world z → revolute about the slider's y (pitch) →
 /// revolute about the gimbal's x (roll), all meeting at the plate origin.
 #[derive(Debug, Clone, Deserialize)]
@@ -189,36 +245,127 @@ pub enum GuideKind {
     HeavePitchRoll,
 }
 
+/// What drives the legs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActuatorKind {
+    /// Geared servo motors turning cranks (positions in rad).
+    #[default]
+    Rotary,
+    /// Servo motors turning ball screws (positions are joint-to-joint lengths, m).
+    Linear,
+}
+
+/// The actuators. Rotary: figures at the output shaft. Linear: figures at the motor, and the
+/// screw; `vmp::sim::actuator::Transmission` converts them.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActuatorSection {
-    /// Peak torque at the output shaft, N·m.
+    /// `rotary` (the default) or `linear`.
+    #[serde(default)]
+    pub kind: ActuatorKind,
+    /// Peak torque, N·m: at the output shaft (rotary), at the motor (linear).
     pub torque_peak: f64,
-    /// No-load speed at the output shaft, rad/s (linear torque–speed curve).
+    /// No-load speed, rad/s (linear torque–speed curve): at the output shaft (rotary), at the
+    /// motor (linear).
     pub no_load_speed: f64,
-    /// Rotor inertia reflected through the gearbox, J_rotor·N², kg·m².
-    pub reflected_inertia: f64,
-    /// Viscous friction b, N·m·s/rad.
+    /// Rotary: rotor inertia reflected through the gearbox, J_rotor·N², kg·m².
+    #[serde(default)]
+    pub reflected_inertia: Option<f64>,
+    /// Viscous friction b, N·m·s/rad: at the output shaft (rotary), at the motor (linear).
     pub viscous_friction: f64,
-    /// Hard end stops of the crank joint, degrees.
-    #[serde(default = "default_end_stops")]
-    pub end_stops_deg: [f64; 2],
-    /// The range the controller accepts as targets, degrees (reach is computed within it).
-    #[serde(default = "default_travel")]
-    pub travel_deg: [f64; 2],
-    /// Encoder resolution at the output shaft, bits per turn.
-    #[serde(default = "default_encoder_bits")]
-    pub encoder_bits: u32,
+    /// Rotary: hard end stops of the crank joint, degrees (default [`default_end_stops`]).
+    #[serde(default)]
+    pub end_stops_deg: Option<[f64; 2]>,
+    /// Rotary: the range the controller accepts as targets, degrees (reach is computed within
+    /// it) (default [`default_travel`]).
+    #[serde(default)]
+    pub travel_deg: Option<[f64; 2]>,
+    /// Rotary: encoder resolution at the output shaft, bits per turn (default
+    /// [`default_encoder_bits`]).
+    #[serde(default)]
+    pub encoder_bits: Option<u32>,
+    /// Linear: screw lead, m of travel per motor revolution.
+    #[serde(default)]
+    pub lead: Option<f64>,
+    /// Linear: screw efficiency, (0, 1].
+    #[serde(default)]
+    pub efficiency: Option<f64>,
+    /// Linear: joint-to-joint length at the retracted and extended hard stops, [min, max], m.
+    #[serde(default)]
+    pub stroke: Option<[f64; 2]>,
+    /// Linear, instead of `stroke`: the mid-stroke length, m …
+    #[serde(default)]
+    pub mid_length: Option<f64>,
+    /// … and half the stroke, m (the stops at mid_length ± half_stroke).
+    #[serde(default)]
+    pub half_stroke: Option<f64>,
+    /// Linear: the lengths the controller accepts as targets, [min, max], m (default: the
+    /// stroke with [`default_travel_inset`] of it cut off at each end).
+    #[serde(default)]
+    pub travel: Option<[f64; 2]>,
+    /// Linear: inertia of the rotor, coupling and screw, kg·m² (at the motor).
+    #[serde(default)]
+    pub rotor_inertia: Option<f64>,
+    /// Linear: encoder counts per motor revolution (default [`default_encoder_counts`]).
+    #[serde(default)]
+    pub encoder_counts: Option<u64>,
 }
 
-fn default_end_stops() -> [f64; 2] {
+impl ActuatorSection {
+    /// Crank end stops, degrees.
+    pub fn end_stops_deg(&self) -> [f64; 2] {
+        self.end_stops_deg.unwrap_or_else(default_end_stops)
+    }
+    /// Crank travel, degrees.
+    pub fn travel_deg(&self) -> [f64; 2] {
+        self.travel_deg.unwrap_or_else(default_travel)
+    }
+    /// Crank encoder bits.
+    pub fn encoder_bits(&self) -> u32 {
+        self.encoder_bits.unwrap_or_else(default_encoder_bits)
+    }
+    /// Linear: the lengths at the hard stops, from `stroke` or `mid_length` ± `half_stroke`.
+    pub fn stroke_lengths(&self) -> Option<(f64, f64)> {
+        match (self.stroke, self.mid_length, self.half_stroke) {
+            (Some([lo, hi]), None, None) => Some((lo, hi)),
+            (None, Some(mid), Some(half)) => Some((mid - half, mid + half)),
+            _ => None,
+        }
+    }
+    /// Linear: the accepted target lengths.
+    pub fn travel_lengths(&self) -> Option<(f64, f64)> {
+        match self.travel {
+            Some([lo, hi]) => Some((lo, hi)),
+            None => {
+                let (lo, hi) = self.stroke_lengths()?;
+                let inset = default_travel_inset() * (hi - lo);
+                Some((lo + inset, hi - inset))
+            }
+        }
+    }
+}
+
+/// Crank end stops, degrees.
+pub fn default_end_stops() -> [f64; 2] {
     [-80.0, 80.0]
 }
-fn default_travel() -> [f64; 2] {
+/// Crank travel, degrees.
+pub fn default_travel() -> [f64; 2] {
     [-75.0, 75.0]
 }
-fn default_encoder_bits() -> u32 {
+/// Crank encoder, bits per output turn.
+pub fn default_encoder_bits() -> u32 {
     16
+}
+/// Linear actuators: the fraction of the stroke kept free at each end as a cushion before the
+/// hard stop (targets beyond it are refused).
+pub fn default_travel_inset() -> f64 {
+    0.02
+}
+/// Linear actuators: encoder counts per motor revolution (a 16-bit motor encoder).
+pub fn default_encoder_counts() -> u64 {
+    1 << 16
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -316,6 +463,55 @@ impl Platform {
     pub fn dt(&self) -> f64 {
         1.0 / self.file.controller.rate_hz
     }
+    /// True for linear actuators.
+    pub fn is_linear(&self) -> bool {
+        self.file.actuators.kind == ActuatorKind::Linear
+    }
+    /// The actuators in their own unit (rad or m), motor figures converted through the
+    /// transmission.
+    pub fn drive(&self) -> Drive {
+        drive_of(&self.file.actuators)
+    }
+}
+
+/// The drive of an actuator section (validated: the keys of its kind are present).
+fn drive_of(a: &ActuatorSection) -> Drive {
+    match a.kind {
+        ActuatorKind::Rotary => {
+            let stops = a.end_stops_deg();
+            let travel = a.travel_deg();
+            Drive::new(
+                Motor {
+                    torque_peak: a.torque_peak,
+                    no_load_speed: a.no_load_speed,
+                    inertia: a.reflected_inertia.unwrap_or(0.0),
+                    viscous_friction: a.viscous_friction,
+                    counts_per_rev: (2f64).powi(a.encoder_bits() as i32),
+                },
+                Transmission::Shaft,
+                (stops[0].to_radians(), stops[1].to_radians()),
+                (travel[0].to_radians(), travel[1].to_radians()),
+            )
+        }
+        ActuatorKind::Linear => {
+            let stroke = a.stroke_lengths().unwrap_or((0.0, 0.0));
+            Drive::new(
+                Motor {
+                    torque_peak: a.torque_peak,
+                    no_load_speed: a.no_load_speed,
+                    inertia: a.rotor_inertia.unwrap_or(0.0),
+                    viscous_friction: a.viscous_friction,
+                    counts_per_rev: a.encoder_counts.unwrap_or_else(default_encoder_counts) as f64,
+                },
+                Transmission::Screw {
+                    lead: a.lead.unwrap_or(0.0),
+                    efficiency: a.efficiency.unwrap_or(0.0),
+                },
+                stroke,
+                a.travel_lengths().unwrap_or(stroke),
+            )
+        }
+    }
 }
 
 /// Load and validate a platform file.
@@ -363,6 +559,20 @@ fn format_toml_error(e: &toml::de::Error, text: &str) -> String {
         }
         None => msg,
     }
+}
+
+/// Find the line of the header of table `a.b` (`[a.b]` or `[[a.b]]`).
+pub fn locate_table(text: &str, table: &str) -> Option<usize> {
+    text.lines()
+        .position(|raw| {
+            let line = raw.trim();
+            let inner = line
+                .strip_prefix("[[")
+                .and_then(|l| l.split("]]").next())
+                .or_else(|| line.strip_prefix('[').and_then(|l| l.split(']').next()));
+            inner.map(str::trim) == Some(table)
+        })
+        .map(|i| i + 1)
 }
 
 /// Find the line where `a.b.c = …` is written (the last key inside its table header).
@@ -458,32 +668,118 @@ impl Validator<'_> {
         Ok(())
     }
 
-    fn validate(&self, f: &PlatformFile) -> Result<Kinematics, ConfigError> {
-        let g = &f.geometry;
-        self.positive("geometry.crank_length", g.crank_length)?;
-        self.positive("geometry.rod_length", g.rod_length)?;
-        if g.rod_length <= g.crank_length {
+    /// A key that must be there, but is not: the error points at its table's header.
+    fn missing(&self, key: &str, what: &str) -> ConfigError {
+        let table = key.rsplit_once('.').map(|(t, _)| t).unwrap_or("");
+        ConfigError::Invalid {
+            origin: self.origin.to_string(),
+            line: locate_table(self.text, table),
+            key: key.to_string(),
+            message: format!("missing: expected {what}"),
+        }
+    }
+
+    fn required<T: Copy>(&self, key: &str, v: Option<T>, what: &str) -> Result<T, ConfigError> {
+        v.ok_or_else(|| self.missing(key, what))
+    }
+
+    /// A key of the other actuator kind.
+    fn absent(&self, key: &str, present: bool, kind: &str) -> Result<(), ConfigError> {
+        if present {
+            Err(self.err(
+                key,
+                format!("not used with actuators kind = \"{kind}\": remove it"),
+            ))
+        } else {
+            Ok(())
+        }
+    }
+
+    fn part(&self, name: &str, p: &PartSection) -> Result<(), ConfigError> {
+        self.positive(&format!("{name}.mass"), p.mass)?;
+        self.non_negative(&format!("{name}.com"), p.com)?;
+        self.positive(&format!("{name}.transverse_inertia"), p.transverse_inertia)?;
+        self.positive(&format!("{name}.axial_inertia"), p.axial_inertia)?;
+        if p.axial_inertia > 2.0 * p.transverse_inertia + 1e-12 {
             return Err(self.err(
-                "geometry.rod_length",
+                &format!("{name}.axial_inertia"),
                 format!(
-                    "expected a rod longer than the crank ({} m), got {} m",
-                    g.crank_length, g.rod_length
+                    "{} kg·m² is not a physical inertia for a body with a transverse inertia of {} kg·m²: expected at most twice that",
+                    p.axial_inertia, p.transverse_inertia
                 ),
             ));
         }
-        let legs = self.legs(g)?;
+        Ok(())
+    }
+
+    fn validate(&self, f: &PlatformFile) -> Result<Kinematics, ConfigError> {
+        let linear = f.actuators.kind == ActuatorKind::Linear;
+        let g = &f.geometry;
+        let (crank_length, rod_length) = if linear {
+            self.absent("geometry.crank_length", g.crank_length.is_some(), "linear")?;
+            self.absent("geometry.rod_length", g.rod_length.is_some(), "linear")?;
+            (0.0, 0.0)
+        } else {
+            let crank_length = self.required(
+                "geometry.crank_length",
+                g.crank_length,
+                "the crank length a, m",
+            )?;
+            let rod_length =
+                self.required("geometry.rod_length", g.rod_length, "the rod length l, m")?;
+            self.positive("geometry.crank_length", crank_length)?;
+            self.positive("geometry.rod_length", rod_length)?;
+            if rod_length <= crank_length {
+                return Err(self.err(
+                    "geometry.rod_length",
+                    format!(
+                        "expected a rod longer than the crank ({} m), got {} m",
+                        crank_length, rod_length
+                    ),
+                ));
+            }
+            (crank_length, rod_length)
+        };
+        let legs = self.legs(g, linear)?;
+        let leg_count = match &legs {
+            Legs::Rotary(l) => l.len(),
+            Legs::Linear(l) => l.len(),
+        };
 
         self.positive("plate.mass", f.plate.mass)?;
         self.finite3("plate.com", &f.plate.com)?;
         self.inertia("plate.inertia", &f.plate.inertia)?;
-        self.positive("crank.mass", f.crank.mass)?;
-        if !(f.crank.com_fraction.is_finite() && (0.0..=1.0).contains(&f.crank.com_fraction)) {
-            return Err(self.err(
-                "crank.com_fraction",
-                format!("expected a fraction in 0..=1, got {}", f.crank.com_fraction),
-            ));
+        if linear {
+            self.absent("crank", f.crank.is_some(), "linear")?;
+            let cylinder = f.cylinder.as_ref().ok_or_else(|| {
+                self.missing(
+                    "cylinder",
+                    "a [cylinder] table (mass, com, transverse_inertia, axial_inertia of each actuator's lower part)",
+                )
+            })?;
+            self.part("cylinder", cylinder)?;
+            let piston = f.piston.as_ref().ok_or_else(|| {
+                self.missing(
+                    "piston",
+                    "a [piston] table (mass, com, transverse_inertia, axial_inertia of each actuator's upper part)",
+                )
+            })?;
+            self.part("piston", piston)?;
+        } else {
+            self.absent("cylinder", f.cylinder.is_some(), "rotary")?;
+            self.absent("piston", f.piston.is_some(), "rotary")?;
+            let crank = f.crank.as_ref().ok_or_else(|| {
+                self.missing("crank", "a [crank] table (mass, com_fraction, inertia)")
+            })?;
+            self.positive("crank.mass", crank.mass)?;
+            if !(crank.com_fraction.is_finite() && (0.0..=1.0).contains(&crank.com_fraction)) {
+                return Err(self.err(
+                    "crank.com_fraction",
+                    format!("expected a fraction in 0..=1, got {}", crank.com_fraction),
+                ));
+            }
+            self.inertia("crank.inertia", &crank.inertia)?;
         }
-        self.inertia("crank.inertia", &f.crank.inertia)?;
         let guide = match &f.guide {
             None => None,
             Some(gs) => {
@@ -500,34 +796,11 @@ impl Validator<'_> {
         let a = &f.actuators;
         self.positive("actuators.torque_peak", a.torque_peak)?;
         self.positive("actuators.no_load_speed", a.no_load_speed)?;
-        self.non_negative("actuators.reflected_inertia", a.reflected_inertia)?;
-        self.non_negative("actuators.viscous_friction", a.viscous_friction)?;
-        let [s0, s1] = a.end_stops_deg;
-        if !(s0.is_finite() && s1.is_finite() && s0 < 0.0 && s1 > 0.0 && s1 - s0 < 360.0) {
-            return Err(self.err(
-                "actuators.end_stops_deg",
-                format!(
-                    "expected [low, high] with low < 0 < high, got {:?}",
-                    a.end_stops_deg
-                ),
-            ));
-        }
-        let [t0, t1] = a.travel_deg;
-        if !(t0.is_finite() && t1.is_finite() && t0 < 0.0 && t1 > 0.0 && t0 >= s0 && t1 <= s1) {
-            return Err(self.err(
-                "actuators.travel_deg",
-                format!(
-                    "expected [low, high] with low < 0 < high, inside the end stops {:?}, got {:?}",
-                    a.end_stops_deg, a.travel_deg
-                ),
-            ));
-        }
-        if !(8..=32).contains(&a.encoder_bits) {
-            return Err(self.err(
-                "actuators.encoder_bits",
-                format!("expected 8..=32 bits, got {}", a.encoder_bits),
-            ));
-        }
+        let limit = if linear {
+            self.linear_actuators(a)?
+        } else {
+            self.rotary_actuators(a)?
+        };
 
         let c = &f.controller;
         if !(c.rate_hz.is_finite() && (10.0..=100_000.0).contains(&c.rate_hz)) {
@@ -557,9 +830,15 @@ impl Validator<'_> {
         self.finite3("simulation.gravity", &s.gravity)?;
         self.finite3("sensor.position", &f.sensor.position)?;
 
-        let limits = vec![(t0.to_radians(), t1.to_radians()); legs.len()];
-        let kin = Kinematics::rotary(legs, g.crank_length, g.rod_length, guide, limits)
-            .map_err(|e| self.err("geometry", e))?;
+        let limits = vec![limit; leg_count];
+        let kin = match legs {
+            Legs::Rotary(legs) => Kinematics::rotary(legs, crank_length, rod_length, guide, limits),
+            Legs::Linear(legs) => {
+                let (lo, hi) = a.stroke_lengths().unwrap_or((0.0, 0.0));
+                Kinematics::linear(legs, 0.5 * (lo + hi), guide, limits)
+            }
+        }
+        .map_err(|e| self.err("geometry", e))?;
         let derived = kin.home_height();
         let kin = match g.home_height {
             None => kin,
@@ -571,21 +850,186 @@ impl Validator<'_> {
                     ));
                 }
                 if (h - derived).abs() > 1e-6 {
+                    let why = if linear {
+                        "every actuator at mid-stroke".to_string()
+                    } else {
+                        format!("the cranks at α = 0 with rods of {rod_length} m")
+                    };
                     return Err(self.err(
                         "geometry.home_height",
-                        format!(
-                            "{h} m does not put the cranks at α = 0 with rods of {} m: the geometry gives {derived:.10} m",
-                            g.rod_length
-                        ),
+                        format!("{h} m does not put {why}: the geometry gives {derived:.10} m"),
                     ));
                 }
                 kin.with_home_height(h)
             }
         };
+        if linear {
+            match kin.condition_number(&[0.0; 6]) {
+                Some(c) if c.is_finite() && c < 1e6 => {}
+                _ => {
+                    return Err(self.err(
+                        "geometry",
+                        "the legs are singular at home (the plate could move with every actuator held): move the joints",
+                    ))
+                }
+            }
+        }
         Ok(kin)
     }
 
-    fn legs(&self, g: &GeometrySection) -> Result<Vec<RotaryLeg>, ConfigError> {
+    /// Rotary actuator keys; returns the travel (rad).
+    fn rotary_actuators(&self, a: &ActuatorSection) -> Result<(f64, f64), ConfigError> {
+        for (key, present) in [
+            ("actuators.lead", a.lead.is_some()),
+            ("actuators.efficiency", a.efficiency.is_some()),
+            ("actuators.stroke", a.stroke.is_some()),
+            ("actuators.mid_length", a.mid_length.is_some()),
+            ("actuators.half_stroke", a.half_stroke.is_some()),
+            ("actuators.travel", a.travel.is_some()),
+            ("actuators.rotor_inertia", a.rotor_inertia.is_some()),
+            ("actuators.encoder_counts", a.encoder_counts.is_some()),
+        ] {
+            self.absent(key, present, "rotary")?;
+        }
+        let jr = self.required(
+            "actuators.reflected_inertia",
+            a.reflected_inertia,
+            "the rotor inertia reflected through the gearbox, kg·m²",
+        )?;
+        self.non_negative("actuators.reflected_inertia", jr)?;
+        self.non_negative("actuators.viscous_friction", a.viscous_friction)?;
+        let [s0, s1] = a.end_stops_deg();
+        if !(s0.is_finite() && s1.is_finite() && s0 < 0.0 && s1 > 0.0 && s1 - s0 < 360.0) {
+            return Err(self.err(
+                "actuators.end_stops_deg",
+                format!(
+                    "expected [low, high] with low < 0 < high, got {:?}",
+                    [s0, s1]
+                ),
+            ));
+        }
+        let [t0, t1] = a.travel_deg();
+        if !(t0.is_finite() && t1.is_finite() && t0 < 0.0 && t1 > 0.0 && t0 >= s0 && t1 <= s1) {
+            return Err(self.err(
+                "actuators.travel_deg",
+                format!(
+                    "expected [low, high] with low < 0 < high, inside the end stops {:?}, got {:?}",
+                    [s0, s1],
+                    [t0, t1]
+                ),
+            ));
+        }
+        let bits = a.encoder_bits();
+        if !(8..=32).contains(&bits) {
+            return Err(self.err(
+                "actuators.encoder_bits",
+                format!("expected 8..=32 bits, got {bits}"),
+            ));
+        }
+        Ok((t0.to_radians(), t1.to_radians()))
+    }
+
+    /// Linear actuator keys; returns the travel (m).
+    fn linear_actuators(&self, a: &ActuatorSection) -> Result<(f64, f64), ConfigError> {
+        for (key, present) in [
+            ("actuators.reflected_inertia", a.reflected_inertia.is_some()),
+            ("actuators.end_stops_deg", a.end_stops_deg.is_some()),
+            ("actuators.travel_deg", a.travel_deg.is_some()),
+            ("actuators.encoder_bits", a.encoder_bits.is_some()),
+        ] {
+            self.absent(key, present, "linear")?;
+        }
+        let lead = self.required(
+            "actuators.lead",
+            a.lead,
+            "the screw lead, m per motor revolution",
+        )?;
+        if !(lead.is_finite() && lead > 0.0 && lead <= 1.0) {
+            return Err(self.err(
+                "actuators.lead",
+                format!("expected a lead in (0, 1] m per revolution, got {lead}"),
+            ));
+        }
+        let eta = self.required(
+            "actuators.efficiency",
+            a.efficiency,
+            "the screw efficiency, in (0, 1]",
+        )?;
+        if !(eta.is_finite() && eta > 0.0 && eta <= 1.0) {
+            return Err(self.err(
+                "actuators.efficiency",
+                format!("expected an efficiency in (0, 1], got {eta}"),
+            ));
+        }
+        let j = self.required(
+            "actuators.rotor_inertia",
+            a.rotor_inertia,
+            "the inertia of rotor, coupling and screw at the motor, kg·m²",
+        )?;
+        self.non_negative("actuators.rotor_inertia", j)?;
+        self.non_negative("actuators.viscous_friction", a.viscous_friction)?;
+        if let Some(c) = a.encoder_counts {
+            if !(4..=(1u64 << 32)).contains(&c) {
+                return Err(self.err(
+                    "actuators.encoder_counts",
+                    format!("expected 4..=4294967296 counts per motor revolution, got {c}"),
+                ));
+            }
+        }
+        let (lo, hi) = match (a.stroke, a.mid_length, a.half_stroke) {
+            (Some([lo, hi]), None, None) => {
+                if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+                    return Err(self.err(
+                        "actuators.stroke",
+                        format!("expected [min, max] joint-to-joint lengths with 0 < min < max, got {:?}", [lo, hi]),
+                    ));
+                }
+                (lo, hi)
+            }
+            (None, Some(mid), Some(half)) => {
+                self.positive("actuators.mid_length", mid)?;
+                if !(half.is_finite() && half > 0.0 && half < mid) {
+                    return Err(self.err(
+                        "actuators.half_stroke",
+                        format!("expected a half stroke in (0, mid_length = {mid}) m, got {half}"),
+                    ));
+                }
+                (mid - half, mid + half)
+            }
+            (Some(_), _, _) => {
+                return Err(self.err(
+                    "actuators.stroke",
+                    "expected either stroke = [min, max] or mid_length and half_stroke, not both",
+                ))
+            }
+            (None, None, None) => {
+                return Err(self.missing(
+                    "actuators.stroke",
+                    "stroke = [min, max] (joint-to-joint lengths at the hard stops, m), or mid_length and half_stroke",
+                ))
+            }
+            (None, None, Some(_)) => {
+                return Err(self.missing("actuators.mid_length", "the mid-stroke length, m (with half_stroke)"))
+            }
+            (None, Some(_), None) => {
+                return Err(self.missing("actuators.half_stroke", "half the stroke, m (with mid_length)"))
+            }
+        };
+        let (t0, t1) = a.travel_lengths().unwrap_or((lo, hi));
+        let mid = 0.5 * (lo + hi);
+        if !(t0.is_finite() && t1.is_finite() && t0 >= lo && t1 <= hi && t0 < mid && t1 > mid) {
+            return Err(self.err(
+                "actuators.travel",
+                format!(
+                    "expected [min, max] inside the stroke {lo}…{hi} m and around mid-stroke ({mid} m, the home), got {:?}",
+                    [t0, t1]
+                ),
+            ));
+        }
+        Ok((t0, t1))
+    }
+
+    fn legs(&self, g: &GeometrySection, linear: bool) -> Result<Legs, ConfigError> {
         let legs = match (&g.pattern, g.legs.is_empty()) {
             (Some(_), false) => {
                 return Err(self.err(
@@ -594,58 +1038,104 @@ impl Validator<'_> {
                 ))
             }
             (None, true) => {
-                return Err(self.err(
+                return Err(self.missing(
                     "geometry.legs",
-                    "expected the legs: [[geometry.legs]] entries or a [geometry.pattern]",
+                    "the legs: [[geometry.legs]] entries or a [geometry.pattern]",
                 ))
             }
-            (Some(p), true) => self.pattern(p)?,
+            (Some(p), true) => self.pattern(p, linear)?,
+            (None, false) if linear => {
+                let mut out = Vec::new();
+                for (i, l) in g.legs.iter().enumerate() {
+                    let key = |k: &str| format!("geometry.legs[{i}].{k}");
+                    self.absent(&key("pivot"), l.pivot.is_some(), "linear")?;
+                    self.absent(&key("direction"), l.direction.is_some(), "linear")?;
+                    let base = l.base.ok_or_else(|| {
+                        self.err(&key("anchor"), "missing `base`: expected the base joint [x, y, z], m, next to the anchor")
+                    })?;
+                    self.finite3(&key("base"), &base)?;
+                    self.finite3(&key("anchor"), &l.anchor)?;
+                    out.push(LinearLeg {
+                        base: Vector3::from(base),
+                        anchor: Vector3::from(l.anchor),
+                    });
+                }
+                Legs::Linear(out)
+            }
             (None, false) => {
                 let mut out = Vec::new();
                 for (i, l) in g.legs.iter().enumerate() {
                     let key = |k: &str| format!("geometry.legs[{i}].{k}");
-                    self.finite3(&key("pivot"), &l.pivot)?;
-                    self.finite3(&key("direction"), &l.direction)?;
+                    self.absent(&key("base"), l.base.is_some(), "rotary")?;
+                    let pivot = l.pivot.ok_or_else(|| {
+                        self.err(&key("anchor"), "missing `pivot`: expected the crank pivot [x, y, 0], m, next to the anchor")
+                    })?;
+                    let direction = l.direction.ok_or_else(|| {
+                        self.err(&key("anchor"), "missing `direction`: expected the crank direction at α = 0, next to the anchor")
+                    })?;
+                    self.finite3(&key("pivot"), &pivot)?;
+                    self.finite3(&key("direction"), &direction)?;
                     self.finite3(&key("anchor"), &l.anchor)?;
-                    if l.pivot[2].abs() > 1e-12 {
+                    if pivot[2].abs() > 1e-12 {
                         return Err(self.err(
                             &key("pivot"),
                             "expected z = 0: motor shafts lie in the base plane",
                         ));
                     }
-                    let d = Vector3::from(l.direction);
+                    let d = Vector3::from(direction);
                     let horiz = Vector3::new(d.x, d.y, 0.0);
                     if d.z.abs() > 1e-9 || horiz.norm() < 1e-9 {
                         return Err(self.err(
                             &key("direction"),
                             format!(
                                 "expected a horizontal, non-zero direction, got {:?}",
-                                l.direction
+                                direction
                             ),
                         ));
                     }
                     out.push(RotaryLeg {
-                        pivot: Vector3::from(l.pivot),
+                        pivot: Vector3::from(pivot),
                         direction: horiz.normalize(),
                         anchor: Vector3::from(l.anchor),
                     });
                 }
-                out
+                Legs::Rotary(out)
             }
         };
-        if legs.len() != 3 && legs.len() != 6 {
+        let n = match &legs {
+            Legs::Rotary(l) => l.len(),
+            Legs::Linear(l) => l.len(),
+        };
+        if n != 3 && n != 6 {
             return Err(self.err(
                 "geometry.legs",
-                format!("expected 3 legs (with a guide) or 6, got {}", legs.len()),
+                format!("expected 3 legs (with a guide) or 6, got {n}"),
             ));
         }
         Ok(legs)
     }
 
-    fn pattern(&self, p: &PatternSection) -> Result<Vec<RotaryLeg>, ConfigError> {
+    fn pattern(&self, p: &PatternSection, linear: bool) -> Result<Legs, ConfigError> {
         let pt = |r: f64, deg: f64| {
             let a = deg.to_radians();
             Vector3::new(r * a.cos(), r * a.sin(), 0.0)
+        };
+        let for_kind = |ok: bool, kind: &str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(self.err(
+                    "geometry.pattern.type",
+                    format!(
+                        "this pattern is for {kind} actuators; the platform's actuators are {}",
+                        if linear {
+                            "linear (use type = \"hexapod\")"
+                        } else {
+                            "rotary (use type = \"radial\" or \"paired\")"
+                        }
+                    ),
+                ))
+            }
         };
         match p {
             PatternSection::Radial {
@@ -653,19 +1143,22 @@ impl Validator<'_> {
                 anchor_radius,
                 angles_deg,
             } => {
+                for_kind(!linear, "rotary")?;
                 self.positive("geometry.pattern.pivot_radius", *pivot_radius)?;
                 self.positive("geometry.pattern.anchor_radius", *anchor_radius)?;
                 if angles_deg.iter().any(|a| !a.is_finite()) {
                     return Err(self.err("geometry.pattern.angles_deg", "expected finite angles"));
                 }
-                Ok(angles_deg
-                    .iter()
-                    .map(|&phi| RotaryLeg {
-                        pivot: pt(*pivot_radius, phi),
-                        direction: pt(1.0, phi),
-                        anchor: pt(*anchor_radius, phi),
-                    })
-                    .collect())
+                Ok(Legs::Rotary(
+                    angles_deg
+                        .iter()
+                        .map(|&phi| RotaryLeg {
+                            pivot: pt(*pivot_radius, phi),
+                            direction: pt(1.0, phi),
+                            anchor: pt(*anchor_radius, phi),
+                        })
+                        .collect(),
+                ))
             }
             PatternSection::Paired {
                 pivot_radius,
@@ -673,6 +1166,7 @@ impl Validator<'_> {
                 anchor_radius,
                 anchor_half_angle_deg,
             } => {
+                for_kind(!linear, "rotary")?;
                 self.positive("geometry.pattern.pivot_radius", *pivot_radius)?;
                 self.positive("geometry.pattern.anchor_radius", *anchor_radius)?;
                 for (k, v) in [
@@ -705,14 +1199,58 @@ impl Validator<'_> {
                         });
                     }
                 }
-                Ok(legs)
+                Ok(Legs::Rotary(legs))
+            }
+            PatternSection::Hexapod {
+                base_radius,
+                base_half_angle_deg,
+                plate_radius,
+                plate_half_angle_deg,
+            } => {
+                for_kind(linear, "linear")?;
+                self.positive("geometry.pattern.base_radius", *base_radius)?;
+                self.positive("geometry.pattern.plate_radius", *plate_radius)?;
+                let beta = *base_half_angle_deg;
+                if !(beta.is_finite() && beta > 0.0 && beta < 60.0) {
+                    return Err(self.err(
+                        "geometry.pattern.base_half_angle_deg",
+                        format!("expected an angle in (0, 60) degrees, got {beta}"),
+                    ));
+                }
+                let gamma = *plate_half_angle_deg;
+                if !(gamma.is_finite() && (0.0..60.0).contains(&gamma)) {
+                    return Err(self.err(
+                        "geometry.pattern.plate_half_angle_deg",
+                        format!(
+                            "expected an angle in [0, 60) degrees (0: a 6-3 layout), got {gamma}"
+                        ),
+                    ));
+                }
+                let mut legs = Vec::with_capacity(6);
+                for k in 0..3 {
+                    let theta = 120.0 * k as f64;
+                    for s in [1.0, -1.0] {
+                        legs.push(LinearLeg {
+                            base: pt(*base_radius, theta + s * beta),
+                            anchor: pt(*plate_radius, theta + s * (60.0 - gamma)),
+                        });
+                    }
+                }
+                Ok(Legs::Linear(legs))
             }
         }
     }
+}
+
+/// Legs as the validator builds them.
+enum Legs {
+    Rotary(Vec<RotaryLeg>),
+    Linear(Vec<LinearLeg>),
 }
 
 /// The configs shipped in `config/`, embedded in the binary.
 pub mod builtin {
     pub const T1R2: &str = include_str!("../../config/t1r2.toml");
     pub const T3R3: &str = include_str!("../../config/t3r3.toml");
+    pub const MOOG_6DOF2000E: &str = include_str!("../../config/moog-6dof2000e.toml");
 }

@@ -14,6 +14,24 @@
 //! - end stops are revolute limits, switched on only near the stop (inactive limit rows cost);
 //! - the T1R2's guide: prismatic z → revolute y (pitch) → revolute x (roll) at the plate origin.
 //!
+//! A linear actuator (6-UPS) is two bodies: a cylinder (motor, housing, screw) on a spherical
+//! joint at its base joint, and a piston (thrust tube, nut, rod end) on a spherical joint at
+//! the plate anchor, joined by a prismatic joint along the actuator's axis. Both bodies have
+//! their frame origin at their joint and their z axis along the actuator, so the prismatic's
+//! coordinate is the joint-to-joint length. The motor force acts along the axis, +F on the
+//! piston and −F on the cylinder, through their centres of mass; viscous friction is a
+//! force-based velocity motor on the prismatic; the end stops are prismatic limits switched on
+//! near the stop. Both parts have an axial inertia, so the actuator's free spin about its own
+//! axis (two spherical joints) is a slow, inertial degree of freedom and not a singular one.
+//!
+//! The rotor's inertia reflected through the screw, m_r = J·(2π/lead)², belongs to the
+//! actuator's length coordinate alone. It is modelled as a point mass on the piston, on the
+//! axis at the mid-stroke length from the plate joint — i.e. at the base joint when the
+//! actuator is at mid-stroke, where the leg's swinging does not move it — and gravity does not
+//! act on it (the piston's gravity is applied explicitly at the piston's own centre of mass).
+//! What remains wrong is the transverse inertia m_r·(l − l_mid)² about the base joint, zero at
+//! mid-stroke and small beside the plate's (see `config/moog-6dof2000e.toml`).
+//!
 //! Timing: at tick k (t = k·Δt) the controller reads the true state, computes τ[k] from the
 //! latest target, the snapshot of tick k is taken, and then the physics steps over
 //! [t_k, t_k+1) with τ[k].
@@ -24,7 +42,7 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rapier3d_f64::prelude::*;
 
 use crate::config::Platform;
-use crate::kinematics::{self, Guide, Kinematics, Pose};
+use crate::kinematics::{self, Guide, Kinematics, LegKind, Pose};
 use actuator::{Actuator, ActuatorParams};
 
 /// The largest number of actuators a platform may have.
@@ -124,6 +142,21 @@ struct Crank {
     limits_on: bool,
 }
 
+/// One linear actuator's bodies.
+struct Strut {
+    cylinder: RigidBodyHandle,
+    piston: RigidBodyHandle,
+    /// The prismatic joint between them.
+    joint: ImpulseJointHandle,
+    /// Base joint b_i (world).
+    base: Vector3<f64>,
+    /// Plate anchor p_i (plate frame).
+    anchor: Vector3<f64>,
+    /// The piston's own centre of mass, piston frame (gravity acts there).
+    piston_com: Vector3<f64>,
+    limits_on: bool,
+}
+
 /// A platform in rapier, stepped one controller tick at a time.
 pub struct Sim {
     world: PhysicsWorld,
@@ -131,6 +164,10 @@ pub struct Sim {
     plate: RigidBodyHandle,
     plate_com: Vector3<f64>,
     cranks: Vec<Crank>,
+    struts: Vec<Strut>,
+    /// The piston's own mass (gravity is applied to it explicitly), kg.
+    piston_mass: f64,
+    linear: bool,
     params: ActuatorParams,
     actuators: Vec<Actuator>,
     targets: Vec<f64>,
@@ -166,6 +203,10 @@ fn rot_from_na(m: &Matrix3<f64>) -> Rotation {
 const LIMIT_MARGIN: f64 = 0.1; // rad (≈ 5.7°)
 /// A crank within this of a stop is "at the end stop".
 const AT_STOP: f64 = 0.2_f64 * std::f64::consts::PI / 180.0;
+/// Linear actuators: limits are switched on within this of a stop, m.
+const LIMIT_MARGIN_LINEAR: f64 = 0.01;
+/// A linear actuator within this of a stop is "at the end stop", m.
+const AT_STOP_LINEAR: f64 = 0.5e-3;
 
 impl Sim {
     /// Build the world of a validated platform, at the start of a run: plate at home, at rest,
@@ -201,15 +242,18 @@ impl Sim {
                 .build(),
         );
 
+        let drive = platform.drive();
         // Cranks.
         let a = kin.crank_length();
-        let jr = f.actuators.reflected_inertia;
-        let ci = f.crank.inertia;
-        let (lo, hi) = (
-            f.actuators.end_stops_deg[0].to_radians(),
-            f.actuators.end_stops_deg[1].to_radians(),
-        );
+        let jr = drive.inertia;
+        let (lo, hi) = drive.end_stops;
         let mut cranks = Vec::with_capacity(n);
+        let crank_body = f.crank.clone().unwrap_or(crate::config::CrankSection {
+            mass: 1.0,
+            com_fraction: 0.5,
+            inertia: [1.0; 3],
+        });
+        let ci = crank_body.inertia;
         for leg in kin.legs() {
             let axis = leg.axis();
             // Principal frame: x along the crank, y up, z along the shaft (d × z = n).
@@ -219,8 +263,8 @@ impl Sim {
                     .translation(v(leg.pivot))
                     .can_sleep(false)
                     .additional_mass_properties(MassProperties::with_principal_inertia_frame(
-                        v(f.crank.com_fraction * a * leg.direction),
-                        f.crank.mass,
+                        v(crank_body.com_fraction * a * leg.direction),
+                        crank_body.mass,
                         Vector::new(ci[0], ci[1], ci[2] + jr),
                         rot_from_na(&frame),
                     ))
@@ -230,7 +274,7 @@ impl Sim {
                 .local_anchor1(v(leg.pivot))
                 .local_anchor2(Vector::ZERO)
                 .motor_model(MotorModel::ForceBased)
-                .motor_velocity(0.0, f.actuators.viscous_friction)
+                .motor_velocity(0.0, drive.damping)
                 .build();
             let joint = world.insert_impulse_joint(ground, body, joint);
             // Rod: crank tip ↔ plate anchor.
@@ -246,6 +290,82 @@ impl Sim {
                 direction: leg.direction,
                 limits_on: false,
             });
+        }
+
+        // Linear actuators.
+        let mut struts = Vec::new();
+        let mut piston_mass = 0.0;
+        if let (Some(cyl), Some(pis)) = (&f.cylinder, &f.piston) {
+            let mid = 0.5 * (drive.end_stops.0 + drive.end_stops.1);
+            let mr = drive.inertia;
+            piston_mass = pis.mass;
+            // The piston with the rotor's equivalent mass on its axis at −mid (see above).
+            let total = pis.mass + mr;
+            let zc = (-pis.mass * pis.com - mr * mid) / total;
+            let (dp, dr) = (-pis.com - zc, -mid - zc);
+            let piston_transverse = pis.transverse_inertia + pis.mass * dp * dp + mr * dr * dr;
+            for leg in kin.linear_legs() {
+                let top = Vector3::new(0.0, 0.0, h0) + leg.anchor;
+                let u = (top - leg.base).normalize();
+                let q = Rotation::from_rotation_arc(Vector::Z, v(u));
+                let cylinder = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .translation(v(leg.base))
+                        .rotation(q.to_scaled_axis())
+                        .can_sleep(false)
+                        .additional_mass_properties(MassProperties::with_principal_inertia_frame(
+                            Vector::new(0.0, 0.0, cyl.com),
+                            cyl.mass,
+                            Vector::new(
+                                cyl.transverse_inertia,
+                                cyl.transverse_inertia,
+                                cyl.axial_inertia,
+                            ),
+                            Rotation::IDENTITY,
+                        ))
+                        .build(),
+                );
+                let piston = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .translation(v(top))
+                        .rotation(q.to_scaled_axis())
+                        .can_sleep(false)
+                        .gravity_scale(0.0)
+                        .additional_mass_properties(MassProperties::with_principal_inertia_frame(
+                            Vector::new(0.0, 0.0, zc),
+                            total,
+                            Vector::new(piston_transverse, piston_transverse, pis.axial_inertia),
+                            Rotation::IDENTITY,
+                        ))
+                        .build(),
+                );
+                let base_joint = SphericalJointBuilder::new()
+                    .local_anchor1(v(leg.base))
+                    .local_anchor2(Vector::ZERO)
+                    .build();
+                world.insert_impulse_joint(ground, cylinder, base_joint);
+                let slide = PrismaticJointBuilder::new(Vector::Z)
+                    .local_anchor1(Vector::ZERO)
+                    .local_anchor2(Vector::ZERO)
+                    .motor_model(MotorModel::ForceBased)
+                    .motor_velocity(0.0, drive.damping)
+                    .build();
+                let joint = world.insert_impulse_joint(cylinder, piston, slide);
+                let plate_joint = SphericalJointBuilder::new()
+                    .local_anchor1(Vector::ZERO)
+                    .local_anchor2(v(leg.anchor))
+                    .build();
+                world.insert_impulse_joint(piston, plate, plate_joint);
+                struts.push(Strut {
+                    cylinder,
+                    piston,
+                    joint,
+                    base: leg.base,
+                    anchor: leg.anchor,
+                    piston_com: Vector3::new(0.0, 0.0, -pis.com),
+                    limits_on: false,
+                });
+            }
         }
 
         // Centre guide.
@@ -284,26 +404,28 @@ impl Sim {
             world.insert_impulse_joint(gimbal, plate, roll);
         }
 
-        let bits = f.actuators.encoder_bits;
-        let params = ActuatorParams {
-            torque_peak: f.actuators.torque_peak,
-            no_load_speed: f.actuators.no_load_speed,
-            kp: f.controller.kp,
-            ki: f.controller.ki,
-            kd: f.controller.kd,
-            dt,
-            quantum: std::f64::consts::TAU / (2f64).powi(bits as i32),
+        let params: ActuatorParams =
+            drive.params(f.controller.kp, f.controller.ki, f.controller.kd, dt);
+        let linear = kin.kind() == LegKind::Linear;
+        // Home: cranks at α = 0, linear actuators at mid-stroke.
+        let home = if linear {
+            0.5 * (drive.end_stops.0 + drive.end_stops.1)
+        } else {
+            0.0
         };
         Sim {
             world,
             plate,
             plate_com: pc,
             cranks,
+            struts,
+            piston_mass,
+            linear,
             params,
             actuators: vec![Actuator::new(); n],
-            targets: vec![0.0; n],
+            targets: vec![home; n],
             drive: vec![1.0; n],
-            prev_theta: vec![0.0; n],
+            prev_theta: vec![home; n],
             end_stops: (lo, hi),
             sensor: Vector3::from(f.sensor.position),
             gravity: Vector3::from(g),
@@ -315,7 +437,7 @@ impl Sim {
     }
 
     pub fn actuator_count(&self) -> usize {
-        self.cranks.len()
+        self.targets.len()
     }
     pub fn kinematics(&self) -> &Kinematics {
         &self.kin
@@ -373,6 +495,43 @@ impl Sim {
         u.z.atan2(u.dot(&c.direction))
     }
 
+    /// A linear actuator's true length (the prismatic's coordinate), its axis (world) and the
+    /// largest error of its three joints, m.
+    fn strut_state(
+        &self,
+        i: usize,
+        pt: &Vector3<f64>,
+        pr: &Matrix3<f64>,
+    ) -> (f64, Vector3<f64>, f64) {
+        let st = &self.struts[i];
+        let c = &self.world.bodies[st.cylinder];
+        let p = &self.world.bodies[st.piston];
+        let u = na(c.rotation().mul_vec3(Vector::Z));
+        let xc = na(c.translation());
+        let xp = na(p.translation());
+        let d = xp - xc;
+        let len = d.dot(&u);
+        let anchor = pt + pr * st.anchor;
+        let err = (xc - st.base)
+            .norm()
+            .max((xp - anchor).norm())
+            .max((d - len * u).norm());
+        (len, u, err)
+    }
+
+    /// The spin rate of each linear actuator about its own axis, rad/s (the free rotation
+    /// between its two spherical joints).
+    pub fn strut_spin_rates(&self) -> Vec<f64> {
+        self.struts
+            .iter()
+            .map(|st| {
+                let c = &self.world.bodies[st.cylinder];
+                let u = c.rotation().mul_vec3(Vector::Z);
+                c.angvel().dot(u)
+            })
+            .collect()
+    }
+
     fn crank_tip(&self, i: usize) -> Vector3<f64> {
         let c = &self.cranks[i];
         let body = &self.world.bodies[c.body];
@@ -380,12 +539,8 @@ impl Sim {
         na(body.translation()) + na(r.mul_vec3(v(self.kin.crank_length() * c.direction)))
     }
 
-    /// One controller tick: read the state, compute the torques, take the snapshot, then step
-    /// the physics over the tick.
-    pub fn tick(&mut self) -> Result<Snapshot, SimError> {
-        let n = self.cranks.len();
-        let time = self.tick as f64 * self.dt;
-        let mut s = Snapshot {
+    fn blank_snapshot(&self, n: usize, time: f64) -> Snapshot {
+        Snapshot {
             tick: self.tick,
             time,
             n,
@@ -400,8 +555,12 @@ impl Sim {
             specific_force: [0.0; 3],
             angular_velocity: [0.0; 3],
             rod_error: 0.0,
-        };
+        }
+    }
 
+    /// The plate's pose, twist, specific force and angular velocity into `s`; returns the
+    /// plate's translation and rotation.
+    fn read_plate(&mut self, s: &mut Snapshot) -> (Vector3<f64>, Matrix3<f64>) {
         // Plate state.
         let plate = &self.world.bodies[self.plate];
         let pr = rot_na(plate.rotation());
@@ -424,6 +583,95 @@ impl Sim {
         let w_sensor = pr.transpose() * w;
         s.specific_force = [f_sensor.x, f_sensor.y, f_sensor.z];
         s.angular_velocity = [w_sensor.x, w_sensor.y, w_sensor.z];
+        (pt, pr)
+    }
+
+    /// One controller tick of a linear-actuator platform (see [`Sim::tick`]).
+    fn tick_linear(&mut self) -> Result<Snapshot, SimError> {
+        let n = self.struts.len();
+        let time = self.tick as f64 * self.dt;
+        let mut s = self.blank_snapshot(n, time);
+        let (pt, pr) = self.read_plate(&mut s);
+        let (lo, hi) = self.end_stops;
+        let mut want_limits = [false; MAX_ACTUATORS];
+        let mut axes = [Vector3::zeros(); MAX_ACTUATORS];
+        for i in 0..n {
+            let (len, u, err) = self.strut_state(i, &pt, &pr);
+            axes[i] = u;
+            let speed = if self.tick == 0 {
+                0.0
+            } else {
+                (len - self.prev_theta[i]) / self.dt
+            };
+            self.prev_theta[i] = len;
+            let out =
+                self.actuators[i].tick(&self.params, len, speed, self.targets[i], self.drive[i]);
+            s.theta[i] = len;
+            s.measured[i] = out.measured;
+            s.speed[i] = speed;
+            s.torque[i] = out.torque;
+            s.target[i] = self.targets[i];
+            let mut fl = 0;
+            if out.saturated {
+                fl |= flags::TORQUE_SATURATED;
+            }
+            if out.speed_limited {
+                fl |= flags::SPEED_LIMITED;
+            }
+            if len <= lo + AT_STOP_LINEAR || len >= hi - AT_STOP_LINEAR {
+                fl |= flags::AT_END_STOP;
+            }
+            s.flags[i] = fl;
+            want_limits[i] = len <= lo + LIMIT_MARGIN_LINEAR || len >= hi - LIMIT_MARGIN_LINEAR;
+            s.rod_error = s.rod_error.max(err);
+        }
+
+        if !snapshot_is_finite(&s) {
+            return Err(SimError::Diverged { time });
+        }
+
+        // Apply the forces (held over the tick) and step.
+        let weight = self.gravity * self.piston_mass;
+        for i in 0..n {
+            let st = &self.struts[i];
+            let force = axes[i] * s.torque[i];
+            if let Some(body) = self.world.bodies.get_mut(st.piston) {
+                body.reset_forces(false);
+                body.reset_torques(false);
+                body.add_force(v(force), false);
+                let com = na(body.position().transform_point(v(st.piston_com)));
+                body.add_force_at_point(v(weight), v(com), false);
+            }
+            if let Some(body) = self.world.bodies.get_mut(st.cylinder) {
+                body.reset_forces(false);
+                body.add_force(v(-force), false);
+            }
+            if want_limits[i] != st.limits_on {
+                if let Some(j) = self.world.impulse_joints.get_mut(st.joint, false) {
+                    if want_limits[i] {
+                        j.data.set_limits(JointAxis::LinX, [lo, hi]);
+                    } else {
+                        j.data.limit_axes.remove(JointAxesMask::LIN_X);
+                    }
+                }
+                self.struts[i].limits_on = want_limits[i];
+            }
+        }
+        self.world.step();
+        self.tick += 1;
+        Ok(s)
+    }
+
+    /// One controller tick: read the state, compute the torques, take the snapshot, then step
+    /// the physics over the tick.
+    pub fn tick(&mut self) -> Result<Snapshot, SimError> {
+        if self.linear {
+            return self.tick_linear();
+        }
+        let n = self.cranks.len();
+        let time = self.tick as f64 * self.dt;
+        let mut s = self.blank_snapshot(n, time);
+        let (pt, pr) = self.read_plate(&mut s);
 
         // Cranks and controllers.
         let mut want_limits = [false; MAX_ACTUATORS];
