@@ -14,15 +14,17 @@
 //! - end stops are revolute limits, switched on only near the stop (inactive limit rows cost);
 //! - the T1R2's guide: prismatic z → revolute y (pitch) → revolute x (roll) at the plate origin.
 //!
-//! A linear actuator (6-UPS) is two bodies: a cylinder (motor, housing, screw) on a spherical
+//! A linear actuator (6-UPS) is two bodies: a cylinder (motor, housing, screw) on a universal
 //! joint at its base joint, and a piston (thrust tube, nut, rod end) on a spherical joint at
 //! the plate anchor, joined by a prismatic joint along the actuator's axis. Both bodies have
 //! their frame origin at their joint and their z axis along the actuator, so the prismatic's
 //! coordinate is the joint-to-joint length. The motor force acts along the axis, +F on the
 //! piston and −F on the cylinder, through their centres of mass; viscous friction is a
 //! force-based velocity motor on the prismatic; the end stops are prismatic limits switched on
-//! near the stop. Both parts have an axial inertia, so the actuator's free spin about its own
-//! axis (two spherical joints) is a slow, inertial degree of freedom and not a singular one.
+//! near the stop. The base joint is universal-type (the spin about the actuator's own axis is
+//! locked, as a real actuator's U-joint does): with two spherical joints that spin is free, and
+//! the solver's joint corrections were measured to drive it at ~0.4 rad/s at rest. Both parts
+//! also have an axial inertia, from the config.
 //!
 //! The rotor's inertia reflected through the screw, m_r = J·(2π/lead)², belongs to the
 //! actuator's length coordinate alone. It is modelled as a point mass on the piston, on the
@@ -339,10 +341,19 @@ impl Sim {
                         ))
                         .build(),
                 );
-                let base_joint = SphericalJointBuilder::new()
-                    .local_anchor1(v(leg.base))
-                    .local_anchor2(Vector::ZERO)
-                    .build();
+                // Base joint: a universal-type joint. Its frame's x axis is the actuator's
+                // axis at home (ground) and the cylinder's z axis; the three translations and
+                // the twist about x are locked, so the actuator swings freely but cannot spin
+                // about its own axis (rapier locks the twist component of the relative
+                // rotation: a zero-twist joint, equal to a Hooke joint to second order).
+                let base_joint = GenericJointBuilder::new(
+                    JointAxesMask::LOCKED_SPHERICAL_AXES | JointAxesMask::ANG_X,
+                )
+                .local_anchor1(v(leg.base))
+                .local_anchor2(Vector::ZERO)
+                .local_axis1(v(u))
+                .local_axis2(Vector::Z)
+                .build();
                 world.insert_impulse_joint(ground, cylinder, base_joint);
                 let slide = PrismaticJointBuilder::new(Vector::Z)
                     .local_anchor1(Vector::ZERO)
