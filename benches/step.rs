@@ -1,12 +1,13 @@
 //! Step benchmark: µs per controller tick (median, p99) and real-time factor of the full model
 //! (rapier world + controller) of both reference platforms, on one core, over the validation
 //! inputs. `cargo bench --bench step` prints the figures; the targets are T3R3 ≥ 60× and
-//! T1R2 ≥ 80× real time.
+//! T1R2 ≥ 80× real time. The 6-UPS electric platform (`moog`, config/moog-6dof2000e.toml) runs
+//! 22 s of a six-axis sum of sines at a quarter of its envelope (no target: it is quoted).
 
 use std::path::PathBuf;
 use std::time::Instant;
 
-use vmp::batch::run::read_commands;
+use vmp::batch::run::{parse_commands, read_commands};
 use vmp::config;
 use vmp::sim::Sim;
 
@@ -24,26 +25,54 @@ fn thread_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
+/// 22 s of sines in all six axes at a quarter of the Moog envelope, 100 Hz rows.
+fn moog_poses() -> String {
+    let envelope = [0.381, 0.381, 0.2286, 0.50605, 0.57585, 0.50605];
+    let freqs = [0.31, 0.23, 0.41, 0.37, 0.29, 0.19];
+    let mut text = String::from("t,x,y,z,roll,pitch,yaw\n");
+    for r in 0..=2200 {
+        let t = r as f64 * 0.01;
+        let fade = t.min(1.0);
+        let v: Vec<String> = (0..6)
+            .map(|k| {
+                let w = std::f64::consts::TAU * freqs[k];
+                format!("{}", 0.25 * fade * envelope[k] * (w * t + k as f64).sin())
+            })
+            .collect();
+        text.push_str(&format!("{t},{}\n", v.join(",")));
+    }
+    text
+}
+
 fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let quick = std::env::args().any(|a| a == "--quick");
     let repeats = if quick { 1 } else { 3 };
     println!(
-        "{:<6} {:>10} {:>10} {:>10} {:>12} {:>14}",
-        "", "median µs", "p99 µs", "max µs", "real time ×", "rod err mm"
+        "{:<6} {:>10} {:>10} {:>10} {:>12} {:>12} {:>11}",
+        "", "median µs", "p99 µs", "max µs", "real time ×", "CPU time ×", "rod err mm"
     );
-    for (name, target) in [("t1r2", 80.0), ("t3r3", 60.0)] {
-        let p = match config::load(&root.join(format!("config/{name}.toml"))) {
+    for (name, file, target) in [
+        ("t1r2", "t1r2", Some(80.0)),
+        ("t3r3", "t3r3", Some(60.0)),
+        ("moog", "moog-6dof2000e", None),
+    ] {
+        let p = match config::load(&root.join(format!("config/{file}.toml"))) {
             Ok(p) => p,
             Err(e) => {
                 eprintln!("{e}");
                 std::process::exit(1);
             }
         };
-        let cmds = match read_commands(
-            &root.join(format!("tests/data/validation/{name}_a.input.csv")),
-            &p,
-        ) {
+        let cmds = if name == "moog" {
+            parse_commands(&moog_poses(), "moog sines", &p)
+        } else {
+            read_commands(
+                &root.join(format!("tests/data/validation/{name}_a.input.csv")),
+                &p,
+            )
+        };
+        let cmds = match cmds {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("{e}");
@@ -85,7 +114,7 @@ fn main() {
         let rtf = total_sim / total_wall;
         let rtf_cpu = total_sim / total_cpu;
         println!(
-            "{:<6} {:>10.2} {:>10.2} {:>10.2} {:>12.1} {:>12.1} {:>11.4}   target ≥ {target}×: {}",
+            "{:<6} {:>10.2} {:>10.2} {:>10.2} {:>12.1} {:>12.1} {:>11.4}   {}",
             name,
             q(0.5),
             q(0.99),
@@ -93,7 +122,14 @@ fn main() {
             rtf,
             rtf_cpu,
             rod * 1e3,
-            if rtf >= target { "met" } else if rtf_cpu >= target { "met on CPU time (machine loaded)" } else { "NOT met" }
+            match target {
+                None => "(no target)".to_string(),
+                Some(t) if rtf >= t => format!("target ≥ {t}×: met"),
+                Some(t) if rtf_cpu >= t => {
+                    format!("target ≥ {t}×: met on CPU time (machine loaded)")
+                }
+                Some(t) => format!("target ≥ {t}×: NOT met"),
+            }
         );
     }
 }

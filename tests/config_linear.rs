@@ -253,6 +253,16 @@ fn keys_of_the_other_kind_are_refused_with_their_line() {
             && err.contains(&format!(":{}:", line_of(&text, "rod_length"))),
         "{err}"
     );
+    // A crank table on a linear platform: named, with the table's line.
+    let text = MOOG.replace(
+        "[actuators]\n",
+        "[crank]\nmass = 1.0\ninertia = [0.1, 0.1, 0.1]\n\n[actuators]\n",
+    );
+    let err = config::parse(&text, "c.toml").unwrap_err().to_string();
+    assert!(
+        err.starts_with(&format!("c.toml:{}: `crank`", line_of(&text, "[crank]"))),
+        "{err}"
+    );
     // A crank pattern for linear actuators.
     let text = MOOG.replace("type = \"hexapod\"", "type = \"radial\"");
     assert!(config::parse(&text, "p.toml").is_err());

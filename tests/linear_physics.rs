@@ -95,9 +95,9 @@ fn holds_neutral_for_two_seconds_with_the_pose_the_fk_of_the_measured_lengths() 
     for &f in s.torque() {
         assert!(f > 1000.0 && f < 1700.0, "holding force {f} N");
     }
-    // The actuators' free spin about their own axes does not run away.
-    for w in sim.strut_spin_rates() {
-        assert!(w.abs() < 1e-3, "spin {w} rad/s");
+    // The actuators do not spin about their own axes.
+    for w in sim.strut_twists() {
+        assert!(w.abs() < 1e-4, "twist {w} rad");
     }
     println!(
         "moog: after 2 s pose {:?}, joint error {:.2e} m, force {:.1} N, sag {:.3} mm",

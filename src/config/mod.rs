@@ -621,7 +621,7 @@ impl Validator<'_> {
     fn err(&self, key: &str, message: impl fmt::Display) -> ConfigError {
         ConfigError::Invalid {
             origin: self.origin.to_string(),
-            line: locate_key(self.text, key),
+            line: locate_key(self.text, key).or_else(|| locate_table(self.text, key)),
             key: key.to_string(),
             message: message.to_string(),
         }

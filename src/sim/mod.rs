@@ -73,7 +73,8 @@ pub struct Snapshot {
     pub time: f64,
     /// Number of actuators; the arrays below hold that many values.
     pub n: usize,
-    /// True crank angle, rad.
+    /// True crank angle, rad (linear actuators: true joint-to-joint length, m; likewise the
+    /// measured position, speed in m/s, target in m, and effort in N below).
     pub theta: [f64; MAX_ACTUATORS],
     /// Measured (encoder) crank angle, rad.
     pub measured: [f64; MAX_ACTUATORS],
@@ -93,7 +94,8 @@ pub struct Snapshot {
     pub specific_force: [f64; 3],
     /// Angular velocity, sensor (plate) frame, rad/s.
     pub angular_velocity: [f64; 3],
-    /// Largest |rod length − l| over the rods, m.
+    /// Largest |rod length − l| over the rods, m. For linear actuators: the largest
+    /// separation of any actuator's three joints (base, prismatic, plate), m.
     pub rod_error: f64,
 }
 
@@ -156,6 +158,9 @@ struct Strut {
     anchor: Vector3<f64>,
     /// The piston's own centre of mass, piston frame (gravity acts there).
     piston_com: Vector3<f64>,
+    /// The cylinder's rotation at home, and the actuator's axis there (world).
+    home_rotation: Rotation,
+    home_axis: Vector3<f64>,
     limits_on: bool,
 }
 
@@ -306,6 +311,8 @@ impl Sim {
             let zc = (-pis.mass * pis.com - mr * mid) / total;
             let (dp, dr) = (-pis.com - zc, -mid - zc);
             let piston_transverse = pis.transverse_inertia + pis.mass * dp * dp + mr * dr * dr;
+            // A joint frame with its x axis along a body's z axis.
+            let x_to_z = Rotation::from_rotation_arc(Vector::X, Vector::Z);
             for leg in kin.linear_legs() {
                 let top = Vector3::new(0.0, 0.0, h0) + leg.anchor;
                 let u = (top - leg.base).normalize();
@@ -349,10 +356,14 @@ impl Sim {
                 let base_joint = GenericJointBuilder::new(
                     JointAxesMask::LOCKED_SPHERICAL_AXES | JointAxesMask::ANG_X,
                 )
-                .local_anchor1(v(leg.base))
-                .local_anchor2(Vector::ZERO)
-                .local_axis1(v(u))
-                .local_axis2(Vector::Z)
+                // Both joint frames given in full (x along the axis, the same y and z at
+                // home): from the axis alone rapier picks each frame's y/z by itself, and the
+                // twist lock then turned the cylinders ~0.4 rad at the start.
+                .local_frame1(rapier3d_f64::math::Pose::from_parts(
+                    v(leg.base),
+                    q * x_to_z,
+                ))
+                .local_frame2(rapier3d_f64::math::Pose::from_parts(Vector::ZERO, x_to_z))
                 .build();
                 world.insert_impulse_joint(ground, cylinder, base_joint);
                 let slide = PrismaticJointBuilder::new(Vector::Z)
@@ -374,6 +385,8 @@ impl Sim {
                     base: leg.base,
                     anchor: leg.anchor,
                     piston_com: Vector3::new(0.0, 0.0, -pis.com),
+                    home_rotation: q,
+                    home_axis: u,
                     limits_on: false,
                 });
             }
@@ -530,15 +543,17 @@ impl Sim {
         (len, u, err)
     }
 
-    /// The spin rate of each linear actuator about its own axis, rad/s (the free rotation
-    /// between its two spherical joints).
-    pub fn strut_spin_rates(&self) -> Vec<f64> {
+    /// How far each linear actuator has turned about its own axis since home, rad: the twist
+    /// of its cylinder's rotation from home about the home axis (swing-twist decomposition).
+    /// The base joint holds it at 0; the actuator swings, but does not spin.
+    pub fn strut_twists(&self) -> Vec<f64> {
         self.struts
             .iter()
             .map(|st| {
                 let c = &self.world.bodies[st.cylinder];
-                let u = c.rotation().mul_vec3(Vector::Z);
-                c.angvel().dot(u)
+                let d = *c.rotation() * st.home_rotation.inverse();
+                let along = Vector3::new(d.x, d.y, d.z).dot(&st.home_axis);
+                2.0 * along.atan2(d.w)
             })
             .collect()
     }
