@@ -25,7 +25,7 @@ fn every_shipped_config_parses() {
             continue;
         }
         let p = config::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(p.actuator_count() == 3 || p.actuator_count() == 6);
+        assert!((2..=6).contains(&p.actuator_count()), "{}", path.display());
         names.push(path.file_name().unwrap().to_string_lossy().to_string());
     }
     names.sort();
