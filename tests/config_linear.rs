@@ -313,3 +313,28 @@ fn a_missing_file_is_a_clear_error() {
         "{chain}"
     );
 }
+
+#[test]
+fn a_linear_file_round_trips_through_a_toml_tree_as_sweeps_use_it() {
+    let p = config::parse(MOOG, "moog").unwrap();
+    let mut tree = p.file.to_value().unwrap();
+    // The defaults are in the tree, so a sweep can set them.
+    assert_eq!(
+        tree["actuators"]["encoder_counts"].as_integer(),
+        Some(131072)
+    );
+    assert_eq!(tree["actuators"]["kind"].as_str(), Some("linear"));
+    let back = config::from_value(tree.clone(), "tree").unwrap();
+    assert_eq!(back.kinematics, p.kinematics);
+    assert_eq!(back.drive(), p.drive());
+    // A changed lead is a changed drive: half the lead, twice the force, half the speed.
+    tree["actuators"]["lead"] = toml::Value::Float(0.010);
+    let half = config::from_value(tree, "tree").unwrap();
+    assert!((half.drive().effort_peak - 2.0 * p.drive().effort_peak).abs() < 1e-6);
+    assert!((half.drive().no_load_speed - 0.5 * p.drive().no_load_speed).abs() < 1e-12);
+    // A rotary file gets its crank defaults written in.
+    let t = config::parse(config::builtin::T1R2, "t1r2").unwrap();
+    let tree = t.file.to_value().unwrap();
+    assert!(tree["actuators"].get("end_stops_deg").is_some());
+    assert!(tree["actuators"].get("lead").is_none());
+}
