@@ -29,6 +29,27 @@ enum Command {
     },
     /// Compare two recordings channel by channel (NRMSE, max difference, delay).
     Compare(vmp::batch::compare::CompareArgs),
+    /// Serve the simulated platform in real time on the network (a drop-in controller).
+    Serve(ServeArgs),
+    /// Measure the daemon's round trip, tick lateness and memory on this machine.
+    BenchServe(vmp::server::bench::BenchArgs),
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Platform file with an optional [server] table (default: the built-in T3R3 with
+    /// config/server-default.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Record every tick (columns of `vmp run`, plus what the host sent) to this CSV.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Write the host conformance report (JSON) here on exit.
+    #[arg(long)]
+    conformance_report: Option<PathBuf>,
+    /// Exit with status 1 if the host broke any rule.
+    #[arg(long)]
+    strict: bool,
 }
 
 #[derive(clap::Args)]
@@ -59,6 +80,8 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(&args),
         Command::Check { files } => cmd_check(&files),
         Command::Compare(args) => vmp::batch::compare::run(&args),
+        Command::Serve(args) => cmd_serve(&args),
+        Command::BenchServe(args) => vmp::server::bench::run(&args).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
@@ -122,4 +145,30 @@ fn cmd_run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     }
     eprintln!("{summary}");
     Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_serve(args: &ServeArgs) -> anyhow::Result<ExitCode> {
+    use vmp::server::{self, ServeOptions, ServerSettings, StopHandle};
+    let (platform, settings) = match &args.config {
+        Some(path) => {
+            let platform = config::load(path)?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let settings = ServerSettings::from_platform_toml(&text, &path.display().to_string())?;
+            (platform, settings)
+        }
+        None => (
+            config::parse(config::builtin::T3R3, "built-in config/t3r3.toml")?,
+            ServerSettings::embedded_default()?,
+        ),
+    };
+    let opts = ServeOptions {
+        record: args.record.clone(),
+        conformance_report: args.conformance_report.clone(),
+        strict: args.strict,
+        signals: true,
+        announce: true,
+    };
+    let report = server::serve(&platform, &settings, &opts, StopHandle::new(), None)?;
+    Ok(ExitCode::from(report.exit_code(args.strict)))
 }

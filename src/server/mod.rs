@@ -1,1 +1,347 @@
-//! The real-time daemon.
+//! The real-time daemon (`vmp serve`).
+//!
+//! ```text
+//!  sockets (tokio, one thread)                physics worker (own OS thread)
+//!  UDP/TCP ─▶ Driver ─▶ dialect ─▶ Demand ──▶ triple buffer ──▶ Sim::tick every Δt
+//!     ▲        │  ▲                                              │ (absolute deadlines)
+//!     └ reply ─┘  └── handle_plant ◀── triple buffer ◀── Snapshot ┤
+//!                 events ─▶ conformance report, log              └─▶ bounded channel ─▶ recorder
+//! ```
+//!
+//! - [`settings`]: the `[server]` table ([`ServerSettings`]).
+//! - [`platform`]: [`PlatformInfo`](vmp_protocol::PlatformInfo) and the
+//!   [`Reach`](vmp_protocol::Reach) of a platform.
+//! - [`worker`]: the paced physics thread.
+//! - [`driver`]: the tokio side.
+//! - [`recorder`], [`report`]: the CSV recorder and the host conformance report.
+//! - [`bench`]: `vmp bench-serve`.
+
+pub mod bench;
+pub mod driver;
+pub mod platform;
+pub mod recorder;
+pub mod report;
+pub mod settings;
+pub mod worker;
+
+use std::cell::RefCell;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::rc::Rc;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::sync::Notify;
+use vmp_protocol::moog::MoogDialect;
+use vmp_protocol::{Dialect, PlatformInfo, Stats};
+
+use crate::config::Platform;
+use crate::sim::Sim;
+pub use driver::{Counters, StopHandle};
+pub use settings::{DialectKind, ServerSettings};
+use worker::{DemandSlot, Worker, WorkerConfig, WorkerReport};
+
+/// Options of one serve run (the command line's).
+#[derive(Clone, Debug, Default)]
+pub struct ServeOptions {
+    /// Recorder CSV (overrides `[server] record`).
+    pub record: Option<PathBuf>,
+    /// Write the host conformance report here on exit.
+    pub conformance_report: Option<PathBuf>,
+    /// Exit non-zero when the host broke any rule.
+    pub strict: bool,
+    /// Stop on SIGINT/SIGTERM (the CLI). Library users stop with a [`StopHandle`].
+    pub signals: bool,
+    /// Print `listening udp ADDR` / `listening tcp ADDR` on stdout (flushed).
+    pub announce: bool,
+}
+
+/// What a finished serve run did.
+#[derive(Clone, Debug, Default)]
+pub struct ServeReport {
+    pub dialect: String,
+    pub duration_s: f64,
+    pub worker: WorkerReport,
+    pub counters: Counters,
+    pub stats: Stats,
+    pub violations: u64,
+    pub parked: bool,
+    pub recorder: Option<recorder::RecorderReport>,
+    pub records_dropped: u64,
+    /// Set when the run ended on an error (physics stopped, recorder failed).
+    pub error: Option<String>,
+}
+
+impl ServeReport {
+    /// 0 clean, 1 rules broken under `--strict`, 2 an error.
+    pub fn exit_code(&self, strict: bool) -> u8 {
+        if self.error.is_some() {
+            2
+        } else if strict && self.violations > 0 {
+            1
+        } else {
+            0
+        }
+    }
+}
+
+/// Build the configured dialect.
+pub fn build_dialect(
+    settings: &ServerSettings,
+    info: PlatformInfo,
+    platform: &Platform,
+) -> Box<dyn Dialect> {
+    let reach = Box::new(platform::KinematicReach::new(platform.kinematics.clone()));
+    match settings.dialect {
+        DialectKind::Moog6dof2000e => {
+            Box::new(MoogDialect::new(settings.moog.clone(), info, reach))
+        }
+    }
+}
+
+/// Called with ("udp" | "tcp", bound address) once every socket is bound.
+pub type OnListen = Box<dyn FnMut(&'static str, SocketAddr) + Send>;
+
+/// Run the daemon until stopped; blocks the calling thread.
+pub fn serve(
+    platform: &Platform,
+    settings: &ServerSettings,
+    opts: &ServeOptions,
+    stop: StopHandle,
+    mut on_listen: Option<OnListen>,
+) -> anyhow::Result<ServeReport> {
+    let allow = settings
+        .allow_nets()
+        .map_err(|e| anyhow::anyhow!("[server] allow: {e}"))?;
+    // Bind first: a busy port is an error before anything starts.
+    let mut udp_std = Vec::new();
+    for a in &settings.udp {
+        let s = std::net::UdpSocket::bind(a).with_context(|| format!("cannot bind udp {a}"))?;
+        s.set_nonblocking(true)?;
+        udp_std.push(s);
+    }
+    let mut tcp_std = Vec::new();
+    for a in &settings.tcp {
+        let s = std::net::TcpListener::bind(a).with_context(|| format!("cannot bind tcp {a}"))?;
+        s.set_nonblocking(true)?;
+        tcp_std.push(s);
+    }
+
+    let info = platform::platform_info(platform);
+    let dialect = build_dialect(settings, info, platform);
+    let dialect_name = dialect.name().to_string();
+    let n = platform.actuator_count();
+    let rate = platform.file.controller.rate_hz;
+
+    let record_path = opts.record.clone().or_else(|| settings.record.clone());
+    let recorder = match &record_path {
+        Some(p) => Some(
+            recorder::Recorder::start(p, n, rate, settings.record_every, settings.record_queue)
+                .with_context(|| format!("cannot create the recording {}", p.display()))?,
+        ),
+        None => None,
+    };
+
+    let sim = Sim::new(platform);
+    let initial = DemandSlot {
+        n,
+        targets: {
+            let mut t = [0.0; crate::sim::MAX_ACTUATORS];
+            t[..n].copy_from_slice(sim.targets());
+            t
+        },
+        ..DemandSlot::default()
+    };
+    let (demand_in, demand_out) = triple_buffer::triple_buffer(&initial);
+    let (snap_in, snap_out) = triple_buffer::triple_buffer(&None);
+
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the tokio runtime")?;
+    let local = tokio::task::LocalSet::new();
+
+    let epoch = std::time::Instant::now();
+    let worker = Worker::start(
+        sim,
+        epoch,
+        WorkerConfig {
+            spin: Duration::from_micros(settings.spin_us),
+            rt_priority: settings.rt_priority,
+        },
+        demand_out,
+        snap_in,
+        recorder.as_ref().map(|r| r.tx.clone()),
+    )
+    .context("cannot start the physics thread")?;
+    let shared = worker.shared.clone();
+
+    let config = driver::DriverConfig {
+        refresh_ns: (1e9 / settings.plant_refresh_hz).round() as u64,
+        metrics_ns: (settings.metrics_interval_s * 1e9).round() as u64,
+        shutdown_timeout_ns: (settings.shutdown_timeout_s * 1e9).round() as u64,
+    };
+    let drv = driver::Driver::new(
+        dialect,
+        epoch,
+        snap_out,
+        demand_in,
+        n,
+        allow,
+        report::Conformance::new(settings.report_limit),
+        recorder.as_ref().map(|r| r.tx.clone()),
+        shared.clone(),
+        config,
+    );
+    let drv: driver::Shared = Rc::new(RefCell::new(drv));
+
+    let run = local.block_on(&rt, {
+        let drv = drv.clone();
+        let stop = stop.clone();
+        let signals = opts.signals;
+        let announce = opts.announce;
+        async move {
+            let wake = Rc::new(Notify::new());
+            let mut bound = Vec::new();
+            for s in udp_std {
+                let s = tokio::net::UdpSocket::from_std(s)?;
+                bound.push(("udp", s.local_addr()?));
+                let s = Rc::new(s);
+                let i = drv.borrow_mut().add_udp(s.clone());
+                tokio::task::spawn_local(driver::udp_task(drv.clone(), s, i, wake.clone()));
+            }
+            for l in tcp_std {
+                let l = tokio::net::TcpListener::from_std(l)?;
+                bound.push(("tcp", l.local_addr()?));
+                tokio::task::spawn_local(driver::tcp_accept_task(drv.clone(), l, wake.clone()));
+            }
+            if signals {
+                use tokio::signal::unix::{signal, SignalKind};
+                let mut term = signal(SignalKind::terminate())?;
+                let mut int = signal(SignalKind::interrupt())?;
+                let stop = stop.clone();
+                tokio::task::spawn_local(async move {
+                    loop {
+                        tokio::select! {
+                            _ = term.recv() => {}
+                            _ = int.recv() => {}
+                        }
+                        stop.stop();
+                    }
+                });
+            }
+            for (kind, addr) in &bound {
+                if announce {
+                    use std::io::Write;
+                    let mut out = std::io::stdout().lock();
+                    writeln!(out, "listening {kind} {addr}")?;
+                    out.flush()?;
+                }
+                if let Some(f) = on_listen.as_mut() {
+                    f(kind, *addr);
+                }
+            }
+            eprintln!(
+                "vmp: serving {} ({}) with the {} dialect",
+                platform.name(),
+                platform.origin,
+                drv.borrow().dialect_name()
+            );
+            driver::timer_loop(drv.clone(), wake, stop).await;
+            anyhow::Ok(())
+        }
+    });
+
+    // Stop the physics, then the recorder (it drains what the worker queued), then report.
+    let worker_report = worker.stop();
+    let (counters, stats, duration_s, parked, mut error, violations, conformance) = {
+        let mut d = drv.borrow_mut();
+        d.close_recorder();
+        (
+            d.counters.clone(),
+            d.stats(),
+            d.now().as_secs_f64(),
+            d.parked_on_exit,
+            d.error.clone(),
+            d.conformance.total(),
+            d.conformance.clone(),
+        )
+    };
+    drop(local);
+    drop(rt);
+    drop(drv);
+    if let Err(e) = run {
+        error.get_or_insert(format!("{e:#}"));
+    }
+    if let Some(e) = &worker_report.error {
+        error.get_or_insert(format!("physics: {e}"));
+    }
+    let rec_report = recorder.map(|r| r.finish());
+    if let Some(e) = rec_report.as_ref().and_then(|r| r.error.clone()) {
+        error.get_or_insert(format!("recorder: {e}"));
+    }
+    let records_dropped = shared
+        .records_dropped
+        .load(std::sync::atomic::Ordering::Relaxed)
+        + counters.record_dropped;
+
+    if let Some(path) = &opts.conformance_report {
+        let json = conformance.to_json(&dialect_name, platform.name(), duration_s);
+        if let Err(e) = std::fs::write(path, json + "\n") {
+            error.get_or_insert(format!("cannot write {}: {e}", path.display()));
+        }
+    }
+
+    let report = ServeReport {
+        dialect: dialect_name,
+        duration_s,
+        worker: worker_report,
+        counters,
+        stats,
+        violations,
+        parked,
+        recorder: rec_report,
+        records_dropped,
+        error,
+    };
+    eprintln!("{}", summary(&report, &conformance));
+    Ok(report)
+}
+
+/// The exit summary (stderr).
+fn summary(r: &ServeReport, conformance: &report::Conformance) -> String {
+    let w = &r.worker;
+    let c = &r.counters;
+    let s = &r.stats;
+    let mut out = format!(
+        "vmp: served {:.3} s: {} ticks, {} overruns, tick lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs, step p50 {:.0} µs max {:.0} µs\n",
+        r.duration_s,
+        w.ticks,
+        w.overruns,
+        w.lateness.quantile_us(0.5),
+        w.lateness.quantile_us(0.99),
+        w.lateness.max_us(),
+        w.step.quantile_us(0.5),
+        w.step.max_us(),
+    );
+    out += &format!(
+        "vmp: datagrams in {} out {}, stream chunks in {} writes out {}, decode errors {}, refused {}, ignored peers {}, denied {}, send errors {}, host commands {}, demands {}\n",
+        c.datagrams_in, c.datagrams_out, c.stream_chunks_in, c.stream_writes_out, s.decode_errors,
+        s.refused_commands, s.ignored_peers, c.denied, c.send_errors, c.host_commands, c.demands
+    );
+    if let Some(rec) = &r.recorder {
+        out += &format!(
+            "vmp: recorder: {} rows, {} replay rows, {} records dropped\n",
+            rec.rows, rec.replay_rows, r.records_dropped
+        );
+    }
+    out += &format!(
+        "vmp: {}\nvmp: platform {}",
+        conformance.summary(),
+        if r.parked { "parked" } else { "NOT parked" }
+    );
+    if let Some(e) = &r.error {
+        out += &format!("\nvmp: error: {e}");
+    }
+    out
+}

@@ -1,0 +1,168 @@
+//! What the dialects see of the machine: [`PlatformInfo`] built from a [`Platform`], and
+//! [`KinematicReach`], the [`Reach`] of the platform's real kinematics.
+//!
+//! - Neutral: the IK of the home pose (all zeros; for the reference machines every crank at 0).
+//! - Park: the plate straight down from home to [`PARK_FRACTION`] of the lowest heave the
+//!   platform reaches (the rest is a margin from the travel limits, so a parked machine is not
+//!   on a stop), its actuator positions by IK. A platform whose IK fails there (cannot happen
+//!   for a connected reach interval) parks at neutral.
+
+use vmp_protocol::{ActuatorInfo, ActuatorKind, PlatformInfo, Pose, Reach, ReachError};
+
+use crate::config::Platform;
+use crate::kinematics::{IkError, Kinematics};
+
+/// Park at this fraction of the lowest reachable heave.
+pub const PARK_FRACTION: f64 = 0.9;
+
+/// The dialect-facing description of a platform.
+pub fn platform_info(platform: &Platform) -> PlatformInfo {
+    let kin = &platform.kinematics;
+    let a = &platform.file.actuators;
+    let actuators = kin
+        .limits()
+        .iter()
+        .map(|&(min, max)| ActuatorInfo {
+            kind: ActuatorKind::Rotary,
+            min,
+            max,
+            max_speed: a.no_load_speed,
+            max_effort: a.torque_peak,
+        })
+        .collect();
+    let n = kin.actuator_count();
+    let neutral = kin.inverse(&[0.0; 6]).unwrap_or_else(|_| vec![0.0; n]);
+    let reach = kin.reach();
+    let mut park_pose: Pose = [0.0; 6];
+    park_pose[2] = PARK_FRACTION * reach[2][0];
+    let park = match kin.inverse(&park_pose) {
+        Ok(q) => q,
+        Err(_) => {
+            park_pose = [0.0; 6];
+            neutral.clone()
+        }
+    };
+    PlatformInfo {
+        name: platform.name().to_string(),
+        dof: kin.dof() as u8,
+        free_axes: kin.free_axes(),
+        actuators,
+        neutral,
+        park,
+        park_pose,
+        controller_rate_hz: platform.file.controller.rate_hz,
+        reach,
+    }
+}
+
+/// [`Reach`] over the platform's closed-form IK and travel limits.
+pub struct KinematicReach {
+    kin: Kinematics,
+}
+
+impl KinematicReach {
+    pub fn new(kin: Kinematics) -> KinematicReach {
+        KinematicReach { kin }
+    }
+}
+
+const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+
+impl Reach for KinematicReach {
+    fn inverse(&self, pose: &Pose) -> Result<Vec<f64>, ReachError> {
+        self.kin.inverse(pose).map_err(|e| match e {
+            IkError::NotFinite { axis, .. } => ReachError::NotFinite {
+                index: AXES.iter().position(|a| *a == axis).unwrap_or(0),
+            },
+            IkError::AxisNotFree { axis, value } => ReachError::AxisNotFree {
+                axis: AXES.iter().position(|a| *a == axis).unwrap_or(0),
+                value,
+            },
+            other => ReachError::Actuator {
+                actuator: other.actuator().map(|a| a.saturating_sub(1)).unwrap_or(0),
+                why: other.to_string(),
+            },
+        })
+    }
+
+    fn check_targets(&self, targets: &[f64]) -> Result<(), ReachError> {
+        let limits = self.kin.limits();
+        if targets.len() != limits.len() {
+            return Err(ReachError::Count {
+                expected: limits.len(),
+                got: targets.len(),
+            });
+        }
+        for (i, (&t, &(lo, hi))) in targets.iter().zip(limits).enumerate() {
+            if !t.is_finite() {
+                return Err(ReachError::NotFinite { index: i });
+            }
+            if t < lo || t > hi {
+                return Err(ReachError::Actuator {
+                    actuator: i,
+                    why: format!(
+                        "{:.3}° is outside its travel {:.1}…{:.1}°",
+                        t.to_degrees(),
+                        lo.to_degrees(),
+                        hi.to_degrees()
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{self, builtin};
+
+    #[test]
+    fn t3r3_info_is_consistent() {
+        let p = config::parse(builtin::T3R3, "t3r3").unwrap();
+        let info = platform_info(&p);
+        assert_eq!(info.actuators.len(), 6);
+        assert_eq!(info.dof, 6);
+        assert!(
+            info.neutral.iter().all(|q| q.abs() < 1e-9),
+            "{:?}",
+            info.neutral
+        );
+        assert!(info.park_pose[2] < -0.01, "{:?}", info.park_pose);
+        let reach = KinematicReach::new(p.kinematics.clone());
+        reach.check_targets(&info.park).unwrap();
+        // The park pose is inside the travel with a margin.
+        for (q, a) in info.park.iter().zip(&info.actuators) {
+            assert!(*q > a.min + 0.01 && *q < a.max - 0.01, "{q}");
+        }
+        assert!(matches!(
+            reach.inverse(&[0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0]),
+            Err(ReachError::NotFinite { index: 2 })
+        ));
+        assert!(matches!(
+            reach.inverse(&[0.0, 0.0, -1.0, 0.0, 0.0, 0.0]),
+            Err(ReachError::Actuator { .. })
+        ));
+        assert!(matches!(
+            reach.check_targets(&[0.0; 5]),
+            Err(ReachError::Count { .. })
+        ));
+        assert!(matches!(
+            reach.check_targets(&[0.0, 0.0, 3.0, 0.0, 0.0, 0.0]),
+            Err(ReachError::Actuator { actuator: 2, .. })
+        ));
+    }
+
+    #[test]
+    fn t1r2_guide_axes_are_not_free() {
+        let p = config::parse(builtin::T1R2, "t1r2").unwrap();
+        let info = platform_info(&p);
+        assert_eq!(info.actuators.len(), 3);
+        let reach = KinematicReach::new(p.kinematics.clone());
+        assert!(matches!(
+            reach.inverse(&[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            Err(ReachError::AxisNotFree { axis: 0, .. })
+        ));
+    }
+}

@@ -1,0 +1,221 @@
+//! The recorder of `vmp serve --record FILE.csv`: a writer thread fed by a bounded channel.
+//!
+//! `FILE.csv` has the columns of `vmp run` ([`crate::batch::run::header`]) for every N-th tick,
+//! then what the host sent, all numeric:
+//!
+//! - `host_kind`: the code of the last host command accepted since the previous row (0: none).
+//!   Moog: the motion command word (130 NEW POSITION, 180 ENGAGE, …); other dialects: their own
+//!   message code (see [`kind_code`]).
+//! - `host_count`: how many host commands were accepted since the previous row.
+//! - `host_v1..host_v6`: the values of that last command as the host sent them (its frame and
+//!   units; NaN where the host sent NaN, 0 where a command has fewer values).
+//!
+//! Next to it, `FILE.replay.csv` (`t,m1..mN`) holds the actuator targets in force, one row per
+//! change, at the tick it took effect: `vmp run --input FILE.replay.csv` replays the session
+//! tick for tick (the physics is deterministic), and `vmp compare` compares the two. Drive
+//! fractions (a Moog FAULT 3 turns the drives off) are not replayed.
+//!
+//! The physics worker only ever `try_send`s: a full queue drops the record (counted).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::thread::JoinHandle;
+
+use crate::batch::run::{header, write_row};
+use crate::sim::Snapshot;
+
+use super::worker::Record;
+
+/// Numeric code of a host command kind, for the `host_kind` column.
+pub fn kind_code(dialect: &str, kind: &str) -> f64 {
+    if dialect == "moog-6dof2000e" {
+        if let Some(m) = vmp_protocol::moog::Mcw::KNOWN
+            .iter()
+            .find(|m| m.name() == kind)
+        {
+            return f64::from(u32::from(*m));
+        }
+    }
+    // Any other kind: a stable 24-bit FNV-1a hash of its name (exact in an f64), ≥ 1.
+    let mut h: u32 = 0x811c_9dc5;
+    for b in kind.bytes() {
+        h ^= u32::from(b);
+        h = h.wrapping_mul(0x0100_0193);
+    }
+    f64::from((h & 0x00ff_ffff).max(1))
+}
+
+/// The path of the replay input next to a recording.
+pub fn replay_path(record: &Path) -> PathBuf {
+    let stem = record
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "record".into());
+    record.with_file_name(format!("{stem}.replay.csv"))
+}
+
+/// What the writer did.
+#[derive(Clone, Debug, Default)]
+pub struct RecorderReport {
+    pub rows: u64,
+    pub replay_rows: u64,
+    pub error: Option<String>,
+}
+
+/// A running recorder.
+pub struct Recorder {
+    pub tx: SyncSender<Record>,
+    thread: JoinHandle<RecorderReport>,
+    pub path: PathBuf,
+}
+
+impl Recorder {
+    /// Create both files and start the writer thread.
+    pub fn start(
+        path: &Path,
+        n: usize,
+        rate: f64,
+        every: u64,
+        queue: usize,
+    ) -> std::io::Result<Recorder> {
+        let main = BufWriter::with_capacity(1 << 16, File::create(path)?);
+        let replay = BufWriter::new(File::create(replay_path(path))?);
+        let (tx, rx) = sync_channel(queue);
+        let thread = std::thread::Builder::new()
+            .name("vmp-recorder".into())
+            .spawn(move || write_loop(rx, main, replay, n, rate, every.max(1)))?;
+        Ok(Recorder {
+            tx,
+            thread,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Wait for the writer to drain the queue (every sender must be gone) and flush.
+    pub fn finish(self) -> RecorderReport {
+        drop(self.tx);
+        self.thread.join().unwrap_or_else(|_| RecorderReport {
+            error: Some("the recorder thread panicked".into()),
+            ..RecorderReport::default()
+        })
+    }
+}
+
+struct Host {
+    code: f64,
+    count: u64,
+    values: [f64; 6],
+}
+
+fn write_loop(
+    rx: Receiver<Record>,
+    mut main: BufWriter<File>,
+    mut replay: BufWriter<File>,
+    n: usize,
+    rate: f64,
+    every: u64,
+) -> RecorderReport {
+    let mut report = RecorderReport::default();
+    let mut host = Host {
+        code: 0.0,
+        count: 0,
+        values: [0.0; 6],
+    };
+    let mut last_targets: Option<Vec<f64>> = None;
+    let mut run = || -> std::io::Result<()> {
+        let mut h = header(n);
+        h.push_str(",host_kind,host_count");
+        for i in 1..=6 {
+            h.push_str(&format!(",host_v{i}"));
+        }
+        writeln!(main, "{h}")?;
+        let targets: Vec<String> = (1..=n).map(|i| format!("m{i}")).collect();
+        writeln!(replay, "t,{}", targets.join(","))?;
+        for r in rx.iter() {
+            match r {
+                Record::Host { code, values, .. } => {
+                    host.code = code;
+                    host.count += 1;
+                    host.values = values;
+                }
+                Record::Tick(s) => {
+                    write_replay(&mut replay, &s, rate, &mut last_targets, &mut report)?;
+                    if s.tick % every == 0 {
+                        write_tick(&mut main, &s, rate, &host)?;
+                        report.rows += 1;
+                        host.code = 0.0;
+                        host.count = 0;
+                        host.values = [0.0; 6];
+                    }
+                }
+            }
+        }
+        main.flush()?;
+        replay.flush()
+    };
+    if let Err(e) = run() {
+        report.error = Some(e.to_string());
+    }
+    report
+}
+
+fn write_tick<W: Write>(w: &mut W, s: &Snapshot, rate: f64, host: &Host) -> std::io::Result<()> {
+    // `write_row` ends the row with a newline: write it to a buffer and append our columns.
+    let mut row = Vec::with_capacity(512);
+    write_row(&mut row, s, rate)?;
+    if row.last() == Some(&b'\n') {
+        row.pop();
+    }
+    w.write_all(&row)?;
+    write!(w, ",{},{}", host.code, host.count)?;
+    for v in host.values {
+        write!(w, ",{v}")?;
+    }
+    writeln!(w)
+}
+
+fn write_replay<W: Write>(
+    w: &mut W,
+    s: &Snapshot,
+    rate: f64,
+    last: &mut Option<Vec<f64>>,
+    report: &mut RecorderReport,
+) -> std::io::Result<()> {
+    let t = s.target();
+    if last.as_deref() == Some(t) {
+        return Ok(());
+    }
+    write!(w, "{}", s.tick as f64 / rate)?;
+    for x in t {
+        write!(w, ",{x}")?;
+    }
+    writeln!(w)?;
+    report.replay_rows += 1;
+    *last = Some(t.to_vec());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kind_codes_are_numeric_and_stable() {
+        assert_eq!(kind_code("moog-6dof2000e", "new_position"), 130.0);
+        assert_eq!(kind_code("moog-6dof2000e", "engage"), 180.0);
+        let a = kind_code("vmp", "targets");
+        assert_eq!(a, kind_code("vmp", "targets"));
+        assert!((1.0..16_777_216.0).contains(&a));
+        assert_ne!(a, kind_code("vmp", "pose"));
+    }
+
+    #[test]
+    fn replay_path_is_next_to_the_recording() {
+        assert_eq!(
+            replay_path(Path::new("/tmp/x/session.csv")),
+            PathBuf::from("/tmp/x/session.replay.csv")
+        );
+    }
+}

@@ -1,0 +1,417 @@
+//! The `[server]` table of a platform file: what `vmp serve` listens on, which dialect it
+//! speaks, who may command, the recorder and the pacing of the physics worker.
+//!
+//! Every key is optional (defaults in the named `default_*` functions, the same as the
+//! embedded `config/server-default.toml`); unknown keys are errors that name the key and the
+//! line.
+
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+
+use serde::Deserialize;
+use vmp_protocol::moog::MoogSettings;
+
+/// The `[server]` table of the embedded default (served when `vmp serve` has no `--config`),
+/// applied to the built-in T3R3.
+pub const DEFAULT_SERVER_TOML: &str = include_str!("../../config/server-default.toml");
+
+/// Which wire dialect the daemon speaks.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Deserialize)]
+pub enum DialectKind {
+    /// The Moog 6DOF2000E real-time Ethernet interface (`protocol/moog-6dof2000e.md`), UDP.
+    #[serde(rename = "moog-6dof2000e")]
+    Moog6dof2000e,
+}
+
+impl DialectKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            DialectKind::Moog6dof2000e => "moog-6dof2000e",
+        }
+    }
+}
+
+/// The daemon's settings (`[server]`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServerSettings {
+    /// The wire dialect: `"moog-6dof2000e"` (`"vmp"` once its dialect is merged). Default
+    /// `"moog-6dof2000e"`.
+    #[serde(default = "default_dialect")]
+    pub dialect: DialectKind,
+    /// UDP addresses to listen on (`"ip:port"`; port 0 picks a free one). Default
+    /// `["127.0.0.1:991"]` (the Moog base's port).
+    #[serde(default = "default_udp")]
+    pub udp: Vec<SocketAddr>,
+    /// TCP addresses to listen on (the dialect's own framing). Default none.
+    #[serde(default)]
+    pub tcp: Vec<SocketAddr>,
+    /// Hosts allowed to talk to the daemon at all: IP addresses or CIDR blocks
+    /// (`"10.0.0.0/8"`, `"::1"`). Empty: everybody. Datagrams from others are dropped and
+    /// counted (`denied`), TCP connections from others closed. Checked by the driver for every
+    /// dialect (the dialect then decides which of the allowed hosts commands).
+    #[serde(default)]
+    pub allow: Vec<String>,
+    /// Rate at which the driver hands the latest snapshot to the dialect when no input arrives
+    /// (Hz; it is also handed over before every input). Default 250.
+    #[serde(default = "default_plant_refresh_hz")]
+    pub plant_refresh_hz: f64,
+    /// Recorder file when `--record` is not given. Default none (no recording).
+    #[serde(default)]
+    pub record: Option<PathBuf>,
+    /// Record every N-th controller tick. Default 1.
+    #[serde(default = "default_record_every")]
+    pub record_every: u64,
+    /// Records the physics worker may queue ahead of the writer thread before it drops (and
+    /// counts) them. Default 8192 (8 s at 1 kHz).
+    #[serde(default = "default_record_queue")]
+    pub record_queue: usize,
+    /// The worker sleeps until this long before each tick's deadline, then spins (µs).
+    /// Default 200.
+    #[serde(default = "default_spin_us")]
+    pub spin_us: u64,
+    /// 1..=99: run the physics thread under SCHED_FIFO at this priority (Linux, needs
+    /// CAP_SYS_NICE; falls back to normal scheduling with a warning). 0: off. Default 0.
+    #[serde(default)]
+    pub rt_priority: u8,
+    /// On SIGINT/SIGTERM, how long to wait for the dialect to park the platform (s).
+    /// Default 30.
+    #[serde(default = "default_shutdown_timeout_s")]
+    pub shutdown_timeout_s: f64,
+    /// Interval of the metrics log line on stderr (s); 0 turns it off. Default 10.
+    #[serde(default = "default_metrics_interval_s")]
+    pub metrics_interval_s: f64,
+    /// At most this many violations are kept with their bytes in the conformance report
+    /// (all are counted). Default 10000.
+    #[serde(default = "default_report_limit")]
+    pub report_limit: usize,
+    /// Settings of the Moog dialect (`[server.moog]`).
+    #[serde(default)]
+    pub moog: MoogSettings,
+}
+
+pub fn default_dialect() -> DialectKind {
+    DialectKind::Moog6dof2000e
+}
+pub fn default_udp() -> Vec<SocketAddr> {
+    vec![SocketAddr::from(([127, 0, 0, 1], vmp_protocol::moog::PORT))]
+}
+pub fn default_plant_refresh_hz() -> f64 {
+    250.0
+}
+pub fn default_record_every() -> u64 {
+    1
+}
+pub fn default_record_queue() -> usize {
+    8192
+}
+pub fn default_spin_us() -> u64 {
+    200
+}
+pub fn default_shutdown_timeout_s() -> f64 {
+    30.0
+}
+pub fn default_metrics_interval_s() -> f64 {
+    10.0
+}
+pub fn default_report_limit() -> usize {
+    10_000
+}
+
+impl Default for ServerSettings {
+    fn default() -> Self {
+        ServerSettings {
+            dialect: default_dialect(),
+            udp: default_udp(),
+            tcp: Vec::new(),
+            allow: Vec::new(),
+            plant_refresh_hz: default_plant_refresh_hz(),
+            record: None,
+            record_every: default_record_every(),
+            record_queue: default_record_queue(),
+            spin_us: default_spin_us(),
+            rt_priority: 0,
+            shutdown_timeout_s: default_shutdown_timeout_s(),
+            metrics_interval_s: default_metrics_interval_s(),
+            report_limit: default_report_limit(),
+            moog: MoogSettings::default(),
+        }
+    }
+}
+
+/// Why the `[server]` table cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerConfigError {
+    #[error("{origin}: [server]: {message}")]
+    Parse { origin: String, message: String },
+    #[error("{origin}: [server]: `{key}`: {message}")]
+    Invalid {
+        origin: String,
+        key: String,
+        message: String,
+    },
+}
+
+/// Only the `[server]` table of a platform file (the rest is the platform loader's).
+#[derive(Deserialize)]
+struct ServerOnly {
+    #[serde(default)]
+    server: Option<ServerSettings>,
+    #[serde(flatten)]
+    _rest: toml::Table,
+}
+
+/// `[server]` alone, for the embedded default.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ServerTable {
+    server: ServerSettings,
+}
+
+impl ServerSettings {
+    /// Parse the `[server]` table of platform TOML text (absent: the defaults). `origin` names
+    /// the file in errors; errors give the line and the key.
+    pub fn from_platform_toml(
+        text: &str,
+        origin: &str,
+    ) -> Result<ServerSettings, ServerConfigError> {
+        let only: ServerOnly = toml::from_str(text).map_err(|e| ServerConfigError::Parse {
+            origin: origin.to_string(),
+            message: format_toml_error(&e, text),
+        })?;
+        let s = only.server.unwrap_or_default();
+        s.validate(origin)?;
+        Ok(s)
+    }
+
+    /// The embedded default (`config/server-default.toml`).
+    pub fn embedded_default() -> Result<ServerSettings, ServerConfigError> {
+        let origin = "built-in config/server-default.toml";
+        let t: ServerTable =
+            toml::from_str(DEFAULT_SERVER_TOML).map_err(|e| ServerConfigError::Parse {
+                origin: origin.to_string(),
+                message: format_toml_error(&e, DEFAULT_SERVER_TOML),
+            })?;
+        t.server.validate(origin)?;
+        Ok(t.server)
+    }
+
+    /// The allow list, parsed.
+    pub fn allow_nets(&self) -> Result<Vec<IpNet>, String> {
+        self.allow.iter().map(|a| IpNet::parse(a)).collect()
+    }
+
+    /// Check the numbers and the dialect's own settings.
+    pub fn validate(&self, origin: &str) -> Result<(), ServerConfigError> {
+        let bad = |key: &str, message: String| ServerConfigError::Invalid {
+            origin: origin.to_string(),
+            key: format!("server.{key}"),
+            message,
+        };
+        if self.udp.is_empty() && self.tcp.is_empty() {
+            return Err(bad(
+                "udp",
+                "expected at least one address to listen on (udp or tcp)".into(),
+            ));
+        }
+        if self.dialect == DialectKind::Moog6dof2000e && self.udp.is_empty() {
+            return Err(bad(
+                "udp",
+                "the moog-6dof2000e interface is UDP only: give a UDP address".into(),
+            ));
+        }
+        if let Err(e) = self.allow_nets() {
+            return Err(bad("allow", e));
+        }
+        if !(self.plant_refresh_hz.is_finite() && (1.0..=10_000.0).contains(&self.plant_refresh_hz))
+        {
+            return Err(bad(
+                "plant_refresh_hz",
+                format!("expected 1..=10000 Hz, got {}", self.plant_refresh_hz),
+            ));
+        }
+        if self.record_every == 0 {
+            return Err(bad("record_every", "expected at least 1".into()));
+        }
+        if !(16..=1_000_000).contains(&self.record_queue) {
+            return Err(bad(
+                "record_queue",
+                format!("expected 16..=1000000, got {}", self.record_queue),
+            ));
+        }
+        if self.spin_us > 10_000 {
+            return Err(bad(
+                "spin_us",
+                format!("expected 0..=10000 µs, got {}", self.spin_us),
+            ));
+        }
+        if self.rt_priority > 99 {
+            return Err(bad(
+                "rt_priority",
+                format!("expected 0..=99, got {}", self.rt_priority),
+            ));
+        }
+        if !(self.shutdown_timeout_s.is_finite() && self.shutdown_timeout_s >= 0.0) {
+            return Err(bad(
+                "shutdown_timeout_s",
+                format!(
+                    "expected a finite number ≥ 0, got {}",
+                    self.shutdown_timeout_s
+                ),
+            ));
+        }
+        if !(self.metrics_interval_s.is_finite() && self.metrics_interval_s >= 0.0) {
+            return Err(bad(
+                "metrics_interval_s",
+                format!(
+                    "expected a finite number ≥ 0, got {}",
+                    self.metrics_interval_s
+                ),
+            ));
+        }
+        match self.dialect {
+            DialectKind::Moog6dof2000e => self
+                .moog
+                .validate()
+                .map_err(|e| bad("moog", e.to_string()))?,
+        }
+        Ok(())
+    }
+}
+
+fn format_toml_error(e: &toml::de::Error, text: &str) -> String {
+    let msg = e.message().trim().to_string();
+    match e.span() {
+        Some(span) => {
+            let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
+            let src = text.lines().nth(line - 1).unwrap_or("").trim();
+            format!("line {line}: {msg} (in `{src}`)")
+        }
+        None => msg,
+    }
+}
+
+/// An IP address or a CIDR block of an allow list.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct IpNet {
+    addr: IpAddr,
+    prefix: u8,
+}
+
+impl IpNet {
+    /// `"192.168.1.7"`, `"10.0.0.0/8"`, `"::1"`, `"fd00::/8"`.
+    pub fn parse(s: &str) -> Result<IpNet, String> {
+        let s = s.trim();
+        let (a, p) = match s.split_once('/') {
+            Some((a, p)) => (a, Some(p)),
+            None => (s, None),
+        };
+        let addr: IpAddr = a
+            .parse()
+            .map_err(|_| format!("`{s}` is not an IP address or CIDR block"))?;
+        let max = if addr.is_ipv4() { 32 } else { 128 };
+        let prefix = match p {
+            None => max,
+            Some(p) => match p.parse::<u8>() {
+                Ok(n) if n <= max => n,
+                _ => return Err(format!("`{s}`: prefix length must be 0..={max}")),
+            },
+        };
+        Ok(IpNet { addr, prefix })
+    }
+
+    /// True if `ip` is inside (IPv4-mapped IPv6 addresses count as IPv4).
+    pub fn contains(&self, ip: IpAddr) -> bool {
+        let ip = match ip {
+            IpAddr::V6(v6) => v6.to_ipv4_mapped().map(IpAddr::V4).unwrap_or(ip),
+            v4 => v4,
+        };
+        match (self.addr, ip) {
+            (IpAddr::V4(n), IpAddr::V4(a)) => {
+                let mask = if self.prefix == 0 {
+                    0
+                } else {
+                    u32::MAX << (32 - self.prefix)
+                };
+                u32::from(n) & mask == u32::from(a) & mask
+            }
+            (IpAddr::V6(n), IpAddr::V6(a)) => {
+                let mask = if self.prefix == 0 {
+                    0
+                } else {
+                    u128::MAX << (128 - self.prefix)
+                };
+                u128::from(n) & mask == u128::from(a) & mask
+            }
+            _ => false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_equals_the_named_defaults() {
+        let s = ServerSettings::embedded_default().expect("the embedded default parses");
+        assert_eq!(s, ServerSettings::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_line() {
+        let text = "[geometry]\nx = 1\n[server]\ndialect = \"moog-6dof2000e\"\nlisten_on = 3\n";
+        let e = ServerSettings::from_platform_toml(text, "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("listen_on"), "{e}");
+        assert!(e.contains("line 5"), "{e}");
+    }
+
+    #[test]
+    fn unknown_dialect_key_is_named() {
+        let text = "[server.moog]\nwatchdog = 1\n";
+        let e = ServerSettings::from_platform_toml(text, "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("watchdog"), "{e}");
+    }
+
+    #[test]
+    fn bad_numbers_are_refused() {
+        for (text, key) in [
+            ("[server]\nrecord_every = 0\n", "record_every"),
+            ("[server]\nplant_refresh_hz = -1.0\n", "plant_refresh_hz"),
+            ("[server]\nallow = [\"10.0.0.0/33\"]\n", "allow"),
+            ("[server]\nudp = []\n", "udp"),
+            (
+                "[server]\ndialect = \"moog-6dof2000e\"\n[server.moog]\nwatchdog_s = 0.0\n",
+                "moog",
+            ),
+        ] {
+            let e = ServerSettings::from_platform_toml(text, "f.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        let e = ServerSettings::from_platform_toml("[server]\ndialect = \"smc9\"\n", "f")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("smc9"), "{e}");
+    }
+
+    #[test]
+    fn allow_nets_match() {
+        let n = IpNet::parse("10.1.0.0/16").unwrap();
+        assert!(n.contains("10.1.200.3".parse().unwrap()));
+        assert!(!n.contains("10.2.0.1".parse().unwrap()));
+        assert!(n.contains("::ffff:10.1.0.9".parse().unwrap()));
+        let one = IpNet::parse("::1").unwrap();
+        assert!(one.contains("::1".parse().unwrap()));
+        assert!(!one.contains("127.0.0.1".parse().unwrap()));
+        assert!(IpNet::parse("0.0.0.0/0")
+            .unwrap()
+            .contains("8.8.8.8".parse().unwrap()));
+        assert!(IpNet::parse("banana").is_err());
+    }
+}

@@ -1,0 +1,353 @@
+//! The real-time physics worker: the [`Sim`] on its own OS thread, one controller tick per
+//! period, paced with absolute deadlines against the monotonic clock.
+//!
+//! - Tick k is due at `epoch + k·Δt`. The worker sleeps until [`WorkerConfig::spin`] before the
+//!   deadline, then spins to it, so simulated time (k·Δt) is wall time since the epoch. A late
+//!   tick is never skipped and the deadlines never move: after a stall the worker runs the
+//!   missed ticks back to back until it is on time again, so simulated time cannot drift.
+//! - A tick that starts more than one period after its deadline is an *overrun* (counted; the
+//!   driver logs them, rate-limited: the worker does no I/O).
+//! - Setpoints come in through a triple buffer (latest value wins, wait-free on both sides) and
+//!   snapshots go out through another one: nothing the network holds can stall the physics.
+//! - Every snapshot is offered to the recorder with `try_send` on a bounded channel; a full
+//!   channel drops the record and counts it.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::sim::{Sim, Snapshot, MAX_ACTUATORS};
+
+/// A setpoint as the worker takes it: fixed size, no allocation on either side.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct DemandSlot {
+    /// Increases with every new demand (0: none yet).
+    pub seq: u64,
+    pub n: usize,
+    pub targets: [f64; MAX_ACTUATORS],
+    /// Drive fraction per actuator (1 = full power).
+    pub drive: [f64; MAX_ACTUATORS],
+}
+
+impl Default for DemandSlot {
+    fn default() -> Self {
+        DemandSlot {
+            seq: 0,
+            n: 0,
+            targets: [0.0; MAX_ACTUATORS],
+            drive: [1.0; MAX_ACTUATORS],
+        }
+    }
+}
+
+/// What the worker sends to the recorder.
+#[derive(Clone, Debug)]
+pub enum Record {
+    Tick(Box<Snapshot>),
+    /// A host command the dialect accepted, at `at_ns` since the epoch.
+    Host {
+        at_ns: u64,
+        code: f64,
+        values: [f64; 6],
+    },
+}
+
+/// Counters shared between the worker and the driver (relaxed atomics: figures, not sync).
+#[derive(Debug, Default)]
+pub struct WorkerShared {
+    pub stop: AtomicBool,
+    pub ticks: AtomicU64,
+    pub overruns: AtomicU64,
+    /// Largest lateness since the driver last swapped it to 0 (ns).
+    pub recent_max_late_ns: AtomicU64,
+    pub max_late_ns: AtomicU64,
+    pub max_step_ns: AtomicU64,
+    pub step_ns_total: AtomicU64,
+    pub demands: AtomicU64,
+    pub demand_errors: AtomicU64,
+    pub records_dropped: AtomicU64,
+    /// Set when the physics stopped (diverged).
+    pub failed: AtomicBool,
+}
+
+/// Lateness histogram: 1 µs buckets up to 10 ms, then one overflow bucket.
+#[derive(Clone, Debug)]
+pub struct Histogram {
+    buckets: Vec<u64>,
+    count: u64,
+    max_ns: u64,
+}
+
+const BUCKETS: usize = 10_000;
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram {
+            buckets: vec![0; BUCKETS + 1],
+            count: 0,
+            max_ns: 0,
+        }
+    }
+}
+
+impl Histogram {
+    pub fn record(&mut self, ns: u64) {
+        let b = ((ns / 1000) as usize).min(BUCKETS);
+        self.buckets[b] += 1;
+        self.count += 1;
+        self.max_ns = self.max_ns.max(ns);
+    }
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+    pub fn max_us(&self) -> f64 {
+        self.max_ns as f64 / 1000.0
+    }
+    /// The q-quantile (0..=1) in µs (upper edge of its bucket; the max for the overflow).
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, &c) in self.buckets.iter().enumerate() {
+            seen += c;
+            if seen >= rank {
+                return if i == BUCKETS {
+                    self.max_us()
+                } else {
+                    ((i + 1) as f64).min(self.max_us().max(i as f64))
+                };
+            }
+        }
+        self.max_us()
+    }
+}
+
+/// What the worker reports when it stops.
+#[derive(Clone, Debug, Default)]
+pub struct WorkerReport {
+    pub ticks: u64,
+    pub overruns: u64,
+    pub lateness: Histogram,
+    pub step: Histogram,
+    /// Why the physics stopped early, if it did.
+    pub error: Option<String>,
+}
+
+/// Pacing of the worker.
+#[derive(Copy, Clone, Debug)]
+pub struct WorkerConfig {
+    /// Sleep until this long before each deadline, then spin.
+    pub spin: Duration,
+    /// 1..=99: run the worker under SCHED_FIFO at this priority (needs CAP_SYS_NICE; falls
+    /// back to normal scheduling with a warning). 0: normal scheduling.
+    pub rt_priority: u8,
+}
+
+/// A running worker.
+pub struct Worker {
+    pub shared: Arc<WorkerShared>,
+    thread: Option<JoinHandle<WorkerReport>>,
+}
+
+impl Worker {
+    /// Start the worker thread; tick 0 is due at `epoch`.
+    pub fn start(
+        sim: Sim,
+        epoch: Instant,
+        config: WorkerConfig,
+        demand: triple_buffer::Output<DemandSlot>,
+        snapshots: triple_buffer::Input<Option<Snapshot>>,
+        recorder: Option<SyncSender<Record>>,
+    ) -> std::io::Result<Worker> {
+        let shared = Arc::new(WorkerShared::default());
+        let s2 = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("vmp-physics".into())
+            .spawn(move || run(sim, epoch, config, demand, snapshots, recorder, &s2))?;
+        Ok(Worker {
+            shared,
+            thread: Some(thread),
+        })
+    }
+
+    /// Stop after the current tick and return the report.
+    pub fn stop(mut self) -> WorkerReport {
+        self.shared.stop.store(true, Ordering::Release);
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => WorkerReport {
+                error: Some("the physics thread panicked".into()),
+                ..WorkerReport::default()
+            },
+            None => WorkerReport::default(),
+        }
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Let the kernel wake this thread as close to the requested time as it can (Linux timer
+/// slack defaults to 50 µs).
+fn tighten_timer_slack() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer argument and touches no memory.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0);
+    }
+}
+
+/// Ask for SCHED_FIFO at `prio`; the error text if the kernel refuses.
+fn realtime(prio: u8) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param {
+            sched_priority: i32::from(prio),
+        };
+        // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param struct.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = prio;
+        Err("real-time scheduling is only supported on Linux".into())
+    }
+}
+
+/// Sleep until `spin` before `deadline`, then spin until it.
+fn wait_until(deadline: Instant, spin: Duration) {
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            return;
+        }
+        let left = deadline - now;
+        if left > spin {
+            std::thread::sleep(left - spin);
+        } else {
+            while Instant::now() < deadline {
+                std::hint::spin_loop();
+            }
+            return;
+        }
+    }
+}
+
+fn run(
+    mut sim: Sim,
+    epoch: Instant,
+    config: WorkerConfig,
+    mut demand: triple_buffer::Output<DemandSlot>,
+    mut snapshots: triple_buffer::Input<Option<Snapshot>>,
+    recorder: Option<SyncSender<Record>>,
+    shared: &WorkerShared,
+) -> WorkerReport {
+    tighten_timer_slack();
+    if config.rt_priority > 0 {
+        // Before the first tick: the only line the worker ever prints.
+        match realtime(config.rt_priority) {
+            Ok(()) => eprintln!(
+                "vmp: physics thread at SCHED_FIFO priority {}",
+                config.rt_priority
+            ),
+            Err(e) => eprintln!("vmp: SCHED_FIFO refused ({e}): physics thread at normal priority"),
+        }
+    }
+    let dt_ns = (sim.dt() * 1e9).round().max(1.0) as u64;
+    let n = sim.actuator_count();
+    let mut report = WorkerReport::default();
+    let mut seq = 0u64;
+    let mut recorder = recorder;
+    loop {
+        if shared.stop.load(Ordering::Acquire) {
+            break;
+        }
+        let k = sim.tick_index();
+        let deadline = epoch + Duration::from_nanos(k.saturating_mul(dt_ns));
+        wait_until(deadline, config.spin);
+        let start = Instant::now();
+        let late = start.saturating_duration_since(deadline).as_nanos() as u64;
+        report.lateness.record(late);
+        shared.recent_max_late_ns.fetch_max(late, Ordering::Relaxed);
+        shared.max_late_ns.fetch_max(late, Ordering::Relaxed);
+        if late > dt_ns {
+            report.overruns += 1;
+            shared.overruns.fetch_add(1, Ordering::Relaxed);
+        }
+
+        if demand.update() {
+            let d = *demand.peek_output_buffer();
+            if d.seq != seq {
+                seq = d.seq;
+                shared.demands.fetch_add(1, Ordering::Relaxed);
+                match sim.set_targets(&d.targets[..d.n]) {
+                    Ok(()) => sim.set_drive(&d.drive[..n.min(d.n)]),
+                    Err(_) => {
+                        shared.demand_errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+
+        match sim.tick() {
+            Ok(s) => {
+                snapshots.write(Some(s));
+                if let Some(tx) = &recorder {
+                    match tx.try_send(Record::Tick(Box::new(s))) {
+                        Ok(()) => {}
+                        Err(TrySendError::Full(_)) => {
+                            shared.records_dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(TrySendError::Disconnected(_)) => recorder = None,
+                    }
+                }
+            }
+            Err(e) => {
+                report.error = Some(e.to_string());
+                shared.failed.store(true, Ordering::Release);
+                break;
+            }
+        }
+        let step = start.elapsed().as_nanos() as u64;
+        report.step.record(step);
+        shared.max_step_ns.fetch_max(step, Ordering::Relaxed);
+        shared.step_ns_total.fetch_add(step, Ordering::Relaxed);
+        report.ticks += 1;
+        shared.ticks.fetch_add(1, Ordering::Relaxed);
+    }
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_quantiles() {
+        let mut h = Histogram::default();
+        for us in 0..100u64 {
+            h.record(us * 1000 + 500);
+        }
+        assert_eq!(h.count(), 100);
+        assert_eq!(h.quantile_us(0.5), 50.0);
+        assert_eq!(h.quantile_us(0.99), 99.0);
+        assert!((h.max_us() - 99.5).abs() < 1e-9);
+        h.record(50_000_000);
+        assert_eq!(h.quantile_us(1.0), 50_000.0);
+    }
+}

@@ -1,0 +1,329 @@
+//! Helpers of the `vmp serve` black-box tests: start the real binary on loopback (port 0),
+//! learn its port from stdout, speak raw Moog 6DOF2000E bytes.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+pub fn vmp() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vmp"))
+}
+
+/// A fresh temporary directory for one test.
+pub fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vmp-serve-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// Fast Moog timings for tests: power-up 0.3 s, rise 0.4 s, park 0.4 s, watchdog 0.25 s.
+pub const FAST_MOOG: &str =
+    "[server.moog]\npower_up_s = 0.3\nengage_s = 0.4\npark_s = 0.4\nwatchdog_s = 0.25\n";
+
+/// The T3R3 platform file with `server` appended (a `[server]` table and its sub-tables).
+pub fn write_config(dir: &Path, server: &str) -> PathBuf {
+    let t3r3 = std::fs::read_to_string(root().join("config/t3r3.toml")).expect("t3r3.toml");
+    let path = dir.join("platform.toml");
+    std::fs::write(&path, format!("{t3r3}\n{server}")).expect("write config");
+    path
+}
+
+/// The standard test server table: Moog on 127.0.0.1:0, fast timings, metrics off.
+pub fn moog_server(extra: &str) -> String {
+    format!(
+        "[server]\ndialect = \"moog-6dof2000e\"\nudp = [\"127.0.0.1:0\"]\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\n{extra}\n{FAST_MOOG}"
+    )
+}
+
+pub struct Daemon {
+    child: Option<Child>,
+    pub udp: SocketAddr,
+    pub tcp: Option<SocketAddr>,
+    pub stderr_path: PathBuf,
+}
+
+impl Daemon {
+    /// Start `vmp serve --config CONFIG ARGS…` and wait for its `listening udp` line.
+    pub fn start(config: &Path, args: &[&str]) -> Daemon {
+        Daemon::start_with(config, args, false)
+    }
+
+    /// Same, also waiting for a `listening tcp` line when `tcp`.
+    pub fn start_with(config: &Path, args: &[&str], tcp: bool) -> Daemon {
+        let stderr_path = config.with_extension("stderr.log");
+        let stderr = std::fs::File::create(&stderr_path).expect("stderr file");
+        let mut child = vmp()
+            .arg("serve")
+            .arg("--config")
+            .arg(config)
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::from(stderr))
+            .spawn()
+            .expect("vmp serve starts");
+        let stdout = child.stdout.take().expect("stdout");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if let Some(a) = line.strip_prefix("listening ") {
+                    let _ = tx.send(a.trim().to_string());
+                }
+            }
+        });
+        let (mut udp, mut tcp_addr) = (None, None);
+        while udp.is_none() || (tcp && tcp_addr.is_none()) {
+            let line = match rx.recv_timeout(Duration::from_secs(60)) {
+                Ok(a) => a,
+                Err(_) => {
+                    let _ = child.kill();
+                    let err = std::fs::read_to_string(&stderr_path).unwrap_or_default();
+                    panic!("vmp serve did not print `listening udp`: {err}");
+                }
+            };
+            let (kind, addr) = line.split_once(' ').expect("`listening KIND ADDR`");
+            let addr: SocketAddr = addr.parse().expect("a socket address");
+            match kind {
+                "udp" => udp = Some(addr),
+                "tcp" => tcp_addr = Some(addr),
+                other => panic!("unknown listener kind {other}"),
+            }
+        }
+        Daemon {
+            child: Some(child),
+            udp: udp.expect("udp"),
+            tcp: tcp_addr,
+            stderr_path,
+        }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().map(|c| c.id() as i32).unwrap_or(0)
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(self.pid(), sig);
+        }
+    }
+
+    /// Wait for the exit (panics after `timeout`); returns the status and stderr.
+    pub fn wait(mut self, timeout: Duration) -> (ExitStatus, String) {
+        let mut child = self.child.take().expect("running");
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = child.try_wait().expect("try_wait") {
+                let err = std::fs::read_to_string(&self.stderr_path).unwrap_or_default();
+                return (st, err);
+            }
+            if t0.elapsed() > timeout {
+                let _ = child.kill();
+                let err = std::fs::read_to_string(&self.stderr_path).unwrap_or_default();
+                panic!("vmp serve did not exit within {timeout:?}: {err}");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    pub fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+// Moog wire, written out here from the spec (protocol/moog-6dof2000e.md §2, §3), not taken from
+// the crate: the tests check the bytes.
+pub const DISABLE: u32 = 220;
+pub const PARK: u32 = 210;
+pub const ENGAGE: u32 = 180;
+pub const DOF_MODE: u32 = 170;
+pub const RESET: u32 = 160;
+pub const NEW_POSITION: u32 = 130;
+
+pub const ST_POWER_UP: u32 = 0;
+pub const ST_IDLE: u32 = 1;
+pub const ST_STANDBY: u32 = 2;
+pub const ST_ENGAGED: u32 = 3;
+pub const ST_PARKING: u32 = 7;
+pub const ST_FAULT2: u32 = 9;
+
+pub const F_ENVELOPE: u32 = 0x0002;
+pub const F_WATCHDOG: u32 = 0x0080;
+pub const F_INVALID_FRAME: u32 = 0x0100;
+pub const F_COMMAND_RANGE: u32 = 0x0200;
+pub const IO_BASE_AT_HOME: u32 = 0x01;
+
+/// Wire heave of neutral (settled convention, default).
+pub const NEUTRAL_HEAVE: f32 = -0.2286;
+pub const NEUTRAL: [f32; 6] = [0.0, 0.0, NEUTRAL_HEAVE, 0.0, 0.0, 0.0];
+
+pub fn command(mcw: u32, v: [f32; 6]) -> [u8; 32] {
+    let mut b = [0u8; 32];
+    b[0..4].copy_from_slice(&mcw.to_be_bytes());
+    for (i, x) in v.iter().enumerate() {
+        b[4 + 4 * i..8 + 4 * i].copy_from_slice(&x.to_bits().to_be_bytes());
+    }
+    b
+}
+
+/// A decoded 40-byte feedback datagram.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Fb {
+    pub faults: u32,
+    pub io: u32,
+    pub status: u32,
+    pub values: [f32; 6],
+    pub spare: u32,
+}
+
+impl Fb {
+    pub fn state(&self) -> u32 {
+        self.status & 0x0f
+    }
+    pub fn heave(&self) -> f32 {
+        self.values[2]
+    }
+}
+
+pub fn parse_fb(b: &[u8]) -> Fb {
+    assert_eq!(b.len(), 40, "feedback must be 40 bytes: {b:02x?}");
+    let w = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    Fb {
+        faults: w(0),
+        io: w(4),
+        status: w(8),
+        values: std::array::from_fn(|k| f32::from_bits(w(12 + 4 * k))),
+        spare: w(36),
+    }
+}
+
+pub struct Host {
+    pub sock: UdpSocket,
+}
+
+impl Host {
+    pub fn new(server: SocketAddr) -> Host {
+        let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        sock.connect(server).expect("connect");
+        sock.set_read_timeout(Some(Duration::from_millis(300)))
+            .expect("timeout");
+        Host { sock }
+    }
+
+    /// Send raw bytes; the reply datagram's bytes, or None after the read timeout.
+    pub fn raw(&self, bytes: &[u8]) -> Option<Vec<u8>> {
+        self.sock.send(bytes).expect("send");
+        self.recv()
+    }
+
+    pub fn recv(&self) -> Option<Vec<u8>> {
+        let mut buf = [0u8; 2048];
+        match self.sock.recv(&mut buf) {
+            Ok(n) => Some(buf[..n].to_vec()),
+            Err(_) => None,
+        }
+    }
+
+    pub fn send(&self, mcw: u32, v: [f32; 6]) -> Fb {
+        let r = self.raw(&command(mcw, v)).expect("a feedback reply");
+        parse_fb(&r)
+    }
+
+    /// From power-up to ENGAGED at neutral, at ~60 Hz. Returns the frames sent.
+    pub fn engage(&self) -> u32 {
+        let t0 = Instant::now();
+        let mut k = 0u64;
+        let mut step = 0;
+        loop {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "not ENGAGED in 20 s"
+            );
+            // One command per 60 Hz frame: DOF MODE and ENGAGE take the place of a NEW POSITION.
+            let mcw = match step {
+                1 => DOF_MODE,
+                2 => ENGAGE,
+                _ => NEW_POSITION,
+            };
+            let fb = self.send(mcw, NEUTRAL);
+            k += 1;
+            match (step, fb.state()) {
+                (_, ST_ENGAGED) => return k as u32,
+                (0, ST_IDLE) => step = 1,
+                (1, ST_IDLE) => step = 2,
+                (2, st) => {
+                    assert_eq!(st, ST_STANDBY, "ENGAGE refused: {fb:?}");
+                    step = 3;
+                }
+                _ => {}
+            }
+            pace(t0, k - 1, 60.0);
+        }
+    }
+}
+
+/// Pace a loop at `rate` Hz with absolute deadlines from `t0`.
+pub fn pace(t0: Instant, k: u64, rate: f64) {
+    let due = t0 + Duration::from_secs_f64((k + 1) as f64 / rate);
+    let now = Instant::now();
+    if due > now {
+        std::thread::sleep(due - now);
+    }
+}
+
+/// A CSV of numbers (panics on a non-numeric cell).
+pub struct Table {
+    pub names: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Table {
+    pub fn read(path: &Path) -> Table {
+        let text = std::fs::read_to_string(path).expect("readable CSV");
+        let mut lines = text.lines();
+        let names = lines
+            .next()
+            .expect("header")
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        let rows = lines
+            .filter(|l| !l.is_empty())
+            .map(|l| {
+                l.split(',')
+                    .map(|c| {
+                        c.parse::<f64>()
+                            .unwrap_or_else(|_| panic!("not a number: {c}"))
+                    })
+                    .collect()
+            })
+            .collect();
+        Table { names, rows }
+    }
+    pub fn col(&self, name: &str) -> Vec<f64> {
+        let i = self
+            .names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+        self.rows.iter().map(|r| r[i]).collect()
+    }
+}

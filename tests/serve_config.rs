@@ -1,0 +1,137 @@
+//! `vmp serve` configuration: unknown `[server]` keys are refused by name, the allow list keeps
+//! other hosts out, and with no `--config` the embedded default serves.
+
+mod serve_common;
+
+use serve_common::*;
+use std::time::Duration;
+
+#[test]
+fn unknown_server_key_is_rejected_naming_it() {
+    let dir = tmpdir("unknown-key");
+    let config = write_config(&dir, &moog_server("listen_port = 991"));
+    let out = vmp()
+        .arg("serve")
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("listen_port"), "{err}");
+    assert!(err.contains("platform.toml"), "{err}");
+    assert!(err.contains("line "), "{err}");
+    assert!(out.stdout.is_empty(), "it listened anyway");
+}
+
+#[test]
+fn unknown_dialect_setting_is_rejected_naming_it() {
+    let dir = tmpdir("unknown-moog-key");
+    let config = write_config(&dir, &moog_server("").replace("park_s", "parking_s"));
+    let out = vmp()
+        .arg("serve")
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("parking_s"), "{err}");
+}
+
+#[test]
+fn hosts_outside_the_allow_list_get_nothing() {
+    let dir = tmpdir("allow");
+    let config = write_config(&dir, &moog_server("allow = [\"10.0.0.0/8\", \"::1\"]"));
+    let d = Daemon::start(&config, &[]);
+    let host = Host::new(d.udp);
+    for _ in 0..3 {
+        assert!(host.raw(&command(DOF_MODE, NEUTRAL)).is_none(), "answered");
+    }
+    d.signal(libc::SIGINT);
+    let (status, err) = d.wait(Duration::from_secs(10));
+    assert!(status.success(), "{err}");
+    assert!(err.contains("denied 3"), "{err}");
+    assert!(err.contains("not in the allow list"), "{err}");
+}
+
+#[test]
+fn allowed_host_is_served() {
+    let dir = tmpdir("allowed");
+    let config = write_config(&dir, &moog_server("allow = [\"127.0.0.0/8\"]"));
+    let d = Daemon::start(&config, &[]);
+    let host = Host::new(d.udp);
+    let fb = host.send(DOF_MODE, NEUTRAL);
+    assert!(fb.state() == ST_POWER_UP || fb.state() == ST_IDLE, "{fb:?}");
+    d.signal(libc::SIGTERM);
+    let (status, err) = d.wait(Duration::from_secs(10));
+    assert!(status.success(), "{err}");
+}
+
+#[test]
+fn without_config_the_embedded_default_serves_on_loopback() {
+    let dir = tmpdir("default");
+    // `Daemon::start` passes --config; start the bare command by hand instead.
+    let stderr = std::fs::File::create(dir.join("err.log")).unwrap();
+    let mut child = vmp()
+        .arg("serve")
+        .stdout(std::process::Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let line = std::thread::spawn(move || {
+        use std::io::BufRead;
+        std::io::BufReader::new(stdout).lines().next()
+    });
+    let started = std::time::Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            let err = std::fs::read_to_string(dir.join("err.log")).unwrap();
+            // Port 991 may be taken on a shared machine; then the error must say so.
+            assert!(!st.success() && err.contains("127.0.0.1:991"), "{err}");
+            return;
+        }
+        if line.is_finished() || started.elapsed() > Duration::from_secs(30) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let first = line.join().unwrap().expect("a line").unwrap();
+    assert_eq!(first, "listening udp 127.0.0.1:991");
+    let host = Host::new("127.0.0.1:991".parse().unwrap());
+    let fb = host.send(DOF_MODE, NEUTRAL);
+    assert!(fb.state() == ST_POWER_UP || fb.state() == ST_IDLE, "{fb:?}");
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGTERM);
+    }
+    let st = child.wait().unwrap();
+    assert!(st.success());
+    let err = std::fs::read_to_string(dir.join("err.log")).unwrap();
+    assert!(err.contains("T3R3"), "{err}");
+}
+
+#[test]
+fn tcp_bytes_reach_the_dialect_which_refuses_streams_for_moog() {
+    use std::io::{Read, Write};
+    let dir = tmpdir("tcp");
+    let config = write_config(&dir, &moog_server("tcp = [\"127.0.0.1:0\"]"));
+    let d = Daemon::start_with(&config, &[], true);
+    let mut s = std::net::TcpStream::connect(d.tcp.expect("a tcp listener")).unwrap();
+    s.write_all(&command(DOF_MODE, NEUTRAL)).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(300)))
+        .unwrap();
+    let mut buf = [0u8; 64];
+    // The Moog interface is UDP only: nothing comes back on the stream.
+    assert!(!matches!(s.read(&mut buf), Ok(n) if n > 0));
+    // The UDP side still serves.
+    let host = Host::new(d.udp);
+    host.send(DOF_MODE, NEUTRAL);
+    drop(s);
+    d.signal(libc::SIGTERM);
+    let (status, err) = d.wait(Duration::from_secs(10));
+    assert!(status.success(), "{err}");
+    assert!(err.contains("stream chunks in 1"), "{err}");
+    assert!(err.contains("UDP only"), "{err}");
+}
