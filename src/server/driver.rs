@@ -344,7 +344,7 @@ impl Driver {
             }
             while let Some(d) = self.dialect.poll_demand() {
                 progressed = true;
-                self.publish_demand(&d);
+                self.publish_demand(now, &d);
             }
             while let Some(e) = self.dialect.poll_event() {
                 progressed = true;
@@ -356,19 +356,24 @@ impl Driver {
         }
     }
 
-    fn publish_demand(&mut self, d: &vmp_protocol::Demand) {
+    /// Hand a demand to the worker (latest wins). A wrong count is passed on as it is: the
+    /// worker refuses it and counts it (`demand_errors`), keeping the last good targets.
+    fn publish_demand(&mut self, now: Instant, d: &vmp_protocol::Demand) {
         self.counters.demands += 1;
+        if d.targets.len() != self.n {
+            let (got, n) = (d.targets.len(), self.n);
+            self.log.io.log(now, || {
+                format!("the dialect demanded {got} targets for {n} actuators: refused")
+            });
+        }
         self.demand_seq += 1;
         let mut slot = DemandSlot {
             seq: self.demand_seq,
-            n: d.targets.len().min(MAX_ACTUATORS),
+            n: d.targets.len(),
             ..DemandSlot::default()
         };
-        if d.targets.len() != self.n {
-            // The worker refuses a wrong count (and counts it); keep the slot's count so it does.
-            slot.n = d.targets.len().min(MAX_ACTUATORS);
-        }
-        slot.targets[..slot.n].copy_from_slice(&d.targets[..slot.n]);
+        let m = d.targets.len().min(MAX_ACTUATORS);
+        slot.targets[..m].copy_from_slice(&d.targets[..m]);
         if let Some(drive) = &d.drive {
             for (s, v) in slot.drive.iter_mut().zip(drive) {
                 *s = *v;

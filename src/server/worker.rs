@@ -25,6 +25,7 @@ use crate::sim::{Sim, Snapshot, MAX_ACTUATORS};
 pub struct DemandSlot {
     /// Increases with every new demand (0: none yet).
     pub seq: u64,
+    /// Number of targets the dialect gave (refused by the worker unless it is the platform's).
     pub n: usize,
     pub targets: [f64; MAX_ACTUATORS],
     /// Drive fraction per actuator (1 = full power).
@@ -295,11 +296,12 @@ fn run(
             if d.seq != seq {
                 seq = d.seq;
                 shared.demands.fetch_add(1, Ordering::Relaxed);
-                match sim.set_targets(&d.targets[..d.n]) {
-                    Ok(()) => sim.set_drive(&d.drive[..n.min(d.n)]),
-                    Err(_) => {
-                        shared.demand_errors.fetch_add(1, Ordering::Relaxed);
-                    }
+                // A wrong count or a non-finite target is refused: the last targets stay.
+                let ok = d.n == n && sim.set_targets(&d.targets[..n]).is_ok();
+                if ok {
+                    sim.set_drive(&d.drive[..n]);
+                } else {
+                    shared.demand_errors.fetch_add(1, Ordering::Relaxed);
                 }
             }
         }
