@@ -21,6 +21,7 @@ pub mod driver;
 pub mod platform;
 pub mod recorder;
 pub mod report;
+pub mod serial;
 pub mod settings;
 pub mod worker;
 
