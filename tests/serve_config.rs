@@ -69,7 +69,7 @@ fn allowed_host_is_served() {
 }
 
 #[test]
-fn without_config_the_embedded_default_serves_on_loopback() {
+fn without_config_the_embedded_default_serves_vmp_on_loopback() {
     let dir = tmpdir("default");
     // `Daemon::start` passes --config; start the bare command by hand instead.
     let stderr = std::fs::File::create(dir.join("err.log")).unwrap();
@@ -80,36 +80,50 @@ fn without_config_the_embedded_default_serves_on_loopback() {
         .spawn()
         .unwrap();
     let stdout = child.stdout.take().unwrap();
-    let line = std::thread::spawn(move || {
+    let lines = std::thread::spawn(move || {
         use std::io::BufRead;
-        std::io::BufReader::new(stdout).lines().next()
+        let mut it = std::io::BufReader::new(stdout).lines();
+        (it.next(), it.next())
     });
     let started = std::time::Instant::now();
     loop {
         if let Some(st) = child.try_wait().unwrap() {
             let err = std::fs::read_to_string(dir.join("err.log")).unwrap();
-            // Port 991 may be taken on a shared machine; then the error must say so.
-            assert!(!st.success() && err.contains("127.0.0.1:991"), "{err}");
+            // Port 7400 may be taken on a shared machine; then the error must say so.
+            assert!(!st.success() && err.contains("127.0.0.1:7400"), "{err}");
             return;
         }
-        if line.is_finished() || started.elapsed() > Duration::from_secs(30) {
+        if lines.is_finished() || started.elapsed() > Duration::from_secs(30) {
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let first = line.join().unwrap().expect("a line").unwrap();
-    assert_eq!(first, "listening udp 127.0.0.1:991");
-    let host = Host::new("127.0.0.1:991".parse().unwrap());
-    let fb = host.send(DOF_MODE, NEUTRAL);
-    assert!(fb.state() == ST_POWER_UP || fb.state() == ST_IDLE, "{fb:?}");
+    let (a, b) = lines.join().unwrap();
+    assert_eq!(a.unwrap().unwrap(), "listening udp 127.0.0.1:7400");
+    assert_eq!(b.unwrap().unwrap(), "listening tcp 127.0.0.1:7400");
+    // A vmp poll (protocol/vmp.md §3, §4.3): magic "VM", version 1, type 9, seq 1, timestamp.
+    let mut poll = vec![0x56, 0x4d, 0x01, 0x09];
+    poll.extend_from_slice(&1u32.to_le_bytes());
+    poll.extend_from_slice(&0x1122_3344_5566_7788u64.to_le_bytes());
+    let host = Host::new("127.0.0.1:7400".parse().unwrap());
+    let r = host.raw(&poll).expect("a feedback reply");
+    assert_eq!(&r[0..4], &[0x56, 0x4d, 0x01, 0x81], "{r:02x?}");
+    assert_eq!(r.len(), 188 + 33 * 6);
+    assert_eq!(&r[16..20], &1u32.to_le_bytes(), "echo sequence");
+    assert_eq!(
+        &r[20..28],
+        &0x1122_3344_5566_7788u64.to_le_bytes(),
+        "echo timestamp"
+    );
+    assert_eq!(u16::from_le_bytes([r[30], r[31]]), 6);
     // SAFETY: kill(2) on our own child.
     unsafe {
         libc::kill(child.id() as i32, libc::SIGTERM);
     }
     let st = child.wait().unwrap();
-    assert!(st.success());
     let err = std::fs::read_to_string(dir.join("err.log")).unwrap();
-    assert!(err.contains("T3R3"), "{err}");
+    assert!(st.success(), "{err}");
+    assert!(err.contains("T3R3") && err.contains("vmp dialect"), "{err}");
 }
 
 #[test]

@@ -34,6 +34,7 @@ use std::time::Duration;
 use anyhow::Context;
 use tokio::sync::Notify;
 use vmp_protocol::moog::MoogDialect;
+use vmp_protocol::vmp::VmpDialect;
 use vmp_protocol::{Dialect, PlatformInfo, Stats};
 
 use crate::config::Platform;
@@ -97,6 +98,7 @@ pub fn build_dialect(
         DialectKind::Moog6dof2000e => {
             Box::new(MoogDialect::new(settings.moog.clone(), info, reach))
         }
+        DialectKind::Vmp => Box::new(VmpDialect::new(settings.vmp.clone(), info, reach)),
     }
 }
 

@@ -38,6 +38,22 @@ pub fn kind_code(dialect: &str, kind: &str) -> f64 {
             return f64::from(u32::from(*m));
         }
     }
+    if dialect == "vmp" {
+        let kinds = [
+            "targets",
+            "pose",
+            "engage",
+            "park",
+            "reset",
+            "subscribe",
+            "unsubscribe",
+            "describe",
+            "poll",
+        ];
+        if let Some(i) = kinds.iter().position(|k| *k == kind) {
+            return (i + 1) as f64;
+        }
+    }
     // Any other kind: a stable 24-bit FNV-1a hash of its name (exact in an f64), ≥ 1.
     let mut h: u32 = 0x811c_9dc5;
     for b in kind.bytes() {
@@ -205,10 +221,12 @@ mod tests {
     fn kind_codes_are_numeric_and_stable() {
         assert_eq!(kind_code("moog-6dof2000e", "new_position"), 130.0);
         assert_eq!(kind_code("moog-6dof2000e", "engage"), 180.0);
-        let a = kind_code("vmp", "targets");
-        assert_eq!(a, kind_code("vmp", "targets"));
+        assert_eq!(kind_code("vmp", "targets"), 1.0);
+        assert_eq!(kind_code("vmp", "poll"), 9.0);
+        let a = kind_code("smc3", "targets");
+        assert_eq!(a, kind_code("smc3", "targets"));
         assert!((1.0..16_777_216.0).contains(&a));
-        assert_ne!(a, kind_code("vmp", "pose"));
+        assert_ne!(a, kind_code("smc3", "pose"));
     }
 
     #[test]

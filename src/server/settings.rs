@@ -10,6 +10,7 @@ use std::path::PathBuf;
 
 use serde::Deserialize;
 use vmp_protocol::moog::MoogSettings;
+use vmp_protocol::vmp::VmpSettings;
 
 /// The `[server]` table of the embedded default (served when `vmp serve` has no `--config`),
 /// applied to the built-in T3R3.
@@ -18,6 +19,9 @@ pub const DEFAULT_SERVER_TOML: &str = include_str!("../../config/server-default.
 /// Which wire dialect the daemon speaks.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Deserialize)]
 pub enum DialectKind {
+    /// vmp's own protocol (`protocol/vmp.md`), UDP and TCP.
+    #[serde(rename = "vmp")]
+    Vmp,
     /// The Moog 6DOF2000E real-time Ethernet interface (`protocol/moog-6dof2000e.md`), UDP.
     #[serde(rename = "moog-6dof2000e")]
     Moog6dof2000e,
@@ -26,6 +30,7 @@ pub enum DialectKind {
 impl DialectKind {
     pub fn name(self) -> &'static str {
         match self {
+            DialectKind::Vmp => "vmp",
             DialectKind::Moog6dof2000e => "moog-6dof2000e",
         }
     }
@@ -35,16 +40,15 @@ impl DialectKind {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServerSettings {
-    /// The wire dialect: `"moog-6dof2000e"` (`"vmp"` once its dialect is merged). Default
-    /// `"moog-6dof2000e"`.
+    /// The wire dialect: `"vmp"` or `"moog-6dof2000e"`. Default `"vmp"`.
     #[serde(default = "default_dialect")]
     pub dialect: DialectKind,
     /// UDP addresses to listen on (`"ip:port"`; port 0 picks a free one). Default
-    /// `["127.0.0.1:991"]` (the Moog base's port).
+    /// `["127.0.0.1:7400"]` (the Moog base itself listens on 991).
     #[serde(default = "default_udp")]
     pub udp: Vec<SocketAddr>,
-    /// TCP addresses to listen on (the dialect's own framing). Default none.
-    #[serde(default)]
+    /// TCP addresses to listen on (the dialect's own framing). Default `["127.0.0.1:7400"]`.
+    #[serde(default = "default_tcp")]
     pub tcp: Vec<SocketAddr>,
     /// Hosts allowed to talk to the daemon at all: IP addresses or CIDR blocks
     /// (`"10.0.0.0/8"`, `"::1"`). Empty: everybody. Datagrams from others are dropped and
@@ -88,13 +92,23 @@ pub struct ServerSettings {
     /// Settings of the Moog dialect (`[server.moog]`).
     #[serde(default)]
     pub moog: MoogSettings,
+    /// Settings of the vmp dialect (`[server.vmp]`; its own `allow` list applies on top of
+    /// this table's, and the feedback stream rate is the host's `subscribe`, at most
+    /// `stream_max_hz`).
+    #[serde(default)]
+    pub vmp: VmpSettings,
 }
 
 pub fn default_dialect() -> DialectKind {
-    DialectKind::Moog6dof2000e
+    DialectKind::Vmp
 }
+/// The default port of the vmp dialect (UDP and TCP).
+pub const VMP_PORT: u16 = 7400;
 pub fn default_udp() -> Vec<SocketAddr> {
-    vec![SocketAddr::from(([127, 0, 0, 1], vmp_protocol::moog::PORT))]
+    vec![SocketAddr::from(([127, 0, 0, 1], VMP_PORT))]
+}
+pub fn default_tcp() -> Vec<SocketAddr> {
+    vec![SocketAddr::from(([127, 0, 0, 1], VMP_PORT))]
 }
 pub fn default_plant_refresh_hz() -> f64 {
     250.0
@@ -123,7 +137,7 @@ impl Default for ServerSettings {
         ServerSettings {
             dialect: default_dialect(),
             udp: default_udp(),
-            tcp: Vec::new(),
+            tcp: default_tcp(),
             allow: Vec::new(),
             plant_refresh_hz: default_plant_refresh_hz(),
             record: None,
@@ -135,6 +149,7 @@ impl Default for ServerSettings {
             metrics_interval_s: default_metrics_interval_s(),
             report_limit: default_report_limit(),
             moog: MoogSettings::default(),
+            vmp: VmpSettings::default(),
         }
     }
 }
@@ -274,6 +289,7 @@ impl ServerSettings {
                 .moog
                 .validate()
                 .map_err(|e| bad("moog", e.to_string()))?,
+            DialectKind::Vmp => self.vmp.validate().map_err(|e| bad("vmp", e.to_string()))?,
         }
         Ok(())
     }
@@ -360,12 +376,12 @@ mod tests {
 
     #[test]
     fn unknown_key_is_named_with_its_line() {
-        let text = "[geometry]\nx = 1\n[server]\ndialect = \"moog-6dof2000e\"\nlisten_on = 3\n";
+        let text = "[geometry]\nx = 1\n[server]\ndialect = \"vmp\"\n\nlisten_on = 3\n";
         let e = ServerSettings::from_platform_toml(text, "f.toml")
             .unwrap_err()
             .to_string();
         assert!(e.contains("listen_on"), "{e}");
-        assert!(e.contains("line 5"), "{e}");
+        assert!(e.contains("line 6"), "{e}");
     }
 
     #[test]
@@ -383,7 +399,9 @@ mod tests {
             ("[server]\nrecord_every = 0\n", "record_every"),
             ("[server]\nplant_refresh_hz = -1.0\n", "plant_refresh_hz"),
             ("[server]\nallow = [\"10.0.0.0/33\"]\n", "allow"),
-            ("[server]\nudp = []\n", "udp"),
+            ("[server]\nudp = []\ntcp = []\n", "udp"),
+            ("[server]\ndialect = \"moog-6dof2000e\"\nudp = []\n", "udp"),
+            ("[server.vmp]\nwatchdog_ms = 0\n", "vmp"),
             (
                 "[server]\ndialect = \"moog-6dof2000e\"\n[server.moog]\nwatchdog_s = 0.0\n",
                 "moog",

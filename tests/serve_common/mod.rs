@@ -39,8 +39,13 @@ pub fn write_config(dir: &Path, server: &str) -> PathBuf {
 
 /// The standard test server table: Moog on 127.0.0.1:0, fast timings, metrics off.
 pub fn moog_server(extra: &str) -> String {
+    let tcp = if extra.contains("tcp =") {
+        ""
+    } else {
+        "tcp = []\n"
+    };
     format!(
-        "[server]\ndialect = \"moog-6dof2000e\"\nudp = [\"127.0.0.1:0\"]\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\n{extra}\n{FAST_MOOG}"
+        "[server]\ndialect = \"moog-6dof2000e\"\nudp = [\"127.0.0.1:0\"]\n{tcp}metrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\n{extra}\n{FAST_MOOG}"
     )
 }
 

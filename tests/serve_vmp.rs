@@ -1,0 +1,331 @@
+//! `vmp serve` with vmp's own dialect (protocol/vmp.md), on UDP and TCP, raw bytes in and out.
+
+mod serve_common;
+
+use serve_common::*;
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+const TARGETS: u8 = 0x01;
+const ENGAGE_V: u8 = 0x03;
+const PARK_V: u8 = 0x04;
+const SUBSCRIBE: u8 = 0x06;
+const POLL: u8 = 0x09;
+const FEEDBACK: u8 = 0x81;
+const ERROR: u8 = 0x83;
+
+const S_PARKED: u8 = 0;
+const S_ENGAGED: u8 = 2;
+const S_FAULT: u8 = 4;
+
+fn vmp_server(extra: &str) -> String {
+    format!(
+        "[server]\ndialect = \"vmp\"\nudp = [\"127.0.0.1:0\"]\ntcp = [\"127.0.0.1:0\"]\n\
+         metrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\n{extra}\n\
+         [server.vmp]\nengage_time_s = 0.4\npark_time_s = 0.4\nwatchdog_ms = 2000\n"
+    )
+}
+
+fn msg(ty: u8, seq: u32, body: &[u8]) -> Vec<u8> {
+    let mut m = vec![0x56, 0x4d, 0x01, ty];
+    m.extend_from_slice(&seq.to_le_bytes());
+    m.extend_from_slice(&(u64::from(seq) * 1000).to_le_bytes());
+    m.extend_from_slice(body);
+    m
+}
+
+fn targets(seq: u32, t: &[f64]) -> Vec<u8> {
+    let mut b = (t.len() as u16).to_le_bytes().to_vec();
+    for x in t {
+        b.extend_from_slice(&x.to_le_bytes());
+    }
+    msg(TARGETS, seq, &b)
+}
+
+fn f64_at(r: &[u8], i: usize) -> f64 {
+    f64::from_le_bytes(r[i..i + 8].try_into().unwrap())
+}
+
+#[derive(Debug)]
+struct VFb {
+    ty: u8,
+    echo_seq: u32,
+    state: u8,
+    flags: u8,
+    faults: u32,
+    target: Vec<f64>,
+    measured: Vec<f64>,
+    error_code: u8,
+}
+
+fn parse(r: &[u8]) -> VFb {
+    assert!(r.len() >= 32 && r[0..3] == [0x56, 0x4d, 0x01], "{r:02x?}");
+    let ty = r[3];
+    let echo_seq = u32::from_le_bytes(r[16..20].try_into().unwrap());
+    if ty == ERROR {
+        assert_eq!(r.len(), 32);
+        return VFb {
+            ty,
+            echo_seq,
+            state: 0,
+            flags: 0,
+            faults: 0,
+            target: vec![],
+            measured: vec![],
+            error_code: r[28],
+        };
+    }
+    assert_eq!(ty, FEEDBACK);
+    let n = u16::from_le_bytes([r[30], r[31]]) as usize;
+    assert_eq!(r.len(), 188 + 33 * n);
+    VFb {
+        ty,
+        echo_seq,
+        state: r[28],
+        flags: r[29],
+        faults: u32::from_le_bytes(r[32..36].try_into().unwrap()),
+        target: (0..n).map(|i| f64_at(r, 188 + 33 * i)).collect(),
+        measured: (0..n).map(|i| f64_at(r, 188 + 33 * i + 8)).collect(),
+        error_code: 0,
+    }
+}
+
+struct VHost {
+    h: Host,
+    seq: u32,
+}
+
+impl VHost {
+    fn new(d: &Daemon) -> VHost {
+        VHost {
+            h: Host::new(d.udp),
+            seq: 0,
+        }
+    }
+    fn send(&mut self, ty: u8, body: &[u8]) -> VFb {
+        self.seq += 1;
+        let r = self.h.raw(&msg(ty, self.seq, body)).expect("an answer");
+        let f = parse(&r);
+        assert_eq!(f.echo_seq, self.seq);
+        f
+    }
+    fn targets(&mut self, t: &[f64]) -> VFb {
+        self.seq += 1;
+        parse(&self.h.raw(&targets(self.seq, t)).expect("an answer"))
+    }
+    /// Engage, wait for ENGAGED, then hold neutral at 100 Hz for 0.5 s so the machine settles.
+    fn engage(&mut self) {
+        assert_eq!(self.send(ENGAGE_V, &[]).ty, FEEDBACK);
+        let t0 = Instant::now();
+        loop {
+            assert!(t0.elapsed() < Duration::from_secs(10), "not engaged");
+            if self.send(POLL, &[]).state == S_ENGAGED {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let t0 = Instant::now();
+        for k in 0..50 {
+            assert_eq!(self.targets(&[0.0; 6]).ty, FEEDBACK);
+            pace(t0, k, 100.0);
+        }
+    }
+}
+
+#[test]
+fn udp_engage_stream_targets_feedback_tracks_then_sigterm_parks() {
+    let dir = tmpdir("vmp-udp");
+    let d = Daemon::start_with(&write_config(&dir, &vmp_server("")), &[], true);
+    let mut h = VHost::new(&d);
+    h.engage();
+    let t0 = Instant::now();
+    let mut peak = 0.0f64;
+    let mut sent = Vec::new();
+    let mut got = Vec::new();
+    for k in 0..150u64 {
+        let t = k as f64 / 100.0;
+        let a = 0.1 * (std::f64::consts::TAU * 1.0 * t).sin();
+        let cmd = [a; 6]; // a heave motion
+        let f = h.targets(&cmd);
+        assert_eq!(f.ty, FEEDBACK, "{f:?}");
+        assert_eq!(f.state, S_ENGAGED);
+        assert_eq!(f.faults, 0);
+        assert_ne!(f.flags & 0x01, 0, "not the commander");
+        assert_eq!(f.target, cmd.to_vec(), "the target in force is the command");
+        sent.push(cmd[0]);
+        got.push(f.measured[0]);
+        peak = peak.max(f.measured[0].abs());
+        pace(t0, k, 100.0);
+    }
+    // Measured follows the command with a servo lag of a few frames: the best lag's RMS error
+    // is small against the 0.1 rad amplitude.
+    let rms = |lag: usize| {
+        let e: f64 = (20..got.len())
+            .map(|k| (got[k] - sent[k - lag]).powi(2))
+            .sum();
+        (e / (got.len() - 20) as f64).sqrt()
+    };
+    let best = (0..10).map(rms).fold(f64::MAX, f64::min);
+    eprintln!(
+        "tracking RMS by lag: {:?}",
+        (0..10).map(rms).collect::<Vec<_>>()
+    );
+    assert!(best < 0.01, "measured does not track: RMS {best} rad");
+    assert!(peak > 0.08, "barely moved: {peak}");
+    d.signal(libc::SIGTERM);
+    std::thread::sleep(Duration::from_millis(50));
+    let f = h.send(POLL, &[]);
+    assert_ne!(f.flags & 0x04, 0, "SHUTTING_DOWN not set: {f:?}");
+    let (st, err) = d.wait(Duration::from_secs(10));
+    assert!(st.success(), "{err}");
+    assert!(err.contains("platform parked"), "{err}");
+}
+
+#[test]
+fn refusals_second_host_malformed_and_the_report() {
+    let dir = tmpdir("vmp-refuse");
+    let report = dir.join("report.json");
+    let d = Daemon::start_with(
+        &write_config(&dir, &vmp_server("")),
+        &["--conformance-report", report.to_str().unwrap()],
+        true,
+    );
+    let mut h = VHost::new(&d);
+    h.engage();
+    let zero = [0.0; 6];
+    let before = h.targets(&zero);
+
+    // NaN: error not_finite (5), NOT_FINITE latched, the setpoint stays.
+    let mut nan = zero;
+    nan[2] = f64::NAN;
+    let f = h.targets(&nan);
+    assert_eq!((f.ty, f.error_code), (ERROR, 5), "{f:?}");
+    let f = h.send(POLL, &[]);
+    assert_ne!(f.faults & 0x08, 0, "{f:?}");
+    assert_eq!(f.target, before.target, "the setpoint moved");
+    // Out of the actuator limits: out_of_reach (6), and no motion.
+    let f = h.targets(&[0.0, 0.0, 2.0, 0.0, 0.0, 0.0]);
+    assert_eq!((f.ty, f.error_code), (ERROR, 6), "{f:?}");
+    std::thread::sleep(Duration::from_millis(100));
+    let f = h.send(POLL, &[]);
+    for (a, b) in f.measured.iter().zip(&before.measured) {
+        assert!((a - b).abs() < 0.005, "moved: {f:?} vs {before:?}");
+    }
+
+    // A second host may observe but not command.
+    let mut other = VHost::new(&d);
+    let f = other.targets(&zero);
+    assert_eq!((f.ty, f.error_code), (ERROR, 9), "{f:?}");
+    let f = other.send(POLL, &[]);
+    assert_eq!(f.flags & 0x01, 0, "the observer is not the commander");
+
+    // Malformed: short and wrong magic get nothing; bad length gets bad_length (3).
+    assert!(h.h.raw(&[0x56, 0x4d, 0x01]).is_none());
+    assert!(h.h.raw(&[0u8; 40]).is_none());
+    h.seq += 1;
+    let mut long_poll = msg(POLL, h.seq, &[]);
+    long_poll.push(0xee);
+    let f = parse(&h.h.raw(&long_poll).expect("bad_length answered"));
+    assert_eq!((f.ty, f.error_code), (ERROR, 3));
+    // The good host is still served, every time.
+    for _ in 0..20 {
+        assert_eq!(h.send(POLL, &[]).state, S_ENGAGED);
+    }
+    assert_eq!(h.send(PARK_V, &[]).ty, FEEDBACK);
+    d.signal(libc::SIGTERM);
+    let (st, err) = d.wait(Duration::from_secs(10));
+    assert!(st.success(), "{err}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(j["dialect"], "vmp");
+    let rules: Vec<&str> = j["rules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["rule"].as_str().unwrap())
+        .collect();
+    for r in [
+        "finite_values",
+        "within_reach",
+        "single_commander",
+        "well_formed",
+    ] {
+        assert!(rules.contains(&r), "{r} missing from {rules:?}");
+    }
+    let bad = j["violations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["rule"] == "well_formed" && v["bytes"].as_str().unwrap().ends_with("ee"))
+        .expect("the long poll's bytes are listed");
+    assert!(bad["bytes"].as_str().unwrap().starts_with("564d0109"));
+}
+
+fn frame(m: &[u8]) -> Vec<u8> {
+    let mut f = (m.len() as u16).to_le_bytes().to_vec();
+    f.extend_from_slice(m);
+    f
+}
+
+fn read_frame(s: &mut TcpStream) -> Vec<u8> {
+    let mut len = [0u8; 2];
+    s.read_exact(&mut len).expect("a length prefix");
+    let mut m = vec![0u8; u16::from_le_bytes(len) as usize];
+    s.read_exact(&mut m).expect("a message");
+    m
+}
+
+#[test]
+fn tcp_commander_streams_and_its_disconnect_parks_in_fault() {
+    let dir = tmpdir("vmp-tcp");
+    let d = Daemon::start_with(&write_config(&dir, &vmp_server("")), &[], true);
+    let mut s = TcpStream::connect(d.tcp.unwrap()).unwrap();
+    s.set_nodelay(true).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let mut seq = 1;
+    // Two messages in one write, the second split across writes: framing must hold.
+    let mut bytes = frame(&msg(ENGAGE_V, seq, &[]));
+    seq += 1;
+    let poll = frame(&msg(POLL, seq, &[]));
+    bytes.extend_from_slice(&poll[..5]);
+    s.write_all(&bytes).unwrap();
+    std::thread::sleep(Duration::from_millis(20));
+    s.write_all(&poll[5..]).unwrap();
+    assert_eq!(parse(&read_frame(&mut s)).echo_seq, 1);
+    assert_eq!(parse(&read_frame(&mut s)).echo_seq, 2);
+    // Subscribe at 50 Hz and count the streamed feedback while polling to stay alive.
+    seq += 1;
+    s.write_all(&frame(&msg(SUBSCRIBE, seq, &50u16.to_le_bytes())))
+        .unwrap();
+    let t0 = Instant::now();
+    let mut streamed = 0;
+    let mut engaged = false;
+    while t0.elapsed() < Duration::from_millis(1000) {
+        let f = parse(&read_frame(&mut s));
+        if f.flags & 0x02 != 0 {
+            streamed += 1;
+        }
+        engaged |= f.state == S_ENGAGED;
+        if streamed % 5 == 0 {
+            seq += 1;
+            s.write_all(&frame(&msg(POLL, seq, &[]))).unwrap();
+        }
+    }
+    assert!(engaged, "never engaged over TCP");
+    assert!(
+        (40..=55).contains(&streamed),
+        "{streamed} streamed feedbacks in 1 s at 50 Hz"
+    );
+    // The commander drops its connection while engaged: HOST_LOST, fault, park.
+    drop(s);
+    std::thread::sleep(Duration::from_millis(700));
+    let mut obs = VHost::new(&d);
+    let f = obs.send(POLL, &[]);
+    assert_eq!(f.state, S_FAULT, "{f:?}");
+    assert_ne!(f.faults & 0x10, 0, "{f:?}");
+    d.signal(libc::SIGTERM);
+    let (st, err) = d.wait(Duration::from_secs(10));
+    assert!(st.success(), "{err}");
+    let _ = S_PARKED;
+}
