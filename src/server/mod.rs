@@ -158,6 +158,15 @@ pub fn serve(
     let (demand_in, demand_out) = triple_buffer::triple_buffer(&initial);
     let (snap_in, snap_out) = triple_buffer::triple_buffer(&None);
 
+    // The network thread (this one) just below the physics thread, when asked for.
+    let driver_rt = settings.rt_priority > 1;
+    if driver_rt {
+        let p = settings.rt_priority - 1;
+        match worker::realtime(p) {
+            Ok(()) => eprintln!("vmp: network thread at SCHED_FIFO priority {p}"),
+            Err(e) => eprintln!("vmp: SCHED_FIFO refused for the network thread ({e})"),
+        }
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -257,6 +266,9 @@ pub fn serve(
 
     // Stop the physics, then the recorder (it drains what the worker queued), then report.
     let worker_report = worker.stop();
+    if driver_rt {
+        let _ = worker::realtime(0);
+    }
     let (counters, stats, duration_s, parked, mut error, violations, conformance) = {
         let mut d = drv.borrow_mut();
         d.close_recorder();

@@ -74,8 +74,9 @@ pub struct ServerSettings {
     /// Default 200.
     #[serde(default = "default_spin_us")]
     pub spin_us: u64,
-    /// 1..=99: run the physics thread under SCHED_FIFO at this priority (Linux, needs
-    /// CAP_SYS_NICE; falls back to normal scheduling with a warning). 0: off. Default 0.
+    /// 1..=99: run the physics thread under SCHED_FIFO at this priority and the network
+    /// thread one below it (Linux, needs CAP_SYS_NICE; falls back to normal scheduling with a
+    /// warning). 0: off. Default 0.
     #[serde(default)]
     pub rt_priority: u8,
     /// On SIGINT/SIGTERM, how long to wait for the dialect to park the platform (s).

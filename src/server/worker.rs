@@ -208,15 +208,21 @@ fn tighten_timer_slack() {
     }
 }
 
-/// Ask for SCHED_FIFO at `prio`; the error text if the kernel refuses.
-fn realtime(prio: u8) -> Result<(), String> {
+/// Ask for SCHED_FIFO at `prio` for the calling thread (0: back to normal scheduling); the
+/// error text if the kernel refuses.
+pub fn realtime(prio: u8) -> Result<(), String> {
     #[cfg(target_os = "linux")]
     {
         let param = libc::sched_param {
             sched_priority: i32::from(prio),
         };
+        let policy = if prio == 0 {
+            libc::SCHED_OTHER
+        } else {
+            libc::SCHED_FIFO
+        };
         // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param struct.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        let rc = unsafe { libc::sched_setscheduler(0, policy, &param) };
         if rc == 0 {
             Ok(())
         } else {
@@ -338,6 +344,48 @@ fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::{self, builtin};
+
+    fn start_t3r3(queue: usize) -> (Worker, std::sync::mpsc::Receiver<Record>, Instant) {
+        let p = config::parse(builtin::T3R3, "t3r3").unwrap();
+        let sim = Sim::new(&p);
+        let (_din, dout) = triple_buffer::triple_buffer(&DemandSlot::default());
+        let (sin, _sout) = triple_buffer::triple_buffer(&None);
+        let (tx, rx) = std::sync::mpsc::sync_channel(queue);
+        let epoch = Instant::now();
+        let cfg = WorkerConfig {
+            spin: Duration::from_micros(200),
+            rt_priority: 0,
+        };
+        let w = Worker::start(sim, epoch, cfg, dout, sin, Some(tx)).unwrap();
+        (w, rx, epoch)
+    }
+
+    /// Simulated time is wall time: after a stretch of wall time the worker has run as many
+    /// ticks as there were periods (it catches up after a stall instead of drifting), and a
+    /// recorder that never reads does not slow it down: the records are dropped and counted.
+    #[test]
+    fn paced_to_wall_time_and_a_stuck_recorder_drops_instead_of_stalling() {
+        let (w, rx, epoch) = start_t3r3(16);
+        std::thread::sleep(Duration::from_millis(300));
+        let shared = w.shared.clone();
+        let elapsed = epoch.elapsed().as_secs_f64();
+        let ticks = shared.ticks.load(Ordering::Relaxed) as f64;
+        let report = w.stop();
+        // Within 15 ticks of wall time (allowing for the stop and a loaded machine).
+        assert!(
+            (ticks - elapsed * 1000.0).abs() < 15.0,
+            "{ticks} ticks in {elapsed} s"
+        );
+        let dropped = shared.records_dropped.load(Ordering::Relaxed);
+        assert!(
+            dropped as f64 > ticks - 40.0,
+            "only {dropped} of {ticks} dropped"
+        );
+        assert_eq!(rx.try_iter().count(), 16);
+        assert_eq!(report.ticks, report.lateness.count());
+        assert!(report.error.is_none());
+    }
 
     #[test]
     fn histogram_quantiles() {
