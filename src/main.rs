@@ -37,8 +37,8 @@ enum Command {
 
 #[derive(clap::Args)]
 struct ServeArgs {
-    /// Platform file with an optional [server] table (default: the built-in T3R3 with
-    /// config/server-default.toml).
+    /// Platform file with an optional [server] table (default: the embedded
+    /// config/server-default.toml, the T3R3 with the default [server] table).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Record every tick (columns of `vmp run`, plus what the host sent) to this CSV.
@@ -158,7 +158,10 @@ fn cmd_serve(args: &ServeArgs) -> anyhow::Result<ExitCode> {
             (platform, settings)
         }
         None => (
-            config::parse(config::builtin::T3R3, "built-in config/t3r3.toml")?,
+            config::parse(
+                server::settings::DEFAULT_SERVER_TOML,
+                server::settings::DEFAULT_ORIGIN,
+            )?,
             ServerSettings::embedded_default()?,
         ),
     };

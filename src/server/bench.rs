@@ -39,6 +39,9 @@ pub struct BenchArgs {
     /// Run the physics thread under SCHED_FIFO at this priority (0: normal scheduling).
     #[arg(long, default_value_t = 0)]
     pub rt_priority: u8,
+    /// Run the network thread under SCHED_FIFO at this priority (0: normal scheduling).
+    #[arg(long, default_value_t = 0)]
+    pub net_rt_priority: u8,
     /// Platform file (default: the built-in T3R3). Its [server] table is ignored.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -114,9 +117,10 @@ impl Running {
     }
 }
 
-fn bench_settings(rate_hz: f64, rt_priority: u8) -> ServerSettings {
+fn bench_settings(rate_hz: f64, args: &BenchArgs) -> ServerSettings {
     let mut s = ServerSettings {
-        rt_priority,
+        rt_priority: args.rt_priority,
+        net_rt_priority: args.net_rt_priority,
         dialect: DialectKind::Moog6dof2000e,
         udp: vec![SocketAddr::from(([127, 0, 0, 1], 0))],
         metrics_interval_s: 0.0,
@@ -250,10 +254,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         .unwrap_or(1);
     let load_before = loadavg();
     println!(
-        "bench-serve: {} ({} actuators, {} Hz physics), {cores} cores, load average before {load_before}",
+        "bench-serve: {} ({} actuators, {} Hz physics), {cores} cores, load average before {load_before}; \
+         SCHED_FIFO physics {} network {} (0: off)",
         platform.name(),
         platform.actuator_count(),
-        platform.file.controller.rate_hz
+        platform.file.controller.rate_hz,
+        args.rt_priority,
+        args.net_rt_priority
     );
 
     // Echo baseline.
@@ -274,7 +281,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
     // Latency phase.
     println!("latency phase: 100 commands/s for {duration} s …");
-    let srv = start(&platform, bench_settings(100.0, args.rt_priority))?;
+    let srv = start(&platform, bench_settings(100.0, args))?;
     let host = Host::new(srv.addr)?;
     host.engage().context("engaging the base")?;
     let mut daemon = Samples::default();
@@ -300,7 +307,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
     // Memory phase.
     println!("memory phase: 500 commands/s for {} s …", args.mem_duration);
-    let srv = start(&platform, bench_settings(500.0, args.rt_priority))?;
+    let srv = start(&platform, bench_settings(500.0, args))?;
     let host = Host::new(srv.addr)?;
     host.engage().context("engaging the base")?;
     let rss0 = rss_kib();

@@ -158,10 +158,10 @@ pub fn serve(
     let (demand_in, demand_out) = triple_buffer::triple_buffer(&initial);
     let (snap_in, snap_out) = triple_buffer::triple_buffer(&None);
 
-    // The network thread (this one) just below the physics thread, when asked for.
-    let driver_rt = settings.rt_priority > 1;
+    // The network thread (this one), when asked for.
+    let driver_rt = settings.net_rt_priority > 0;
     if driver_rt {
-        let p = settings.rt_priority - 1;
+        let p = settings.net_rt_priority;
         match worker::realtime(p) {
             Ok(()) => eprintln!("vmp: network thread at SCHED_FIFO priority {p}"),
             Err(e) => eprintln!("vmp: SCHED_FIFO refused for the network thread ({e})"),

@@ -12,9 +12,11 @@ use serde::Deserialize;
 use vmp_protocol::moog::MoogSettings;
 use vmp_protocol::vmp::VmpSettings;
 
-/// The `[server]` table of the embedded default (served when `vmp serve` has no `--config`),
-/// applied to the built-in T3R3.
+/// The embedded default platform file (`config/server-default.toml`: the T3R3 and the default
+/// `[server]` table), served when `vmp serve` has no `--config`.
 pub const DEFAULT_SERVER_TOML: &str = include_str!("../../config/server-default.toml");
+/// How errors name the embedded default.
+pub const DEFAULT_ORIGIN: &str = "built-in config/server-default.toml";
 
 /// Which wire dialect the daemon speaks.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Deserialize)]
@@ -74,11 +76,13 @@ pub struct ServerSettings {
     /// Default 200.
     #[serde(default = "default_spin_us")]
     pub spin_us: u64,
-    /// 1..=99: run the physics thread under SCHED_FIFO at this priority and the network
-    /// thread one below it (Linux, needs CAP_SYS_NICE; falls back to normal scheduling with a
-    /// warning). 0: off. Default 0.
+    /// 1..=99: run the physics thread under SCHED_FIFO at this priority (Linux, needs
+    /// CAP_SYS_NICE; falls back to normal scheduling with a warning). 0: off. Default 0.
     #[serde(default)]
     pub rt_priority: u8,
+    /// The same for the network (tokio) thread; keep it below `rt_priority`. Default 0.
+    #[serde(default)]
+    pub net_rt_priority: u8,
     /// On SIGINT/SIGTERM, how long to wait for the dialect to park the platform (s).
     /// Default 30.
     #[serde(default = "default_shutdown_timeout_s")]
@@ -146,6 +150,7 @@ impl Default for ServerSettings {
             record_queue: default_record_queue(),
             spin_us: default_spin_us(),
             rt_priority: 0,
+            net_rt_priority: 0,
             shutdown_timeout_s: default_shutdown_timeout_s(),
             metrics_interval_s: default_metrics_interval_s(),
             report_limit: default_report_limit(),
@@ -177,13 +182,6 @@ struct ServerOnly {
     _rest: toml::Table,
 }
 
-/// `[server]` alone, for the embedded default.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ServerTable {
-    server: ServerSettings,
-}
-
 impl ServerSettings {
     /// Parse the `[server]` table of platform TOML text (absent: the defaults). `origin` names
     /// the file in errors; errors give the line and the key.
@@ -202,14 +200,7 @@ impl ServerSettings {
 
     /// The embedded default (`config/server-default.toml`).
     pub fn embedded_default() -> Result<ServerSettings, ServerConfigError> {
-        let origin = "built-in config/server-default.toml";
-        let t: ServerTable =
-            toml::from_str(DEFAULT_SERVER_TOML).map_err(|e| ServerConfigError::Parse {
-                origin: origin.to_string(),
-                message: format_toml_error(&e, DEFAULT_SERVER_TOML),
-            })?;
-        t.server.validate(origin)?;
-        Ok(t.server)
+        ServerSettings::from_platform_toml(DEFAULT_SERVER_TOML, DEFAULT_ORIGIN)
     }
 
     /// The allow list, parsed.
@@ -261,11 +252,13 @@ impl ServerSettings {
                 format!("expected 0..=10000 µs, got {}", self.spin_us),
             ));
         }
-        if self.rt_priority > 99 {
-            return Err(bad(
-                "rt_priority",
-                format!("expected 0..=99, got {}", self.rt_priority),
-            ));
+        for (key, v) in [
+            ("rt_priority", self.rt_priority),
+            ("net_rt_priority", self.net_rt_priority),
+        ] {
+            if v > 99 {
+                return Err(bad(key, format!("expected 0..=99, got {v}")));
+            }
         }
         if !(self.shutdown_timeout_s.is_finite() && self.shutdown_timeout_s >= 0.0) {
             return Err(bad(
@@ -373,6 +366,19 @@ mod tests {
     fn embedded_default_equals_the_named_defaults() {
         let s = ServerSettings::embedded_default().expect("the embedded default parses");
         assert_eq!(s, ServerSettings::default());
+    }
+
+    #[test]
+    fn embedded_default_platform_is_the_t3r3() {
+        use crate::config::{self, builtin};
+        let mut a = config::parse(DEFAULT_SERVER_TOML, DEFAULT_ORIGIN)
+            .unwrap()
+            .file;
+        let mut b = config::parse(builtin::T3R3, "t3r3").unwrap().file;
+        assert!(a.server.is_some());
+        a.server = None;
+        b.server = None;
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
     }
 
     #[test]
