@@ -266,7 +266,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     // Echo baseline.
     let echo = UdpSocket::bind("127.0.0.1:0")?;
     let echo_addr = echo.local_addr()?;
+    let net_prio = args.net_rt_priority;
     std::thread::spawn(move || {
+        if net_prio > 0 {
+            let _ = super::worker::realtime(net_prio);
+        }
         let mut buf = [0u8; 2048];
         while let Ok((n, from)) = echo.recv_from(&mut buf) {
             if n == 1 && buf[0] == 0xff {
@@ -278,6 +282,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let pinger = UdpSocket::bind("127.0.0.1:0")?;
     pinger.connect(echo_addr)?;
     pinger.set_read_timeout(Some(Duration::from_millis(200)))?;
+
+    // With --net-rt-priority the client (this thread) and the echo run at that priority too,
+    // so the baseline and the daemon are measured under the same scheduling.
+    if net_prio > 0 {
+        if let Err(e) = super::worker::realtime(net_prio) {
+            println!("client thread: SCHED_FIFO refused ({e})");
+        }
+    }
 
     // Latency phase.
     println!("latency phase: 100 commands/s for {duration} s …");
@@ -358,5 +370,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         rep_m.worker.lateness.quantile_us(0.99)
     );
     println!("load average after {}", loadavg());
+    if net_prio > 0 {
+        let _ = super::worker::realtime(0);
+    }
     Ok(())
 }

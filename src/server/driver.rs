@@ -49,6 +49,9 @@ impl StopHandle {
     }
 }
 
+/// Most UDP peers whose receiving socket is remembered (when listening on several).
+const MAX_ROUTES: usize = 4096;
+
 /// The driver's own counters.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Counters {
@@ -237,7 +240,14 @@ impl Driver {
         }
         self.counters.datagrams_in += 1;
         self.counters.bytes_in += data.len() as u64;
-        self.route.insert(from, socket);
+        // Which socket a peer wrote to (replies leave from it); bounded, so a flood of
+        // source addresses cannot grow it without limit.
+        if self.udp.len() > 1 && self.route.get(&from) != Some(&socket) {
+            if self.route.len() >= MAX_ROUTES {
+                self.route.clear();
+            }
+            self.route.insert(from, socket);
+        }
         self.refresh_plant(now);
         self.dialect.handle_datagram(now, peer, data);
         self.drain(now);
