@@ -88,8 +88,11 @@ fn engage_stream_track_sigterm_parks_and_the_recording_replays() {
     // The recording: every tick from 0, the run columns plus the host columns, all numbers.
     let t = Table::read(&rec);
     let n_run = 1 + 6 * 3 + 6 + 6 * 3 + 1;
-    assert_eq!(t.names.len(), n_run + 2 + 6, "{:?}", t.names);
-    assert_eq!(&t.names[n_run..n_run + 2], &["host_kind", "host_count"]);
+    assert_eq!(t.names.len(), n_run + 3 + 6, "{:?}", t.names);
+    assert_eq!(
+        &t.names[n_run..n_run + 4],
+        &["host_kind", "host_count", "host_nonfinite", "host_v1"]
+    );
     let times = t.col("t");
     assert!(times.len() > 2000, "only {} rows", times.len());
     for (k, tk) in times.iter().enumerate() {

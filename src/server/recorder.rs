@@ -7,8 +7,10 @@
 //!   Moog: the motion command word (130 NEW POSITION, 180 ENGAGE, …); other dialects: their own
 //!   message code (see [`kind_code`]).
 //! - `host_count`: how many host commands were accepted since the previous row.
+//! - `host_nonfinite`: bit i set when value i+1 of that command was NaN or infinite (written
+//!   as 0: `vmp compare` takes finite numbers only).
 //! - `host_v1..host_v6`: the values of that last command as the host sent them (its frame and
-//!   units; NaN where the host sent NaN, 0 where a command has fewer values).
+//!   units; 0 where a command has fewer values or the value was not finite).
 //!
 //! Next to it, `FILE.replay.csv` (`t,m1..mN`) holds the actuator targets in force, one row per
 //! change, at the tick it took effect: `vmp run --input FILE.replay.csv` replays the session
@@ -142,7 +144,7 @@ fn write_loop(
     let mut last_targets: Option<Vec<f64>> = None;
     let mut run = || -> std::io::Result<()> {
         let mut h = header(n);
-        h.push_str(",host_kind,host_count");
+        h.push_str(",host_kind,host_count,host_nonfinite");
         for i in 1..=6 {
             h.push_str(&format!(",host_v{i}"));
         }
@@ -185,9 +187,15 @@ fn write_tick<W: Write>(w: &mut W, s: &Snapshot, rate: f64, host: &Host) -> std:
         row.pop();
     }
     w.write_all(&row)?;
-    write!(w, ",{},{}", host.code, host.count)?;
+    let mut nonfinite = 0u32;
+    for (i, v) in host.values.iter().enumerate() {
+        if !v.is_finite() {
+            nonfinite |= 1 << i;
+        }
+    }
+    write!(w, ",{},{},{nonfinite}", host.code, host.count)?;
     for v in host.values {
-        write!(w, ",{v}")?;
+        write!(w, ",{}", if v.is_finite() { v } else { 0.0 })?;
     }
     writeln!(w)
 }
@@ -227,6 +235,70 @@ mod tests {
         assert_eq!(a, kind_code("smc3", "targets"));
         assert!((1.0..16_777_216.0).contains(&a));
         assert_ne!(a, kind_code("smc3", "pose"));
+    }
+
+    fn snap(tick: u64, target: f64) -> Snapshot {
+        Snapshot {
+            tick,
+            time: tick as f64 * 1e-3,
+            n: 2,
+            theta: [0.1 * tick as f64; 6],
+            measured: [0.0; 6],
+            speed: [0.0; 6],
+            torque: [0.0; 6],
+            target: [target; 6],
+            flags: [0; 6],
+            pose: [0.0; 6],
+            twist: [0.0; 6],
+            specific_force: [0.0; 3],
+            angular_velocity: [0.0; 3],
+            rod_error: 0.0,
+        }
+    }
+
+    #[test]
+    fn every_nth_row_carries_the_host_commands_since_the_last_row_and_replay_has_changes() {
+        let dir = std::env::temp_dir().join(format!("vmp-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("r.csv");
+        let rec = Recorder::start(&path, 2, 1000.0, 2, 64).unwrap();
+        let tx = rec.tx.clone();
+        tx.send(Record::Tick(Box::new(snap(0, 0.0)))).unwrap();
+        let host = |code: f64, v: f64| Record::Host {
+            at_ns: 0,
+            code,
+            values: [v, f64::NAN, 0.0, 0.0, 0.0, 0.0],
+        };
+        tx.send(host(130.0, 1.5)).unwrap();
+        tx.send(Record::Tick(Box::new(snap(1, 0.0)))).unwrap();
+        tx.send(host(180.0, 2.5)).unwrap();
+        tx.send(Record::Tick(Box::new(snap(2, 0.25)))).unwrap();
+        tx.send(Record::Tick(Box::new(snap(3, 0.25)))).unwrap();
+        tx.send(Record::Tick(Box::new(snap(4, 0.5)))).unwrap();
+        drop(tx);
+        let r = rec.finish();
+        assert!(r.error.is_none(), "{r:?}");
+        assert_eq!((r.rows, r.replay_rows), (3, 3));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].starts_with("t,theta1,theta2,"));
+        assert!(lines[0].ends_with(
+            ",rod_err,host_kind,host_count,host_nonfinite,host_v1,host_v2,host_v3,host_v4,host_v5,host_v6"
+        ));
+        assert_eq!(lines.len(), 4);
+        let cells = |l: &str| l.split(',').map(str::to_string).collect::<Vec<_>>();
+        let row0 = cells(lines[1]);
+        let row2 = cells(lines[2]);
+        let row4 = cells(lines[3]);
+        let host_at = row0.len() - 9;
+        assert_eq!(&row0[host_at..host_at + 4], &["0", "0", "0", "0"]);
+        // Tick 2 carries both commands since tick 0: the last one's code and values, count 2.
+        assert_eq!(row2[0], "0.002");
+        assert_eq!(&row2[host_at..host_at + 5], &["180", "2", "2", "2.5", "0"]);
+        assert_eq!(&row4[host_at..host_at + 2], &["0", "0"]);
+        let replay = std::fs::read_to_string(replay_path(&path)).unwrap();
+        assert_eq!(replay, "t,m1,m2\n0,0,0\n0.002,0.25,0.25\n0.004,0.5,0.5\n");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
