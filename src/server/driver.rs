@@ -633,9 +633,91 @@ pub async fn tcp_accept_task(driver: Shared, listener: TcpListener, wake: Rc<Not
     }
 }
 
+/// A one-shot timer with microsecond resolution (Linux timerfd; tokio's own timers round up to
+/// the next millisecond, too coarse for a 500 Hz feedback stream).
+struct PreciseTimer {
+    fd: tokio::io::unix::AsyncFd<std::os::fd::OwnedFd>,
+}
+
+impl PreciseTimer {
+    fn new() -> std::io::Result<PreciseTimer> {
+        use std::os::fd::FromRawFd;
+        // SAFETY: timerfd_create returns a new descriptor (or -1) that nothing else owns.
+        let raw = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        if raw < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: `raw` is a valid descriptor we own from here on.
+        let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(raw) };
+        // SAFETY: an OwnedFd keeps its descriptor open and unchanged for as long as the
+        // AsyncFd that owns it lives.
+        let fd = unsafe {
+            tokio::io::unix::AsyncFd::register_with_interest(fd, tokio::io::Interest::READABLE)
+        }
+        .map_err(std::io::Error::from)?;
+        Ok(PreciseTimer { fd })
+    }
+
+    /// Fire once after `after` (at least 1 µs).
+    fn arm(&self, after: std::time::Duration) -> std::io::Result<()> {
+        use std::os::fd::AsRawFd;
+        let after = after.max(std::time::Duration::from_micros(1));
+        let spec = libc::itimerspec {
+            it_interval: libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            },
+            it_value: libc::timespec {
+                tv_sec: after.as_secs() as libc::time_t,
+                tv_nsec: after.subsec_nanos() as libc::c_long,
+            },
+        };
+        // SAFETY: a valid timerfd and a valid itimerspec; the old value is not asked for.
+        let rc =
+            unsafe { libc::timerfd_settime(self.fd.as_raw_fd(), 0, &spec, std::ptr::null_mut()) };
+        if rc < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(())
+    }
+
+    /// Wait until the timer has fired (and consume the expiry).
+    async fn wait(&self) -> std::io::Result<()> {
+        use std::os::fd::AsRawFd;
+        loop {
+            let mut guard = self.fd.readable().await?;
+            let mut count = 0u64;
+            // SAFETY: reading 8 bytes into a u64 from our timerfd.
+            let n = unsafe {
+                libc::read(
+                    self.fd.as_raw_fd(),
+                    (&mut count as *mut u64).cast(),
+                    std::mem::size_of::<u64>(),
+                )
+            };
+            if n == 8 {
+                return Ok(());
+            }
+            let e = std::io::Error::last_os_error();
+            if e.kind() == std::io::ErrorKind::WouldBlock {
+                guard.clear_ready();
+            } else {
+                return Err(e);
+            }
+        }
+    }
+}
+
 /// The timer loop; returns when the driver is done.
 pub async fn timer_loop(driver: Shared, wake: Rc<Notify>, stop: StopHandle) {
     let epoch = tokio::time::Instant::from_std(driver.borrow().epoch);
+    // Fall back to tokio's millisecond timers where timerfd is not available.
+    let precise = PreciseTimer::new().ok();
     let mut seen_requests = 0;
     loop {
         let requests = stop.requests();
@@ -655,10 +737,26 @@ pub async fn timer_loop(driver: Shared, wake: Rc<Notify>, stop: StopHandle) {
         } else {
             epoch + std::time::Duration::from_nanos(next.nanos())
         };
-        tokio::select! {
-            _ = tokio::time::sleep_until(at) => {}
-            _ = wake.notified() => {}
-            _ = stop.notify.notified() => {}
+        let armed = precise.as_ref().is_some_and(|t| {
+            t.arm(at.saturating_duration_since(tokio::time::Instant::now()))
+                .is_ok()
+        });
+        if let (true, Some(timer)) = (armed, precise.as_ref()) {
+            tokio::select! {
+                r = timer.wait() => {
+                    if r.is_err() {
+                        tokio::time::sleep_until(at).await;
+                    }
+                }
+                _ = wake.notified() => {}
+                _ = stop.notify.notified() => {}
+            }
+        } else {
+            tokio::select! {
+                _ = tokio::time::sleep_until(at) => {}
+                _ = wake.notified() => {}
+                _ = stop.notify.notified() => {}
+            }
         }
     }
 }
