@@ -29,6 +29,9 @@ enum Command {
     },
     /// Compare two recordings channel by channel (NRMSE, max difference, delay).
     Compare(vmp::batch::compare::CompareArgs),
+    /// Run many variants of a platform over the same inputs, in parallel; one summary row per
+    /// variant × input (`vmp sweep merge` joins shard summaries).
+    Sweep(vmp::batch::sweep::SweepArgs),
     /// Serve the simulated platform in real time on the network (a drop-in controller).
     Serve(ServeArgs),
     /// Measure the daemon's round trip, tick lateness and memory on this machine.
@@ -80,6 +83,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(&args),
         Command::Check { files } => cmd_check(&files),
         Command::Compare(args) => vmp::batch::compare::run(&args),
+        Command::Sweep(args) => vmp::batch::sweep::run(&args),
         Command::Serve(args) => cmd_serve(&args),
         Command::BenchServe(args) => vmp::server::bench::run(&args).map(|()| ExitCode::SUCCESS),
     };
