@@ -1,10 +1,9 @@
-//! Found by the `moog_datagram` fuzz target's jump check (not a panic, so not fixed here; the
-//! test is ignored until the dialect is fixed — run with `--ignored`): after FAULT 3 (drives
-//! off, the machine settles under its own weight) → DISABLE → `restart`, the power-up homing
-//! ramps from the setpoint latched at the fault, not from where the plant now is, so the first
-//! driven demand after the restart jumps by however far the machine sagged. `restart` takes the
-//! measured positions only when called in FAULT 3 itself (`protocol/moog-6dof2000e.md` §8, §9:
-//! the base never jumps; homing starts from the plant's measured positions).
+//! Found by the `moog_datagram` fuzz target's jump check: after FAULT 3 (drives off, the machine
+//! settles under its own weight) → DISABLE → `restart`, the power-up homing ramped from the
+//! setpoint latched at the fault, not from where the plant now is, so the first driven demand
+//! after the restart jumped by however far the machine sagged (0.18 m here). `restart` took the
+//! measured positions only when called in FAULT 3 itself; it now always homes from the measured
+//! positions (`protocol/moog-6dof2000e.md` §8, §9: the base never jumps).
 
 use vmp_protocol::fuzzing::{push_advance, push_control, push_input, push_plant};
 use vmp_protocol::moog::fuzzing::{fuzz_plant, run_datagram, settings_from_flags, setup_records};
@@ -12,7 +11,6 @@ use vmp_protocol::moog::{Command, MachineState, Mcw};
 use vmp_protocol::{Dialect, Instant};
 
 #[test]
-#[ignore = "open: MoogDialect::restart after FAULT 3 -> DISABLE ramps from the stale setpoint"]
 fn restart_after_disable_in_fault3_starts_from_the_measured_positions() {
     let s = settings_from_flags(0);
     let mut v = vec![0u8];
@@ -40,7 +38,7 @@ fn restart_after_disable_in_fault3_starts_from_the_measured_positions() {
             "homing starts at {first:?}, the machine is at {measured:?}"
         );
     }
-    // The same through the fuzz harness (its jump check panics today).
+    // The same through the fuzz harness (its jump check panicked).
     let mut w = v.clone();
     push_plant(&mut w, &sagged);
     push_advance(&mut w, 17);

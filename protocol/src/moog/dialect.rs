@@ -109,6 +109,7 @@ pub struct MoogDialect {
     low_limit_disabled: bool,
     plant: PlantState,
     have_plant: bool,
+    plant_errors: u64,
     setpoint: Vec<f64>,
     at_home: bool,
     ramp: Option<Ramp>,
@@ -132,9 +133,9 @@ pub struct MoogDialect {
 impl MoogDialect {
     /// A base at POWER UP. Unusable numbers in `settings` are replaced by their defaults (call
     /// [`MoogSettings::validate`] first to report them). The first call with a time (any
-    /// `handle_*`) starts the power-up homing from where the plant is (its measured positions if
-    /// a [`PlantState`] came first, else `info.neutral`, where vmp's physics starts) to
-    /// `info.park`.
+    /// `handle_*`) starts the power-up homing from where the plant is (its measured positions,
+    /// clamped into the actuator limits, if a [`PlantState`] with finite positions came first,
+    /// else `info.neutral`, where vmp's physics starts) to `info.park`.
     pub fn new(settings: MoogSettings, info: PlatformInfo, reach: Box<dyn Reach>) -> MoogDialect {
         let s = settings.sanitized();
         let mode = s.power_up_mode;
@@ -149,6 +150,7 @@ impl MoogDialect {
             low_limit_disabled: false,
             plant: PlantState::default(),
             have_plant: false,
+            plant_errors: 0,
             setpoint,
             at_home: false,
             ramp: None,
@@ -192,13 +194,20 @@ impl MoogDialect {
         &self.s
     }
 
+    /// Plant snapshots ignored because a measured position was NaN or infinite (the previous
+    /// snapshot was kept).
+    pub fn plant_errors(&self) -> u64 {
+        self.plant_errors
+    }
+
     /// The operator's restart (the daemon's equivalent of cycling the base's power): leaves
     /// DISABLED or FAULT 3, clears every latched fault and the commanding host, and homes to
-    /// park again through POWER UP.
+    /// park again through POWER UP, from where the plant is (its measured positions, clamped
+    /// into the actuator limits; the last setpoint if the plant reports none).
     pub fn restart(&mut self, now: Instant) {
         self.booted = true;
-        if self.state == MachineState::Fault3 && self.plant.measured.len() == self.n() {
-            self.setpoint = self.plant.measured.clone();
+        if let Some(m) = self.measured_in_limits() {
+            self.setpoint = m;
         }
         self.faults = 0;
         self.owner = None;
@@ -262,16 +271,31 @@ impl MoogDialect {
         self.info.actuators.len()
     }
 
+    /// Where the plant is, as a start for a ramp or a drives-off demand: the measured positions
+    /// (finite, `handle_plant` keeps no others) clamped into the actuator limits, or `None` when
+    /// the plant reports no positions for the actuators.
+    fn measured_in_limits(&self) -> Option<Vec<f64>> {
+        if !self.have_plant || self.plant.measured.len() != self.n() {
+            return None;
+        }
+        let clamped = self
+            .plant
+            .measured
+            .iter()
+            .zip(&self.info.actuators)
+            .map(|(m, a)| m.max(a.min).min(a.max))
+            .collect();
+        Some(clamped)
+    }
+
     fn boot(&mut self, now: Instant) {
         if self.booted {
             return;
         }
         self.booted = true;
-        let from = if self.have_plant && self.plant.measured.len() == self.n() {
-            self.plant.measured.clone()
-        } else {
-            self.info.neutral.clone()
-        };
+        let from = self
+            .measured_in_limits()
+            .unwrap_or_else(|| self.info.neutral.clone());
         self.setpoint = from.clone();
         let to = self.info.park.clone();
         self.start_ramp(now, from, to, self.s.power_up_s, Goal::Home);
@@ -468,11 +492,9 @@ impl MoogDialect {
         self.set_state(now, MachineState::Fault3);
         self.ramp = None;
         self.at_home = false;
-        let targets = if self.plant.measured.len() == self.n() {
-            self.plant.measured.clone()
-        } else {
-            self.setpoint.clone()
-        };
+        let targets = self
+            .measured_in_limits()
+            .unwrap_or_else(|| self.setpoint.clone());
         let n = targets.len();
         self.push_demand(targets, Some(vec![0.0; n]));
     }
@@ -1068,6 +1090,12 @@ impl Dialect for MoogDialect {
     fn handle_disconnect(&mut self, _now: Instant, _peer: Peer) {}
 
     fn handle_plant(&mut self, now: Instant, plant: &PlantState) {
+        if plant.measured.iter().any(|m| !m.is_finite()) {
+            // A plant that reports garbage positions: counted, the previous snapshot stays.
+            self.plant_errors = self.plant_errors.saturating_add(1);
+            self.boot(now);
+            return;
+        }
         self.plant = plant.clone();
         self.have_plant = true;
         self.boot(now);

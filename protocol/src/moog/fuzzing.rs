@@ -132,9 +132,10 @@ pub fn fixture_plant() -> PlantState {
 
 /// The plant snapshot of a plant record: [`fixture_plant`] at `now`; payload byte 0: bits 0–5
 /// put actuators 1–6 at their end stop, bit 6 leaves the per-actuator vectors empty (a plant
-/// that reports nothing); bytes 1–6: measured lengths `MIN + (MAX − MIN)·b/255` (a physical
-/// machine is always within its stroke); bytes 7–54: the pose, 6 f64 LE (any value, NaN too:
-/// it is only reported back).
+/// that reports nothing), bit 7 selects garbage lengths; bytes 1–6: measured lengths, with bit 7
+/// clear `MIN + (MAX − MIN)·b/255` (within the stroke, as a physical machine), with bit 7 set
+/// [`garbage_length`] (NaN, ±∞, or up to a stroke beyond either end); bytes 7–54: the pose,
+/// 6 f64 LE (any value, NaN too: it is only reported back).
 pub fn fuzz_plant(now: Instant, payload: &[u8]) -> PlantState {
     let mut p = fixture_plant();
     p.time = now.as_secs_f64();
@@ -147,7 +148,13 @@ pub fn fuzz_plant(now: Instant, payload: &[u8]) -> PlantState {
         if let Some(b) = payload.get(1..7) {
             p.measured = b
                 .iter()
-                .map(|&x| MIN + (MAX - MIN) * f64::from(x) / 255.0)
+                .map(|&x| {
+                    if f & 0x80 != 0 {
+                        garbage_length(x)
+                    } else {
+                        MIN + (MAX - MIN) * f64::from(x) / 255.0
+                    }
+                })
                 .collect();
         }
         if let Some(b) = payload.get(7..55) {
@@ -165,6 +172,29 @@ pub fn fuzz_plant(now: Instant, payload: &[u8]) -> PlantState {
         }
     }
     p
+}
+
+/// A measured length a broken plant may report (plant record byte 0 bit 7): 0 NaN, 1 +∞, 2 −∞,
+/// 3–255 `MIN + (MAX − MIN)·(b − 85)/85` (85 is `MIN`, 170 `MAX`; below and above out of the
+/// stroke by up to about one stroke).
+pub fn garbage_length(b: u8) -> f64 {
+    match b {
+        0 => f64::NAN,
+        1 => f64::INFINITY,
+        2 => f64::NEG_INFINITY,
+        _ => MIN + (MAX - MIN) * (f64::from(b) - 85.0) / 85.0,
+    }
+}
+
+/// The measured positions the base holds after a plant snapshot `new` (§9, §16): a snapshot with
+/// a non-finite position is ignored (the previous `held` stays); otherwise its positions,
+/// clamped into the fixture's stroke (a ramp or drives-off demand starts there).
+pub fn measured_after(held: &[f64], new: &[f64]) -> Vec<f64> {
+    if new.iter().any(|m| !m.is_finite()) {
+        held.to_vec()
+    } else {
+        new.iter().map(|m| m.clamp(MIN, MAX)).collect()
+    }
 }
 
 /// Settings of a `moog_datagram` input from its byte 0. Ramps are short (power-up 0.25 s,
@@ -240,7 +270,8 @@ struct MoogHarness {
     last_driven: Option<Vec<f64>>,
     /// A drives-off demand came since the last driven one.
     after_limp: bool,
-    /// Measured positions of the latest plant snapshot.
+    /// Measured positions the base holds (the latest finite plant snapshot, clamped into the
+    /// stroke: [`measured_after`]).
     measured: Vec<f64>,
     state: MachineState,
 }
@@ -303,6 +334,12 @@ impl Harness for MoogHarness {
     fn control(&mut self, d: &mut MoogDialect, now: Instant, payload: &[u8]) {
         if payload.first().is_some_and(|b| b & 1 == 1) {
             d.restart(now);
+            // A restart homes from where the plant is (§8, §9), like the first driven demand
+            // after drives-off; with no measured positions, from the last setpoint.
+            if self.measured.len() == self.info.actuators.len() {
+                self.last_driven = None;
+                self.after_limp = true;
+            }
         } else {
             d.shutdown(now);
         }
@@ -344,7 +381,8 @@ impl Harness for MoogHarness {
             );
         }
         if rec.kind() == common::KIND_PLANT {
-            self.measured = fuzz_plant(Instant::ZERO, rec.payload).measured;
+            let new = fuzz_plant(Instant::ZERO, rec.payload).measured;
+            self.measured = measured_after(&self.measured, &new);
         }
         check_demands_in_limits(&self.info, step);
         for (targets, drive) in step.demands.iter().zip(&step.drives) {
