@@ -5,7 +5,7 @@
 use std::path::Path;
 use vmp_protocol::moog::fuzzing::{
     datagram_seeds, moog_datagram, moog_packet, packet_seeds, parse_vector, run_datagram,
-    settings_from_flags, setup_records, setup_state, VectorFile,
+    settings_from_flags, setup_records, setup_state, VectorFile, GARBAGE_PLANT_SEED,
 };
 
 fn vectors() -> Vec<(String, VectorFile)> {
@@ -66,7 +66,19 @@ fn datagram_target_over_vector_seeds_and_corpus() {
     let (mut seeds, mut same_state) = (0, 0);
     for (name, v) in vectors() {
         let seeds_of = datagram_seeds(&v);
-        assert_eq!(seeds_of.len(), v.cases.len(), "{name}");
+        assert_eq!(seeds_of.len(), v.cases.len() + 1, "{name}");
+        let (garbage, data) = &seeds_of[v.cases.len()];
+        assert_eq!(garbage, GARBAGE_PLANT_SEED);
+        moog_datagram(data);
+        let (d, _) = run_datagram(data).expect("non-empty input");
+        // NaN, +inf and -inf snapshot ignored; the out-of-stroke one taken, then the restart
+        // homes to park.
+        assert_eq!(d.plant_errors(), 1, "{name}");
+        assert_eq!(
+            d.state().name(),
+            "idle",
+            "{name}: after the restart's homing"
+        );
         for ((case, data), c) in seeds_of.iter().zip(&v.cases) {
             moog_datagram(data);
             let (d, _) = run_datagram(data).expect("non-empty input");

@@ -27,8 +27,8 @@ use super::wire::{
 };
 use super::MoogDialect;
 use crate::fuzzing::{
-    self as common, check_demands_in_limits, fuzz_peer, max_change, push_advance, push_input,
-    push_plant, Harness, Outputs, Record, KIND_INPUT,
+    self as common, check_demands_in_limits, fuzz_peer, max_change, push_advance, push_control,
+    push_input, push_plant, Harness, Outputs, Record, KIND_INPUT,
 };
 use crate::{
     actuator_flags, ActuatorInfo, ActuatorKind, Dialect, Instant, Peer, PlantState, PlatformInfo,
@@ -653,25 +653,46 @@ pub fn setup_state(setup: &str) -> &str {
 }
 
 /// `moog_datagram` seeds of a vector file: per case, the settings byte, the setup records and
-/// the case's sends one frame apart. (name suffix, bytes)
+/// the case's sends one frame apart; then one more, [`GARBAGE_PLANT_SEED`]: the setup, a plant
+/// snapshot with NaN and ±∞ lengths, one with out-of-stroke lengths and actuator 1 at its end
+/// stop (FAULT 3 when ENGAGED), and the operator's restart. (name suffix, bytes)
 pub fn datagram_seeds(v: &VectorFile) -> Vec<(String, Vec<u8>)> {
     let s = settings_from_flags(v.flags);
     let Some(setup) = setup_records(&v.setup, &s) else {
         return Vec::new();
     };
-    v.cases
+    let start = || {
+        let mut b = vec![v.flags];
+        b.extend_from_slice(&setup);
+        b
+    };
+    let mut out: Vec<(String, Vec<u8>)> = v
+        .cases
         .iter()
         .map(|c| {
-            let mut b = vec![v.flags];
-            b.extend_from_slice(&setup);
+            let mut b = start();
             for x in &c.sends {
                 push_advance(&mut b, FRAME_MS);
                 push_input(&mut b, 0, 0, x);
             }
             (c.name.clone(), b)
         })
-        .collect()
+        .collect();
+    let mut b = start();
+    push_advance(&mut b, FRAME_MS);
+    push_plant(&mut b, &[0x80, 0, 1, 2, 120, 130, 140]);
+    push_advance(&mut b, FRAME_MS);
+    push_plant(&mut b, &[0x81, 3, 255, 60, 200, 128, 128]);
+    push_advance(&mut b, FRAME_MS);
+    push_control(&mut b, &[1]);
+    push_advance(&mut b, ms(s.power_up_s) + 1);
+    out.push((GARBAGE_PLANT_SEED.into(), b));
+    out
 }
+
+/// Name of the extra seed of [`datagram_seeds`] per vector file (non-finite and out-of-stroke
+/// plant snapshots, then a restart).
+pub const GARBAGE_PLANT_SEED: &str = "garbage-plant";
 
 /// `moog_packet` seeds of a vector file: every distinct datagram sent or replied.
 pub fn packet_seeds(v: &VectorFile) -> Vec<(String, Vec<u8>)> {
