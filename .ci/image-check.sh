@@ -10,7 +10,7 @@
 #     and the health check's command itself passes from the exported tree;
 #   - both Dockerfiles have the same runtime stage;
 #   - docker/compose.yaml is valid (docker-compose config) and agrees with the image;
-#   - serve and answer: the image's command, `vmp serve --config /config/t3r3.toml`, run from the
+#   - serve and answer: the image's command, `vmp serve --config /config/container.toml`, run from the
 #     exported tree as the image's user in a network namespace of its own (as a container, with
 #     compose's net.ipv4.ip_unprivileged_port_start=0), answers on every UDP address it serves
 #     (from the file's [server] table or config/server-default.toml): vmp poll/describe/unknown
@@ -40,7 +40,7 @@ IMAGE=${VMP_IMAGE:-localhost/vmp:ci}
 PODMAN_MODE=${VMP_IMAGE_CHECK_PODMAN:-required}
 INSTALL_TIMEOUT=${VMP_PODMAN_INSTALL_TIMEOUT:-600}
 SERVE_PORT=${VMP_SERVE_PORT:-7400}
-SERVE_CONFIG=${VMP_SERVE_CONFIG:-/config/t3r3.toml}
+SERVE_CONFIG=${VMP_SERVE_CONFIG:-/config/container.toml}
 TRIPLE=x86_64-unknown-linux-gnu
 TARGET_DIR=${CARGO_TARGET_DIR:-$ROOT/target}
 BIN=$TARGET_DIR/$TRIPLE/release/vmp
@@ -270,7 +270,7 @@ if [[ $HAVE_PODMAN == 1 ]]; then
     entry=$(inspect '{{json .Config.Entrypoint}}')
     check "entrypoint $entry" test "$entry" = '["/vmp"]'
     cmd=$(inspect '{{json .Config.Cmd}}')
-    check "command $cmd" test "$cmd" = '["serve","--config","/config/t3r3.toml"]'
+    check "command $cmd" test "$cmd" = '["serve","--config","/config/container.toml"]'
 else
     step "tree laid out like the image (no podman)"
     install -D -m 0755 "$BIN" "$ROOTFS/vmp"

@@ -46,4 +46,4 @@ USER 65532:65532
 HEALTHCHECK --interval=30s --timeout=10s --start-period=5s --retries=3 \
     CMD ["/vmp", "check", "/config/t3r3.toml"]
 ENTRYPOINT ["/vmp"]
-CMD ["serve", "--config", "/config/t3r3.toml"]
+CMD ["serve", "--config", "/config/container.toml"]

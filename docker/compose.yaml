@@ -13,7 +13,7 @@ services:
       dockerfile: docker/Dockerfile
     # The platform file to serve; any file in the mounted config directory. Its [server] table
     # must listen on 0.0.0.0 (not 127.0.0.1) for the published ports to reach it.
-    command: ["serve", "--config", "/config/t3r3.toml"]
+    command: ["serve", "--config", "/config/container.toml"]
     volumes:
       - ../config:/config:ro
     ports:
