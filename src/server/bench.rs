@@ -1,15 +1,19 @@
 //! `vmp bench-serve`: the daemon's latency and memory on this machine, in one run.
 //!
 //! 1. A bare UDP echo on loopback (a thread that sends every datagram back): the baseline.
-//! 2. The daemon in this process (the T3R3, or `--config`, speaking Moog 6DOF2000E on
-//!    127.0.0.1:0, 1 kHz physics), engaged, fed NEW POSITION commands (a slow sine) at 100 Hz
-//!    for `--duration` s; each command's round trip (send → its feedback datagram) is timed,
-//!    and an echo ping is timed right after it, so both see the same load. At the end the
-//!    worker's tick lateness (p50/p99/max, overruns) over the whole serve.
+//! 2. The daemon in this process (the T3R3, or `--config`, on UDP 127.0.0.1:0, 1 kHz physics)
+//!    speaking `--dialect`: `vmp` (default; `protocol/vmp.md`: describe, engage, poll until
+//!    state engaged, then `targets` — a small sine on every actuator around its neutral) or
+//!    `moog-6dof2000e` (NEW POSITION commands, a slow sine of the pose). Commands go at 100 Hz
+//!    for `--duration` s; each command's round trip is timed (vmp: send → the feedback whose
+//!    echoed sequence and timestamp are the command's; Moog: send → the next feedback
+//!    datagram), commands without that reply within 200 ms are counted lost, and an echo ping
+//!    is timed right after each, so both see the same load. At the end the worker's tick
+//!    lateness (p50/p99/max, overruns) over the whole serve.
 //! 3. Memory: a second serve at 500 commands/s for `--mem-duration` s; RSS of the process
 //!    right after engaging and at the end.
 //!
-//! Printed: p50/p99/max of both round trips and the added p99, the lateness figures, the RSS,
+//! Printed: the dialect measured, p50/p99/max of both round trips and the added p99, the lateness figures, the RSS,
 //! and the load average before and after (the machine may be shared).
 
 use std::net::{SocketAddr, UdpSocket};
@@ -19,6 +23,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context};
 use vmp_protocol::moog::{Command, Feedback, MachineState, Mcw};
+use vmp_protocol::vmp::wire::{self as vw, Frame, Message, WireState};
 
 use super::settings::{DialectKind, ServerSettings};
 use super::{serve, ServeOptions, ServeReport, StopHandle};
@@ -27,6 +32,9 @@ use crate::config::{self, Platform};
 /// Options of `vmp bench-serve`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct BenchArgs {
+    /// Wire dialect the daemon speaks and the benchmark host uses.
+    #[arg(long, value_enum, default_value_t = BenchDialect::Vmp)]
+    pub dialect: BenchDialect,
     /// Duration of the latency phase (s).
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
@@ -45,6 +53,26 @@ pub struct BenchArgs {
     /// Platform file (default: the built-in T3R3). Its [server] table is ignored.
     #[arg(long)]
     pub config: Option<PathBuf>,
+}
+
+/// The dialect `vmp bench-serve` measures.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchDialect {
+    /// vmp's own protocol (`protocol/vmp.md`).
+    #[value(name = "vmp")]
+    Vmp,
+    /// The Moog 6DOF2000E real-time Ethernet interface.
+    #[value(name = "moog-6dof2000e")]
+    Moog6dof2000e,
+}
+
+impl BenchDialect {
+    fn kind(self) -> DialectKind {
+        match self {
+            BenchDialect::Vmp => DialectKind::Vmp,
+            BenchDialect::Moog6dof2000e => DialectKind::Moog6dof2000e,
+        }
+    }
 }
 
 /// Round trips in µs, sorted on demand.
@@ -121,8 +149,10 @@ fn bench_settings(rate_hz: f64, args: &BenchArgs) -> ServerSettings {
     let mut s = ServerSettings {
         rt_priority: args.rt_priority,
         net_rt_priority: args.net_rt_priority,
-        dialect: DialectKind::Moog6dof2000e,
+        dialect: args.dialect.kind(),
         udp: vec![SocketAddr::from(([127, 0, 0, 1], 0))],
+        // UDP only: the benchmark must not take (or collide on) the default TCP port.
+        tcp: Vec::new(),
         metrics_interval_s: 0.0,
         shutdown_timeout_s: 5.0,
         ..ServerSettings::default()
@@ -132,8 +162,16 @@ fn bench_settings(rate_hz: f64, args: &BenchArgs) -> ServerSettings {
     s.moog.park_s = 0.5;
     s.moog.watchdog_s = 0.5;
     s.moog.frame_rate_hz = rate_hz;
+    s.vmp.engage_time_s = 0.5;
+    s.vmp.park_time_s = 0.5;
+    s.vmp.watchdog_ms = 500;
+    // The rate the host really sends at, so `declared_rate` holds in both phases.
+    s.vmp.command_rate_hz = rate_hz;
     s
 }
+
+/// How long a host waits for the reply to one message.
+const REPLY_TIMEOUT: Duration = Duration::from_millis(200);
 
 /// A Moog host on a blocking socket.
 struct Host {
@@ -145,7 +183,7 @@ impl Host {
     fn new(server: SocketAddr) -> anyhow::Result<Host> {
         let sock = UdpSocket::bind("127.0.0.1:0")?;
         sock.connect(server)?;
-        sock.set_read_timeout(Some(Duration::from_millis(200)))?;
+        sock.set_read_timeout(Some(REPLY_TIMEOUT))?;
         Ok(Host {
             sock,
             neutral_heave: -0.2286,
@@ -204,6 +242,227 @@ impl Host {
     }
 }
 
+/// The reply a vmp host waited for.
+enum VmpReply {
+    Feedback(Box<vw::Feedback>),
+    Description(Box<vw::Description>),
+    Error(vw::ErrorReply),
+}
+
+/// A vmp host on a blocking socket (`protocol/vmp.md` section 10).
+struct VmpHost {
+    sock: UdpSocket,
+    /// The host's own clock; timestamps are ns since this instant.
+    t0: Instant,
+    seq: u32,
+    /// Per actuator: neutral (home) target and sine amplitude, and the accepted range.
+    neutral: Vec<f64>,
+    amplitude: Vec<f64>,
+    range: Vec<(f64, f64)>,
+    /// Commands answered with an error instead of feedback.
+    refused: u64,
+    /// Datagrams that were not the awaited reply (stale replies, unparsable bytes).
+    stray: u64,
+}
+
+impl VmpHost {
+    fn new(server: SocketAddr, actuators: usize) -> anyhow::Result<VmpHost> {
+        let sock = UdpSocket::bind("127.0.0.1:0")?;
+        sock.connect(server)?;
+        sock.set_read_timeout(Some(REPLY_TIMEOUT))?;
+        let mut h = VmpHost {
+            sock,
+            t0: Instant::now(),
+            seq: 0,
+            neutral: Vec::new(),
+            amplitude: Vec::new(),
+            range: Vec::new(),
+            refused: 0,
+            stray: 0,
+        };
+        let d = match h.exchange(Message::Describe)? {
+            Some((VmpReply::Description(d), _)) => d,
+            Some((VmpReply::Error(e), _)) => bail!("describe refused: {:?}", e.code),
+            Some((VmpReply::Feedback(_), _)) => bail!("describe answered with feedback"),
+            None => bail!("no description within {REPLY_TIMEOUT:?}"),
+        };
+        if d.actuators.len() != actuators {
+            bail!(
+                "the daemon describes {} actuators, the platform has {actuators}",
+                d.actuators.len()
+            );
+        }
+        for (i, a) in d.actuators.iter().enumerate() {
+            let finite = a.neutral.is_finite() && a.min.is_finite() && a.max.is_finite();
+            if !(finite && a.min <= a.neutral && a.neutral <= a.max) {
+                bail!(
+                    "actuator {i}: neutral {} outside [{}, {}]",
+                    a.neutral,
+                    a.min,
+                    a.max
+                );
+            }
+            // 2 % of the stroke, kept inside the range and well within the step limit.
+            let amp = (0.02 * (a.max - a.min))
+                .min(a.max - a.neutral)
+                .min(a.neutral - a.min)
+                .min(d.max_step);
+            h.neutral.push(a.neutral);
+            h.amplitude.push(amp.max(0.0));
+            h.range.push((a.min, a.max));
+        }
+        Ok(h)
+    }
+
+    /// Send one message, wait for the reply that echoes its sequence and timestamp; `None`
+    /// when none came within [`REPLY_TIMEOUT`]. The time is send → that reply, µs.
+    fn exchange(&mut self, message: Message) -> anyhow::Result<Option<(VmpReply, f64)>> {
+        self.seq = self.seq.wrapping_add(1);
+        let seq = self.seq;
+        let stamp = u64::try_from(self.t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let bytes = Frame::new(seq, stamp, message).emit();
+        let mut buf = [0u8; vw::MAX_MESSAGE_LEN];
+        let t0 = Instant::now();
+        self.sock.send(&bytes)?;
+        let deadline = t0 + REPLY_TIMEOUT;
+        loop {
+            let n = match self.sock.recv(&mut buf) {
+                Ok(n) => n,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(None)
+                }
+                Err(e) => return Err(e.into()),
+            };
+            let us = t0.elapsed().as_secs_f64() * 1e6;
+            let reply = match vw::parse(&buf[..n]).map(|f| f.message) {
+                Ok(Message::Feedback(f)) if (f.echo_seq, f.echo_time) == (seq, stamp) => {
+                    Some(VmpReply::Feedback(Box::new(f)))
+                }
+                Ok(Message::Description(d)) if (d.echo_seq, d.echo_time) == (seq, stamp) => {
+                    Some(VmpReply::Description(Box::new(d)))
+                }
+                Ok(Message::Error(e)) if (e.echo_seq, e.echo_time) == (seq, stamp) => {
+                    Some(VmpReply::Error(e))
+                }
+                _ => None,
+            };
+            match reply {
+                Some(r) => return Ok(Some((r, us))),
+                None => {
+                    self.stray += 1;
+                    if Instant::now() >= deadline {
+                        return Ok(None);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Engage, keep polling (which feeds the watchdog) until the feedback says engaged.
+    fn engage(&mut self) -> anyhow::Result<()> {
+        let t0 = Instant::now();
+        let mut sent_engage = false;
+        while t0.elapsed() < Duration::from_secs(20) {
+            match self.exchange(Message::Poll)? {
+                Some((VmpReply::Feedback(fb), _)) => match fb.state {
+                    WireState::Engaged => return Ok(()),
+                    WireState::Parked if !sent_engage => {
+                        if let Some((VmpReply::Error(e), _)) = self.exchange(Message::Engage)? {
+                            bail!("engage refused: {:?} (arg {})", e.code, e.arg);
+                        }
+                        sent_engage = true;
+                    }
+                    WireState::Fault => {
+                        bail!("the controller is in fault (faults {:#06x})", fb.faults)
+                    }
+                    _ => {}
+                },
+                Some((VmpReply::Error(e), _)) => bail!("poll refused: {:?}", e.code),
+                _ => {}
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        bail!("the platform did not reach engaged in 20 s")
+    }
+
+    /// Targets at time `t` of the stream: per actuator, a 0.5 Hz sine with phases 60° apart,
+    /// offset so that it starts exactly at neutral (the first command is no step from the
+    /// engage ramp's end), clamped into the actuator's range.
+    fn targets(&self, t: f64) -> Vec<f64> {
+        (0..self.neutral.len())
+            .map(|i| {
+                let phase0 = std::f64::consts::TAU * i as f64 / 6.0;
+                let phase = std::f64::consts::TAU * 0.5 * t + phase0;
+                let (lo, hi) = self.range[i];
+                let dev = self.amplitude[i] * (phase.sin() - phase0.sin());
+                (self.neutral[i] + dev).clamp(lo, hi)
+            })
+            .collect()
+    }
+}
+
+/// The benchmark's host, in the dialect measured.
+enum Client {
+    Moog(Host),
+    Vmp(VmpHost),
+}
+
+impl Client {
+    fn connect(
+        dialect: BenchDialect,
+        server: SocketAddr,
+        actuators: usize,
+    ) -> anyhow::Result<Client> {
+        Ok(match dialect {
+            BenchDialect::Moog6dof2000e => Client::Moog(Host::new(server)?),
+            BenchDialect::Vmp => Client::Vmp(VmpHost::new(server, actuators)?),
+        })
+    }
+
+    fn engage(&mut self) -> anyhow::Result<()> {
+        match self {
+            Client::Moog(h) => h.engage(),
+            Client::Vmp(h) => h.engage(),
+        }
+    }
+
+    /// The motion command at stream time `t`; its round trip in µs, `None` when lost.
+    fn command(&mut self, t: f64) -> anyhow::Result<Option<f64>> {
+        match self {
+            Client::Moog(h) => {
+                let mut v = h.neutral();
+                v[2] += (0.02 * (std::f64::consts::TAU * 0.5 * t).sin()) as f32;
+                v[0] = (0.05 * (std::f64::consts::TAU * 0.3 * t).sin()) as f32;
+                Ok(h.exchange(Mcw::NewPosition, v)?.map(|(_, us)| us))
+            }
+            Client::Vmp(h) => {
+                let targets = h.targets(t);
+                Ok(match h.exchange(Message::Targets(targets))? {
+                    Some((VmpReply::Feedback(_), us)) => Some(us),
+                    Some((_, us)) => {
+                        h.refused += 1;
+                        Some(us)
+                    }
+                    None => None,
+                })
+            }
+        }
+    }
+
+    /// What the host saw besides round trips (vmp: refused commands, stray datagrams).
+    fn notes(&self) -> String {
+        match self {
+            Client::Moog(_) => String::new(),
+            Client::Vmp(h) => format!("  refused {}  stray {}", h.refused, h.stray),
+        }
+    }
+}
+
 /// Sleep until `t` (coarse; the client's own pacing).
 fn sleep_until(t: Instant) {
     let now = Instant::now();
@@ -212,10 +471,11 @@ fn sleep_until(t: Instant) {
     }
 }
 
-/// Stream a slow sine (heave ±20 mm at 0.5 Hz, roll ±0.05 rad at 0.3 Hz) at `rate` for
-/// `secs`, calling `each` after each exchange.
+/// Stream motion commands ([`Client::command`]: Moog, heave ±20 mm at 0.5 Hz and roll
+/// ±0.05 rad at 0.3 Hz; vmp, a 0.5 Hz sine of 2 % of each stroke) at `rate` for `secs`,
+/// calling `each` after each exchange.
 fn stream(
-    host: &Host,
+    host: &mut Client,
     rate: f64,
     secs: f64,
     mut each: impl FnMut(Option<f64>) -> anyhow::Result<()>,
@@ -225,11 +485,8 @@ fn stream(
     let t0 = Instant::now();
     for k in 0..n {
         let t = k as f64 / rate;
-        let mut v = host.neutral();
-        v[2] += (0.02 * (std::f64::consts::TAU * 0.5 * t).sin()) as f32;
-        v[0] = (0.05 * (std::f64::consts::TAU * 0.3 * t).sin()) as f32;
-        let r = host.exchange(Mcw::NewPosition, v)?;
-        each(r.map(|(_, us)| us))?;
+        let r = host.command(t)?;
+        each(r)?;
         sleep_until(t0 + period * (k as u32 + 1));
     }
     Ok(())
@@ -254,8 +511,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         .unwrap_or(1);
     let load_before = loadavg();
     println!(
-        "bench-serve: {} ({} actuators, {} Hz physics), {cores} cores, load average before {load_before}; \
+        "bench-serve: dialect {}, {} ({} actuators, {} Hz physics), {cores} cores, load average before {load_before}; \
          SCHED_FIFO physics {} network {} (0: off)",
+        args.dialect.kind().name(),
         platform.name(),
         platform.actuator_count(),
         platform.file.controller.rate_hz,
@@ -294,14 +552,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     // Latency phase.
     println!("latency phase: 100 commands/s for {duration} s …");
     let srv = start(&platform, bench_settings(100.0, args))?;
-    let host = Host::new(srv.addr)?;
-    host.engage().context("engaging the base")?;
+    let mut host = Client::connect(args.dialect, srv.addr, platform.actuator_count())?;
+    host.engage().context("engaging the platform")?;
     let mut daemon = Samples::default();
     let mut echo_rtt = Samples::default();
     let (mut lost_d, mut lost_e) = (0u64, 0u64);
     let ping = [0u8; 32];
     let mut buf = [0u8; 64];
-    stream(&host, 100.0, duration, |r| {
+    stream(&mut host, 100.0, duration, |r| {
         match r {
             Some(us) => daemon.0.push(us),
             None => lost_d += 1,
@@ -320,11 +578,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     // Memory phase.
     println!("memory phase: 500 commands/s for {} s …", args.mem_duration);
     let srv = start(&platform, bench_settings(500.0, args))?;
-    let host = Host::new(srv.addr)?;
-    host.engage().context("engaging the base")?;
+    let mut host_m = Client::connect(args.dialect, srv.addr, platform.actuator_count())?;
+    host_m.engage().context("engaging the platform")?;
     let rss0 = rss_kib();
     let mut lost_m = 0u64;
-    stream(&host, 500.0, args.mem_duration, |r| {
+    stream(&mut host_m, 500.0, args.mem_duration, |r| {
         if r.is_none() {
             lost_m += 1;
         }
@@ -335,7 +593,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
     let w = &rep.worker;
     println!("{}", echo_rtt.line("udp echo (baseline)", lost_e));
-    println!("{}", daemon.line("daemon command→feedback", lost_d));
+    println!(
+        "{}{}",
+        daemon.line(&format!("{} cmd→fb", args.dialect.kind().name()), lost_d),
+        host.notes()
+    );
     println!(
         "added round trip       p50 {:>7.1} µs  p99 {:>7.1} µs   (target: p99 ≤ 200 µs over the echo)",
         daemon.q(0.5) - echo_rtt.q(0.5),
@@ -360,12 +622,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             .unwrap_or("?".into())
     };
     println!(
-        "memory at 500 cmd/s    RSS {} after engaging, {} after {} s ({} commands, {} lost; {} overruns, tick p99 {:.1} µs)",
+        "memory at 500 cmd/s    RSS {} after engaging, {} after {} s ({} commands, {} lost{}; {} overruns, tick p99 {:.1} µs)",
         kib(rss0),
         kib(rss1),
         args.mem_duration,
         (args.mem_duration * 500.0).round(),
         lost_m,
+        host_m.notes(),
         rep_m.worker.overruns,
         rep_m.worker.lateness.quantile_us(0.99)
     );
@@ -374,4 +637,82 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         let _ = super::worker::realtime(0);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(dialect: BenchDialect) -> BenchArgs {
+        BenchArgs {
+            dialect,
+            duration: 1.0,
+            long: false,
+            mem_duration: 1.0,
+            rt_priority: 0,
+            net_rt_priority: 0,
+            config: None,
+        }
+    }
+
+    fn t3r3() -> Platform {
+        config::parse(config::builtin::T3R3, "built-in config/t3r3.toml").unwrap()
+    }
+
+    /// Engage over `dialect`, stream 0.5 s at 100 Hz: every command answered, none refused.
+    fn streams(dialect: BenchDialect) {
+        let platform = t3r3();
+        let srv = start(&platform, bench_settings(100.0, &args(dialect))).unwrap();
+        let mut host = Client::connect(dialect, srv.addr, platform.actuator_count()).unwrap();
+        host.engage().unwrap();
+        let (mut answered, mut lost) = (0, 0);
+        stream(&mut host, 100.0, 0.5, |r| {
+            match r {
+                Some(us) => {
+                    assert!(us.is_finite() && us > 0.0);
+                    answered += 1;
+                }
+                None => lost += 1,
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!((answered, lost), (50, 0));
+        if let Client::Vmp(h) = &host {
+            assert_eq!(h.refused, 0, "the daemon refused targets");
+        }
+        let rep = srv.finish().unwrap();
+        assert!(rep.worker.lateness.count() > 0);
+    }
+
+    #[test]
+    fn vmp_host_engages_and_every_target_gets_its_feedback() {
+        streams(BenchDialect::Vmp);
+    }
+
+    #[test]
+    fn moog_host_still_engages_and_streams() {
+        streams(BenchDialect::Moog6dof2000e);
+    }
+
+    #[test]
+    fn vmp_targets_start_at_neutral_and_stay_in_range() {
+        let platform = t3r3();
+        let srv = start(&platform, bench_settings(100.0, &args(BenchDialect::Vmp))).unwrap();
+        let h = VmpHost::new(srv.addr, platform.actuator_count()).unwrap();
+        assert_eq!(h.targets(0.0), h.neutral);
+        assert!(h.amplitude.iter().all(|a| *a > 0.0));
+        for k in 0..1000 {
+            for (i, v) in h.targets(k as f64 * 0.01).iter().enumerate() {
+                assert!(*v >= h.range[i].0 && *v <= h.range[i].1);
+            }
+        }
+        // The sine moves every actuator.
+        assert!(h
+            .targets(0.25)
+            .iter()
+            .zip(&h.neutral)
+            .all(|(t, n)| (t - n).abs() > 1e-6));
+        srv.finish().unwrap();
+    }
 }
