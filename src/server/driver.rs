@@ -24,6 +24,7 @@ use vmp_protocol::{Dialect, Event, Instant, Peer, Stats};
 
 use super::recorder::kind_code;
 use super::report::Conformance;
+use super::serial_transport::{SendOutcome, SerialOut};
 use super::settings::IpNet;
 use super::worker::{DemandSlot, Record, WorkerShared};
 use crate::sim::{Snapshot, MAX_ACTUATORS};
@@ -74,6 +75,10 @@ pub struct Counters {
     pub demands: u64,
     /// Host records the recorder queue had no room for.
     pub record_dropped: u64,
+    /// Serial (pty) transmits dropped whole: the host did not read its port.
+    pub serial_dropped: u64,
+    /// Times a host closed a serial port.
+    pub serial_closes: u64,
 }
 
 /// At most one line per second per kind of message; the rest counted and mentioned.
@@ -129,6 +134,7 @@ pub struct Driver {
     udp: Vec<Rc<UdpSocket>>,
     route: HashMap<SocketAddr, usize>,
     tcp: HashMap<SocketAddr, tokio::sync::mpsc::Sender<Vec<u8>>>,
+    serial: Vec<SerialOut>,
     allow: Vec<IpNet>,
     pub counters: Counters,
     pub conformance: Conformance,
@@ -170,6 +176,7 @@ impl Driver {
             udp: Vec::new(),
             route: HashMap::new(),
             tcp: HashMap::new(),
+            serial: Vec::new(),
             allow,
             counters: Counters::default(),
             conformance,
@@ -289,6 +296,77 @@ impl Driver {
         }
     }
 
+    // --- The serial (pty) transport (`serial_transport.rs`): `Peer::Serial(index)`. ---
+
+    pub fn add_serial(&mut self, out: SerialOut) -> u32 {
+        self.serial.push(out);
+        (self.serial.len() - 1) as u32
+    }
+
+    pub fn on_serial(&mut self, index: u32, data: &[u8]) {
+        let now = self.now();
+        self.counters.stream_chunks_in += 1;
+        self.counters.bytes_in += data.len() as u64;
+        self.refresh_plant(now);
+        self.dialect.handle_stream(now, Peer::Serial(index), data);
+        self.drain(now);
+    }
+
+    /// The host closed the port: the dialect forgets it, the port forgets its replies.
+    pub fn on_serial_closed(&mut self, index: u32) {
+        let now = self.now();
+        self.counters.serial_closes += 1;
+        self.dialect.handle_disconnect(now, Peer::Serial(index));
+        self.drain(now);
+        if let Some(s) = self.serial.get_mut(index as usize) {
+            s.reset();
+        }
+    }
+
+    pub fn serial_pending(&self, index: u32) -> bool {
+        self.serial
+            .get(index as usize)
+            .is_some_and(SerialOut::has_pending)
+    }
+
+    pub fn on_serial_writable(&mut self, index: u32) {
+        let now = self.now();
+        if let Some(s) = self.serial.get_mut(index as usize) {
+            if let Err(e) = s.flush_pending() {
+                self.counters.send_errors += 1;
+                self.log
+                    .io
+                    .log(now, || format!("serial:{index} write: {e}"));
+            }
+        }
+    }
+
+    fn send_serial(&mut self, now: Instant, index: u32, payload: &[u8]) {
+        let Some(port) = self.serial.get_mut(index as usize) else {
+            self.counters.send_errors += 1;
+            return;
+        };
+        match port.send(payload) {
+            Ok(SendOutcome::Sent) => {
+                self.counters.stream_writes_out += 1;
+                self.counters.bytes_out += payload.len() as u64;
+            }
+            Ok(SendOutcome::Dropped) => {
+                self.counters.serial_dropped += 1;
+                self.counters.send_errors += 1;
+                self.log.io.log(now, || {
+                    format!("serial:{index}: the host does not read its port: reply dropped")
+                });
+            }
+            Err(e) => {
+                self.counters.send_errors += 1;
+                self.log
+                    .io
+                    .log(now, || format!("serial:{index} write: {e}"));
+            }
+        }
+    }
+
     pub fn on_recv_error(&mut self, what: &str, e: &std::io::Error) {
         let now = self.now();
         self.counters.recv_errors += 1;
@@ -340,7 +418,7 @@ impl Driver {
                     }
                 }
             }
-            Peer::Serial(_) => self.counters.send_errors += 1,
+            Peer::Serial(i) => self.send_serial(now, i, &payload),
         }
     }
 

@@ -22,6 +22,7 @@ pub mod platform;
 pub mod recorder;
 pub mod report;
 pub mod serial;
+pub mod serial_transport;
 pub mod settings;
 pub mod worker;
 
@@ -34,6 +35,7 @@ use std::time::Duration;
 use anyhow::Context;
 use tokio::sync::Notify;
 use vmp_protocol::moog::MoogDialect;
+use vmp_protocol::smc3::Smc3Dialect;
 use vmp_protocol::vmp::VmpDialect;
 use vmp_protocol::{Dialect, PlatformInfo, Stats};
 
@@ -87,19 +89,23 @@ impl ServeReport {
     }
 }
 
-/// Build the configured dialect.
+/// Build the configured dialect (an error when its settings do not fit the platform).
 pub fn build_dialect(
     settings: &ServerSettings,
     info: PlatformInfo,
     platform: &Platform,
-) -> Box<dyn Dialect> {
+) -> anyhow::Result<Box<dyn Dialect>> {
     let reach = Box::new(platform::KinematicReach::new(platform.kinematics.clone()));
-    match settings.dialect {
+    Ok(match settings.dialect {
         DialectKind::Moog6dof2000e => {
             Box::new(MoogDialect::new(settings.moog.clone(), info, reach))
         }
         DialectKind::Vmp => Box::new(VmpDialect::new(settings.vmp.clone(), info, reach)),
-    }
+        DialectKind::Smc3 => Box::new(
+            Smc3Dialect::new(settings.smc3.clone(), info, reach)
+                .map_err(|e| anyhow::anyhow!("{}: [server.smc3]: {e}", platform.origin))?,
+        ),
+    })
 }
 
 /// Called with ("udp" | "tcp", bound address) once every socket is bound.
@@ -130,8 +136,11 @@ pub fn serve(
         tcp_std.push(s);
     }
 
+    // The pseudo-terminals, before anything starts (a path we may not replace is an error).
+    let ptys = serial_transport::open_all(&settings.serial)?;
+
     let info = platform::platform_info(platform);
-    let dialect = build_dialect(settings, info, platform);
+    let dialect = build_dialect(settings, info, platform)?;
     let dialect_name = dialect.name().to_string();
     let n = platform.actuator_count();
     let rate = platform.file.controller.rate_hz;
@@ -227,6 +236,7 @@ pub fn serve(
                 bound.push(("tcp", l.local_addr()?));
                 tokio::task::spawn_local(driver::tcp_accept_task(drv.clone(), l, wake.clone()));
             }
+            let serial_lines = serial_transport::spawn_all(&drv, ptys, &wake)?;
             if signals {
                 use tokio::signal::unix::{signal, SignalKind};
                 let mut term = signal(SignalKind::terminate())?;
@@ -252,6 +262,14 @@ pub fn serve(
                 if let Some(f) = on_listen.as_mut() {
                     f(kind, *addr);
                 }
+            }
+            if announce {
+                use std::io::Write;
+                let mut out = std::io::stdout().lock();
+                for line in &serial_lines {
+                    writeln!(out, "{line}")?;
+                }
+                out.flush()?;
             }
             eprintln!(
                 "vmp: serving {} ({}) with the {} dialect",

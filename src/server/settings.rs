@@ -10,6 +10,7 @@ use std::path::PathBuf;
 
 use serde::Deserialize;
 use vmp_protocol::moog::MoogSettings;
+use vmp_protocol::smc3::Smc3Settings;
 use vmp_protocol::vmp::VmpSettings;
 
 /// The embedded default platform file (`config/server-default.toml`: the T3R3 and the default
@@ -27,6 +28,10 @@ pub enum DialectKind {
     /// The Moog 6DOF2000E real-time Ethernet interface (`protocol/moog-6dof2000e.md`), UDP.
     #[serde(rename = "moog-6dof2000e")]
     Moog6dof2000e,
+    /// The SMC3 Arduino motor controller (`protocol/smc3.md`): raw bytes on pseudo-terminals
+    /// (`serial`) and TCP (`socket://host:port`).
+    #[serde(rename = "smc3")]
+    Smc3,
 }
 
 impl DialectKind {
@@ -34,6 +39,7 @@ impl DialectKind {
         match self {
             DialectKind::Vmp => "vmp",
             DialectKind::Moog6dof2000e => "moog-6dof2000e",
+            DialectKind::Smc3 => "smc3",
         }
     }
 }
@@ -42,16 +48,23 @@ impl DialectKind {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServerSettings {
-    /// The wire dialect: `"vmp"` or `"moog-6dof2000e"`. Default `"vmp"`.
+    /// The wire dialect: `"vmp"`, `"moog-6dof2000e"` or `"smc3"`. Default `"vmp"`.
     #[serde(default = "default_dialect")]
     pub dialect: DialectKind,
     /// UDP addresses to listen on (`"ip:port"`; port 0 picks a free one). Default
-    /// `["127.0.0.1:7400"]` (the Moog base itself listens on 991).
+    /// `["127.0.0.1:7400"]` (the Moog base itself listens on 991); none for `smc3`.
     #[serde(default = "default_udp")]
     pub udp: Vec<SocketAddr>,
-    /// TCP addresses to listen on (the dialect's own framing). Default `["127.0.0.1:7400"]`.
+    /// TCP addresses to listen on (the dialect's own framing). Default `["127.0.0.1:7400"]`;
+    /// `["127.0.0.1:7410"]` for `smc3` (raw SMC3 bytes, `socket://host:port` for pyserial).
     #[serde(default = "default_tcp")]
     pub tcp: Vec<SocketAddr>,
+    /// Pseudo-terminals to serve the dialect's byte stream on, one per path: each path becomes
+    /// a symlink to the pty's slave (`/dev/pts/N`), which a host opens as its serial port.
+    /// An existing symlink there is replaced, anything else is refused. Default none. Stream
+    /// dialects only (not `moog-6dof2000e`).
+    #[serde(default)]
+    pub serial: Vec<PathBuf>,
     /// Hosts allowed to talk to the daemon at all: IP addresses or CIDR blocks
     /// (`"10.0.0.0/8"`, `"::1"`). Empty: everybody. Datagrams from others are dropped and
     /// counted (`denied`), TCP connections from others closed. Checked by the driver for every
@@ -102,6 +115,10 @@ pub struct ServerSettings {
     /// `stream_max_hz`).
     #[serde(default)]
     pub vmp: VmpSettings,
+    /// Settings of the SMC3 dialect (`[server.smc3]`; see `protocol/smc3.md`, "Settings").
+    /// The scale is checked against the platform when the daemon starts.
+    #[serde(default)]
+    pub smc3: Smc3Settings,
 }
 
 pub fn default_dialect() -> DialectKind {
@@ -115,6 +132,8 @@ pub fn default_udp() -> Vec<SocketAddr> {
 pub fn default_tcp() -> Vec<SocketAddr> {
     vec![SocketAddr::from(([127, 0, 0, 1], VMP_PORT))]
 }
+/// The default TCP port of the smc3 dialect (raw SMC3 bytes).
+pub const SMC3_TCP_PORT: u16 = 7410;
 pub fn default_plant_refresh_hz() -> f64 {
     250.0
 }
@@ -156,6 +175,8 @@ impl Default for ServerSettings {
             report_limit: default_report_limit(),
             moog: MoogSettings::default(),
             vmp: VmpSettings::default(),
+            smc3: Smc3Settings::default(),
+            serial: Vec::new(),
         }
     }
 }
@@ -193,7 +214,16 @@ impl ServerSettings {
             origin: origin.to_string(),
             message: format_toml_error(&e, text),
         })?;
-        let s = only.server.unwrap_or_default();
+        let mut s = only.server.unwrap_or_default();
+        // Listen addresses the file does not give take the dialect's defaults.
+        let table: toml::Table = toml::from_str(text).unwrap_or_default();
+        let given = |key: &str| {
+            table
+                .get("server")
+                .and_then(|v| v.as_table())
+                .is_some_and(|t| t.contains_key(key))
+        };
+        s.apply_dialect_defaults(given("udp"), given("tcp"));
         s.validate(origin)?;
         Ok(s)
     }
@@ -201,6 +231,19 @@ impl ServerSettings {
     /// The embedded default (`config/server-default.toml`).
     pub fn embedded_default() -> Result<ServerSettings, ServerConfigError> {
         ServerSettings::from_platform_toml(DEFAULT_SERVER_TOML, DEFAULT_ORIGIN)
+    }
+
+    /// The listen addresses of the dialect when the file gives none: `smc3` is a byte stream
+    /// (no UDP) on its own TCP port ([`SMC3_TCP_PORT`]); the others keep the named defaults.
+    pub fn apply_dialect_defaults(&mut self, udp_given: bool, tcp_given: bool) {
+        if self.dialect == DialectKind::Smc3 {
+            if !udp_given {
+                self.udp = Vec::new();
+            }
+            if !tcp_given {
+                self.tcp = vec![SocketAddr::from(([127, 0, 0, 1], SMC3_TCP_PORT))];
+            }
+        }
     }
 
     /// The allow list, parsed.
@@ -215,11 +258,25 @@ impl ServerSettings {
             key: format!("server.{key}"),
             message,
         };
-        if self.udp.is_empty() && self.tcp.is_empty() {
+        if self.udp.is_empty() && self.tcp.is_empty() && self.serial.is_empty() {
             return Err(bad(
                 "udp",
-                "expected at least one address to listen on (udp or tcp)".into(),
+                "expected at least one address to listen on (udp, tcp or serial)".into(),
             ));
+        }
+        if self.dialect == DialectKind::Moog6dof2000e && !self.serial.is_empty() {
+            return Err(bad(
+                "serial",
+                "the moog-6dof2000e interface is UDP only: no serial ports".into(),
+            ));
+        }
+        for (i, p) in self.serial.iter().enumerate() {
+            if p.as_os_str().is_empty() {
+                return Err(bad("serial", "an empty path".into()));
+            }
+            if self.serial[..i].contains(p) {
+                return Err(bad("serial", format!("{} is given twice", p.display())));
+            }
         }
         if self.dialect == DialectKind::Moog6dof2000e && self.udp.is_empty() {
             return Err(bad(
@@ -284,6 +341,8 @@ impl ServerSettings {
                 .validate()
                 .map_err(|e| bad("moog", e.to_string()))?,
             DialectKind::Vmp => self.vmp.validate().map_err(|e| bad("vmp", e.to_string()))?,
+            // Checked against the platform by `Smc3Dialect::new` when the daemon starts.
+            DialectKind::Smc3 => {}
         }
         Ok(())
     }
