@@ -580,3 +580,48 @@ fn raw_bytes_on_the_pty_and_tcp() {
     let err = d.stop();
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// CPU time (s) the daemon's network thread (the main thread: the tokio runtime) used so far.
+fn main_thread_cpu_s(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/stat")).expect("stat");
+    // Fields after the command name (which is in parentheses): utime is the 12th, stime 13th.
+    let rest = &stat[stat.rfind(')').expect("comm") + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    ticks / hz
+}
+
+/// A closed pty reads EIO and is "readable" for ever: the daemon must poll it on a timer, not
+/// spin on it. Its network thread stays nearly idle with the port closed, before and after a
+/// host used it.
+#[test]
+fn a_closed_pty_is_polled_not_spun() {
+    let dir = tmpdir("smc3-idle");
+    let (path, link) = shipped_config("smc3-2dof.toml", &dir);
+    let mut d = Smc3Daemon::start(&path);
+    let pid = d.child.as_ref().unwrap().id();
+    let busy = |what: &str| {
+        let (c0, t0) = (main_thread_cpu_s(pid), Instant::now());
+        std::thread::sleep(Duration::from_millis(1500));
+        let share = (main_thread_cpu_s(pid) - c0) / t0.elapsed().as_secs_f64();
+        eprintln!("network thread {what}: {:.1} % of a core", share * 100.0);
+        share
+    };
+    assert!(busy("before any host") < 0.3);
+    for _ in 0..3 {
+        let mut pty = open_pty(&link);
+        assert_eq!(ask(&mut pty, b"[ver]").0, VERSION_REPLY);
+        drop(pty);
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(busy("after the host closed the port") < 0.3);
+    let mut pty = open_pty(&link);
+    assert_eq!(
+        ask(&mut pty, b"[ver]").0,
+        VERSION_REPLY,
+        "a new host is served"
+    );
+    d.assert_alive();
+}
