@@ -12,7 +12,7 @@
 //! - [`platform`]: [`PlatformInfo`](vmp_protocol::PlatformInfo) and the
 //!   [`Reach`](vmp_protocol::Reach) of a platform.
 //! - [`worker`]: the paced physics thread.
-//! - [`driver`]: the tokio side.
+//! - [`driver`]: the tokio side; [`serial_transport`]: its pseudo-terminals (`[server] serial`).
 //! - [`recorder`], [`report`]: the CSV recorder and the host conformance report.
 //! - [`bench`]: `vmp bench-serve`.
 
@@ -56,7 +56,8 @@ pub struct ServeOptions {
     pub strict: bool,
     /// Stop on SIGINT/SIGTERM (the CLI). Library users stop with a [`StopHandle`].
     pub signals: bool,
-    /// Print `listening udp ADDR` / `listening tcp ADDR` on stdout (flushed).
+    /// Print `listening udp ADDR` / `listening tcp ADDR` / `listening serial LINK -> /dev/pts/N`
+    /// on stdout (flushed).
     pub announce: bool,
 }
 

@@ -257,3 +257,66 @@ async fn wait_for_host(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+
+    /// A host that does not read: transmits queue up to the bound, then are dropped whole;
+    /// when the host reads, what arrives is whole frames in order, none cut.
+    #[test]
+    fn an_unread_port_drops_whole_transmits_and_never_cuts_a_frame() {
+        let dir = std::env::temp_dir().join(format!("vmp-serial-out-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let link = dir.join("tty");
+        let pty = Rc::new(Pty::open(Some(&link)).unwrap());
+        let mut host = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
+            .open(&link)
+            .unwrap();
+        let mut out = SerialOut::new(pty.clone());
+        // Transmits of 3 frames (15 bytes), numbered, until the queue is full.
+        let frame = |k: u32| {
+            let [_, _, a, b] = k.to_be_bytes();
+            [b'[', b'A', a, b, b']']
+        };
+        let (mut sent, mut dropped) = (0u32, 0u32);
+        for t in 0..20_000u32 {
+            let payload: Vec<u8> = (0..3).flat_map(|i| frame(t * 3 + i)).collect();
+            match out.send(&payload).unwrap() {
+                SendOutcome::Sent => {
+                    assert_eq!(dropped, 0, "nothing is sent once dropping began");
+                    sent += 1;
+                }
+                SendOutcome::Dropped => dropped += 1,
+            }
+            assert!(out.pending.len() <= MAX_SERIAL_PENDING + 15);
+        }
+        assert!(sent > 0 && dropped > 0, "sent {sent}, dropped {dropped}");
+        // The host reads everything: whole frames, in order, exactly the sent ones.
+        let mut got = Vec::new();
+        let mut buf = [0u8; 4096];
+        for _ in 0..10_000 {
+            out.flush_pending().unwrap();
+            match host.read(&mut buf) {
+                Ok(n) if n > 0 => got.extend_from_slice(&buf[..n]),
+                _ if !out.has_pending() => break,
+                _ => std::thread::sleep(Duration::from_millis(1)),
+            }
+        }
+        assert!(!out.has_pending());
+        assert_eq!(got.len(), sent as usize * 15);
+        for (k, f) in got.chunks(5).enumerate() {
+            assert_eq!(f, frame(k as u32), "frame {k}");
+        }
+        // The host goes away: the port forgets what it held.
+        drop(host);
+        out.send(&frame(1)).unwrap();
+        out.reset();
+        assert!(!out.has_pending());
+    }
+}
