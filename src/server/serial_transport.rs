@@ -284,19 +284,23 @@ mod tests {
             let [_, _, a, b] = k.to_be_bytes();
             [b'[', b'A', a, b, b']']
         };
-        let (mut sent, mut dropped) = (0u32, 0u32);
+        // (The terminal drains into the slave's buffer asynchronously, so a transmit may fit
+        // again after some were dropped: the sent ones are recorded, not assumed contiguous.)
+        let mut sent: Vec<u32> = Vec::new();
+        let mut dropped = 0u32;
         for t in 0..20_000u32 {
             let payload: Vec<u8> = (0..3).flat_map(|i| frame(t * 3 + i)).collect();
             match out.send(&payload).unwrap() {
-                SendOutcome::Sent => {
-                    assert_eq!(dropped, 0, "nothing is sent once dropping began");
-                    sent += 1;
-                }
+                SendOutcome::Sent => sent.push(t),
                 SendOutcome::Dropped => dropped += 1,
             }
             assert!(out.pending.len() <= MAX_SERIAL_PENDING + 15);
         }
-        assert!(sent > 0 && dropped > 0, "sent {sent}, dropped {dropped}");
+        assert!(
+            !sent.is_empty() && dropped > 0,
+            "sent {}, dropped {dropped}",
+            sent.len()
+        );
         // The host reads everything: whole frames, in order, exactly the sent ones.
         let mut got = Vec::new();
         let mut buf = [0u8; 4096];
@@ -309,9 +313,12 @@ mod tests {
             }
         }
         assert!(!out.has_pending());
-        assert_eq!(got.len(), sent as usize * 15);
-        for (k, f) in got.chunks(5).enumerate() {
-            assert_eq!(f, frame(k as u32), "frame {k}");
+        assert_eq!(got.len(), sent.len() * 15);
+        let want = sent
+            .iter()
+            .flat_map(|&t| (0..3).map(move |i| frame(t * 3 + i)));
+        for (k, (f, w)) in got.chunks(5).zip(want).enumerate() {
+            assert_eq!(f, w, "frame {k}");
         }
         // The host goes away: the port forgets what it held.
         drop(host);
