@@ -113,3 +113,15 @@ fn the_container_config_is_the_default_on_every_interface() {
     let b = config::parse(config::builtin::T3R3, "t3r3").unwrap().file;
     assert_eq!(a.plate.mass, b.plate.mass);
 }
+
+#[test]
+fn the_moog_platform_is_served_with_the_moog_dialect_on_udp_991() {
+    let path = root().join("config/moog-6dof2000e.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let s = vmp::server::settings::ServerSettings::from_platform_toml(&text, "moog-6dof2000e.toml")
+        .unwrap();
+    assert_eq!(s.dialect.name(), "moog-6dof2000e");
+    assert_eq!(s.udp.len(), 1);
+    assert_eq!(s.udp[0].port(), 991);
+    assert!(s.tcp.is_empty());
+}
