@@ -37,11 +37,16 @@ fn every_shipped_config_parses() {
 }
 
 #[test]
-fn the_moog_file_is_linear_without_a_server_table() {
+fn the_moog_file_is_linear_and_served_by_its_dialect() {
     let p = config::parse(MOOG, "moog").unwrap();
     assert!(p.is_linear());
     assert_eq!(p.kinematics.kind(), LegKind::Linear);
-    assert!(p.file.server.is_none());
+    // Its [server] table serves it with the Moog dialect (tests/config.rs checks the port).
+    let server = p.file.server.as_ref().expect("a [server] table");
+    assert_eq!(
+        server.get("dialect").and_then(|d| d.as_str()),
+        Some("moog-6dof2000e")
+    );
     let d = p.drive();
     // 2π·0.9·24 N·m / 0.020 m; 418.88 rad/s · 0.020 m / 2π; 1.1e-3 kg·m² · (2π/0.020)².
     assert!((d.effort_peak - 6785.84).abs() < 0.01, "{}", d.effort_peak);
