@@ -28,6 +28,10 @@ tool=target/release/fuzz-tool
 "$tool" replay
 echo "== replay done after $(elapsed)"
 
+if [ "$secs" = 0 ]; then
+    echo "== FUZZ_SECONDS=0: replay only, no libFuzzer runs (replay passed) after $(elapsed)"
+    exit 0
+fi
 if ! command -v cargo-fuzz >/dev/null 2>&1 && [ "${FUZZ_INSTALL:-1}" = 1 ]; then
     echo "== installing cargo-fuzz 0.13.2 from crates.io"
     timeout "${FUZZ_INSTALL_TIMEOUT:-300}" cargo install cargo-fuzz --version 0.13.2 --locked \
