@@ -631,30 +631,7 @@ impl Sim {
         for i in 0..n {
             let (len, u, err) = self.strut_state(i, &pt, &pr);
             axes[i] = u;
-            let speed = if self.tick == 0 {
-                0.0
-            } else {
-                (len - self.prev_theta[i]) / self.dt
-            };
-            self.prev_theta[i] = len;
-            let out =
-                self.actuators[i].tick(&self.params, len, speed, self.targets[i], self.drive[i]);
-            s.theta[i] = len;
-            s.measured[i] = out.measured;
-            s.speed[i] = speed;
-            s.torque[i] = out.torque;
-            s.target[i] = self.targets[i];
-            let mut fl = 0;
-            if out.saturated {
-                fl |= flags::TORQUE_SATURATED;
-            }
-            if out.speed_limited {
-                fl |= flags::SPEED_LIMITED;
-            }
-            if len <= lo + AT_STOP_LINEAR || len >= hi - AT_STOP_LINEAR {
-                fl |= flags::AT_END_STOP;
-            }
-            s.flags[i] = fl;
+            self.control(i, len, (lo, hi), AT_STOP_LINEAR, &mut s);
             want_limits[i] = len <= lo + LIMIT_MARGIN_LINEAR || len >= hi - LIMIT_MARGIN_LINEAR;
             s.rod_error = s.rod_error.max(err);
         }
@@ -710,30 +687,7 @@ impl Sim {
         let mut want_limits = [false; MAX_ACTUATORS];
         for i in 0..n {
             let theta = self.crank_angle(i);
-            let omega = if self.tick == 0 {
-                0.0
-            } else {
-                (theta - self.prev_theta[i]) / self.dt
-            };
-            self.prev_theta[i] = theta;
-            let out =
-                self.actuators[i].tick(&self.params, theta, omega, self.targets[i], self.drive[i]);
-            s.theta[i] = theta;
-            s.measured[i] = out.measured;
-            s.speed[i] = omega;
-            s.torque[i] = out.torque;
-            s.target[i] = self.targets[i];
-            let mut fl = 0;
-            if out.saturated {
-                fl |= flags::TORQUE_SATURATED;
-            }
-            if out.speed_limited {
-                fl |= flags::SPEED_LIMITED;
-            }
-            if theta <= self.end_stops.0 + AT_STOP || theta >= self.end_stops.1 - AT_STOP {
-                fl |= flags::AT_END_STOP;
-            }
-            s.flags[i] = fl;
+            self.control(i, theta, self.end_stops, AT_STOP, &mut s);
             want_limits[i] = theta <= self.end_stops.0 + LIMIT_MARGIN
                 || theta >= self.end_stops.1 - LIMIT_MARGIN;
             let tip = self.crank_tip(i);
@@ -774,6 +728,34 @@ impl Sim {
         self.world.step();
         self.tick += 1;
         Ok(s)
+    }
+    /// One controller tick of actuator `i` at true position `pos`: speed from the displacement
+    /// over the last tick, the actuator model, and the snapshot's per-actuator fields and flags
+    /// (`stops` the hard stops, `at_stop` the margin within which the flag shows).
+    fn control(&mut self, i: usize, pos: f64, stops: (f64, f64), at_stop: f64, s: &mut Snapshot) {
+        let speed = if self.tick == 0 {
+            0.0
+        } else {
+            (pos - self.prev_theta[i]) / self.dt
+        };
+        self.prev_theta[i] = pos;
+        let out = self.actuators[i].tick(&self.params, pos, speed, self.targets[i], self.drive[i]);
+        s.theta[i] = pos;
+        s.measured[i] = out.measured;
+        s.speed[i] = speed;
+        s.torque[i] = out.torque;
+        s.target[i] = self.targets[i];
+        let mut fl = 0;
+        if out.saturated {
+            fl |= flags::TORQUE_SATURATED;
+        }
+        if out.speed_limited {
+            fl |= flags::SPEED_LIMITED;
+        }
+        if pos <= stops.0 + at_stop || pos >= stops.1 - at_stop {
+            fl |= flags::AT_END_STOP;
+        }
+        s.flags[i] = fl;
     }
 }
 
