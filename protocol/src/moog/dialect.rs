@@ -82,6 +82,10 @@ struct Ramp {
     dur: u64,
     next: Instant,
     goal: Goal,
+    /// The ramp starts where the plant is (power-up homing, restart): at its first demand,
+    /// `from` is taken again from the plant's latest measured positions (if it reports them),
+    /// so the first demand is where the plant is then, not where it was when the ramp started.
+    from_plant: bool,
 }
 
 /// Quintic minimum-jerk profile: 0 → 1 with zero speed and acceleration at both ends.
@@ -220,6 +224,7 @@ impl MoogDialect {
         let from = self.setpoint.clone();
         let to = self.info.park.clone();
         self.start_ramp(now, from, to, self.s.power_up_s, Goal::Home);
+        self.ramp_from_plant();
     }
 
     /// The feedback packet the base would send now.
@@ -299,6 +304,15 @@ impl MoogDialect {
         self.setpoint = from.clone();
         let to = self.info.park.clone();
         self.start_ramp(now, from, to, self.s.power_up_s, Goal::Home);
+        self.ramp_from_plant();
+    }
+
+    /// Mark the ramp just started as starting from the plant: its first demand starts where the
+    /// plant is then (if the plant reports positions by then; else where the ramp started).
+    fn ramp_from_plant(&mut self) {
+        if let Some(r) = self.ramp.as_mut() {
+            r.from_plant = true;
+        }
     }
 
     fn set_state(&mut self, now: Instant, to: MachineState) {
@@ -405,6 +419,7 @@ impl MoogDialect {
             dur,
             next,
             goal,
+            from_plant: false,
         });
     }
 
@@ -415,6 +430,19 @@ impl MoogDialect {
         if now < r.next {
             return;
         }
+        if r.from_plant {
+            // First demand of a ramp from the plant: start where the plant is now.
+            let from = self.measured_in_limits();
+            if let Some(r) = self.ramp.as_mut() {
+                if let Some(m) = from {
+                    r.from = m;
+                }
+                r.from_plant = false;
+            }
+        }
+        let Some(r) = self.ramp.as_ref() else {
+            return;
+        };
         let elapsed = now.since(r.start).min(r.dur);
         let k = smooth(elapsed as f64 / r.dur as f64);
         let targets: Vec<f64> = r

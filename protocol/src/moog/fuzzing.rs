@@ -270,6 +270,10 @@ struct MoogHarness {
     last_driven: Option<Vec<f64>>,
     /// A drives-off demand came since the last driven one.
     after_limp: bool,
+    /// A restart's homing has not sent its first demand yet.
+    homing: bool,
+    /// Where that homing started: the measured positions at the restart (if there were any).
+    homing_start: Option<Vec<f64>>,
     /// Measured positions the base holds (the latest finite plant snapshot, clamped into the
     /// stroke: [`measured_after`]).
     measured: Vec<f64>,
@@ -284,6 +288,8 @@ impl MoogHarness {
             info: fixture_info(),
             last_driven: None,
             after_limp: false,
+            homing: false,
+            homing_start: None,
             measured: Vec::new(),
             state: MachineState::PowerUp,
         }
@@ -334,12 +340,12 @@ impl Harness for MoogHarness {
     fn control(&mut self, d: &mut MoogDialect, now: Instant, payload: &[u8]) {
         if payload.first().is_some_and(|b| b & 1 == 1) {
             d.restart(now);
-            // A restart homes from where the plant is (§8, §9), like the first driven demand
-            // after drives-off; with no measured positions, from the last setpoint.
-            if self.measured.len() == self.info.actuators.len() {
-                self.last_driven = None;
-                self.after_limp = true;
-            }
+            // A restart homes from where the plant is at the homing's first demand (§9 "Where
+            // the plant is"); with no measured positions then, from where it was at the
+            // restart; with none then either, from the last setpoint.
+            self.homing = true;
+            self.homing_start =
+                (self.measured.len() == self.info.actuators.len()).then(|| self.measured.clone());
         } else {
             d.shutdown(now);
         }
@@ -394,7 +400,15 @@ impl Harness for MoogHarness {
                 self.after_limp = true;
                 continue;
             }
+            let homing_from = if !self.homing {
+                None
+            } else if self.measured.len() == targets.len() {
+                Some(self.measured.clone())
+            } else {
+                self.homing_start.clone()
+            };
             let reference = match &self.last_driven {
+                _ if homing_from.is_some() => homing_from,
                 Some(prev) => Some(prev.clone()),
                 None if self.after_limp && self.measured.len() == targets.len() => {
                     Some(self.measured.clone())
@@ -412,6 +426,7 @@ impl Harness for MoogHarness {
             }
             self.last_driven = Some(targets.clone());
             self.after_limp = false;
+            self.homing = false;
         }
         self.state = d.state();
     }
