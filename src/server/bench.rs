@@ -8,8 +8,11 @@
 //!    for `--duration` s; each command's round trip is timed (vmp: send → the feedback whose
 //!    echoed sequence and timestamp are the command's; Moog: send → the next feedback
 //!    datagram), commands without that reply within 200 ms are counted lost, and an echo ping
-//!    is timed right after each, so both see the same load. At the end the worker's tick
-//!    lateness (p50/p99/max, overruns) over the whole serve.
+//!    is timed next to each (before odd commands, after even ones: the first exchange after the
+//!    client's sleep is the slower one, as every thread on the path wakes from idle), so both
+//!    see the same load and the same wake-ups. At the end the worker's tick lateness
+//!    (p50/p99/max, overruns) over the whole serve, next to that of an empty loop paced the same
+//!    way and run just before on its own (the machine's floor).
 //! 3. Memory: a second serve at 500 commands/s for `--mem-duration` s; RSS of the process
 //!    right after engaging and at the end.
 //!
@@ -25,7 +28,7 @@ use anyhow::{anyhow, bail, Context};
 use vmp_protocol::moog::{Command, Feedback, MachineState, Mcw};
 use vmp_protocol::vmp::wire::{self as vw, Frame, Message, WireState};
 
-use super::settings::{DialectKind, ServerSettings};
+use super::settings::{DialectKind, Pacing, ServerSettings};
 use super::{serve, ServeOptions, ServeReport, StopHandle};
 use crate::config::{self, Platform};
 
@@ -50,6 +53,19 @@ pub struct BenchArgs {
     /// Run the network thread under SCHED_FIFO at this priority (0: normal scheduling).
     #[arg(long, default_value_t = 0)]
     pub net_rt_priority: u8,
+    /// How the physics thread waits for a tick (the `pacing` setting).
+    #[arg(long, value_enum, default_value_t = Pacing::Sleep)]
+    pub pacing: Pacing,
+    /// The worker's spin window before each tick with sleep pacing (µs; default: the
+    /// `spin_us` default).
+    #[arg(long)]
+    pub spin_us: Option<u64>,
+    /// Pin the physics thread (and the pacer baseline) to this CPU.
+    #[arg(long)]
+    pub physics_cpu: Option<usize>,
+    /// Skip the pacer baseline phase.
+    #[arg(long)]
+    pub no_baseline: bool,
     /// Platform file (default: the built-in T3R3). Its [server] table is ignored.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -149,6 +165,11 @@ fn bench_settings(rate_hz: f64, args: &BenchArgs) -> ServerSettings {
     let mut s = ServerSettings {
         rt_priority: args.rt_priority,
         net_rt_priority: args.net_rt_priority,
+        pacing: args.pacing,
+        spin_us: args
+            .spin_us
+            .unwrap_or_else(super::settings::default_spin_us),
+        physics_cpu: args.physics_cpu,
         dialect: args.dialect.kind(),
         udp: vec![SocketAddr::from(([127, 0, 0, 1], 0))],
         // UDP only: the benchmark must not take (or collide on) the default TCP port.
@@ -480,13 +501,25 @@ fn stream(
     secs: f64,
     mut each: impl FnMut(Option<f64>) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
+    stream_around(host, rate, secs, |_| Ok(()), |_, r| each(r))
+}
+
+/// [`stream`] with a call before each exchange too; both get the command's index.
+fn stream_around(
+    host: &mut Client,
+    rate: f64,
+    secs: f64,
+    mut before: impl FnMut(u64) -> anyhow::Result<()>,
+    mut after: impl FnMut(u64, Option<f64>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let period = Duration::from_secs_f64(1.0 / rate);
     let n = (secs * rate).round() as u64;
     let t0 = Instant::now();
     for k in 0..n {
         let t = k as f64 / rate;
+        before(k)?;
         let r = host.command(t)?;
-        each(r)?;
+        after(k, r)?;
         sleep_until(t0 + period * (k as u32 + 1));
     }
     Ok(())
@@ -512,14 +545,55 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let load_before = loadavg();
     println!(
         "bench-serve: dialect {}, {} ({} actuators, {} Hz physics), {cores} cores, load average before {load_before}; \
-         SCHED_FIFO physics {} network {} (0: off)",
+         SCHED_FIFO physics {} network {} (0: off); pacing {}{}{}",
         args.dialect.kind().name(),
         platform.name(),
         platform.actuator_count(),
         platform.file.controller.rate_hz,
         args.rt_priority,
-        args.net_rt_priority
+        args.net_rt_priority,
+        args.pacing.name(),
+        match args.pacing {
+            Pacing::Sleep => format!(
+                " (spin {} µs)",
+                args.spin_us.unwrap_or_else(super::settings::default_spin_us)
+            ),
+            Pacing::Busy => String::new(),
+        },
+        args.physics_cpu
+            .map(|c| format!(", physics on CPU {c}"))
+            .unwrap_or_default()
     );
+
+    let settings = bench_settings(100.0, args);
+    settings.validate("bench-serve options")?;
+    if args.rt_priority > 0 {
+        // As `vmp serve` does with rt_priority > 0 (here for the pacer baseline too).
+        if let Err(e) = super::worker::lock_memory() {
+            println!("memory not locked ({e})");
+        }
+    }
+
+    // Pacing baseline: an empty loop paced as the worker, on its own.
+    let pacer = if args.no_baseline {
+        None
+    } else {
+        println!("pacer baseline: an empty 1 kHz loop paced as the worker, for {duration} s …");
+        let r = super::worker::pacer_baseline(
+            Duration::from_secs_f64(1.0 / platform.file.controller.rate_hz),
+            Duration::from_secs_f64(duration),
+            super::worker::WorkerConfig {
+                spin: Duration::from_micros(settings.spin_us),
+                busy: settings.pacing == Pacing::Busy,
+                rt_priority: settings.rt_priority,
+                cpu: settings.physics_cpu,
+            },
+        )?;
+        for n in &r.notes {
+            println!("{n}");
+        }
+        Some(r)
+    };
 
     // Echo baseline.
     let echo = UdpSocket::bind("127.0.0.1:0")?;
@@ -551,7 +625,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
     // Latency phase.
     println!("latency phase: 100 commands/s for {duration} s …");
-    let srv = start(&platform, bench_settings(100.0, args))?;
+    let srv = start(&platform, settings)?;
     let mut host = Client::connect(args.dialect, srv.addr, platform.actuator_count())?;
     host.engage().context("engaging the platform")?;
     let mut daemon = Samples::default();
@@ -559,11 +633,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let (mut lost_d, mut lost_e) = (0u64, 0u64);
     let ping = [0u8; 32];
     let mut buf = [0u8; 64];
-    stream(&mut host, 100.0, duration, |r| {
-        match r {
-            Some(us) => daemon.0.push(us),
-            None => lost_d += 1,
-        }
+    // The first exchange after the client's sleep between commands is the slower one (every
+    // thread on the path wakes from idle): the echo ping goes before the command on odd
+    // commands and after it on even ones, so both figures hold as many first as second
+    // exchanges.
+    let mut ping_echo = |_: ()| -> anyhow::Result<()> {
         let t0 = Instant::now();
         pinger.send(&ping)?;
         match pinger.recv(&mut buf) {
@@ -571,7 +645,29 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             Err(_) => lost_e += 1,
         }
         Ok(())
-    })?;
+    };
+    let ping_echo = std::cell::RefCell::new(&mut ping_echo);
+    stream_around(
+        &mut host,
+        100.0,
+        duration,
+        |k| {
+            if k % 2 == 1 {
+                (ping_echo.borrow_mut())(())?;
+            }
+            Ok(())
+        },
+        |k, r| {
+            match r {
+                Some(us) => daemon.0.push(us),
+                None => lost_d += 1,
+            }
+            if k % 2 == 0 {
+                (ping_echo.borrow_mut())(())?;
+            }
+            Ok(())
+        },
+    )?;
     let rep = srv.finish()?;
     let _ = pinger.send(&[0xff]);
 
@@ -582,9 +678,17 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     host_m.engage().context("engaging the platform")?;
     let rss0 = rss_kib();
     let mut lost_m = 0u64;
+    // RSS at every tenth of the phase, to tell a plateau from a leak.
+    let mem_n = (args.mem_duration * 500.0).round().max(1.0) as u64;
+    let mut rss_series = Vec::new();
+    let mut sent_m = 0u64;
     stream(&mut host_m, 500.0, args.mem_duration, |r| {
         if r.is_none() {
             lost_m += 1;
+        }
+        sent_m += 1;
+        if sent_m % (mem_n / 10).max(1) == 0 {
+            rss_series.push(rss_kib());
         }
         Ok(())
     })?;
@@ -603,6 +707,16 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         daemon.q(0.5) - echo_rtt.q(0.5),
         daemon.q(0.99) - echo_rtt.q(0.99)
     );
+    if let Some(p) = &pacer {
+        println!(
+            "pacer alone (baseline) n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {}",
+            p.lateness.count(),
+            p.lateness.quantile_us(0.5),
+            p.lateness.quantile_us(0.99),
+            p.lateness.max_us(),
+            p.overruns
+        );
+    }
     println!(
         "tick lateness          n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {}   (target: p99 ≤ 100 µs, 0 overruns)",
         w.lateness.count(),
@@ -632,6 +746,19 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         rep_m.worker.overruns,
         rep_m.worker.lateness.quantile_us(0.99)
     );
+    let series: Vec<String> = rss_series
+        .iter()
+        .map(|r| {
+            r.map(|v| format!("{:.1}", v as f64 / 1024.0))
+                .unwrap_or("?".into())
+        })
+        .collect();
+    println!(
+        "memory RSS every tenth (MiB): {}; rules broken by the bench host {} (the report lists at most {} of each rule with their bytes)",
+        series.join(" "),
+        rep_m.violations,
+        super::settings::default_report_limit()
+    );
     println!("load average after {}", loadavg());
     if net_prio > 0 {
         let _ = super::worker::realtime(0);
@@ -651,6 +778,10 @@ mod tests {
             mem_duration: 1.0,
             rt_priority: 0,
             net_rt_priority: 0,
+            pacing: Pacing::Sleep,
+            spin_us: None,
+            physics_cpu: None,
+            no_baseline: true,
             config: None,
         }
     }

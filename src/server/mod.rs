@@ -183,13 +183,21 @@ pub fn serve(
         .context("cannot start the tokio runtime")?;
     let local = tokio::task::LocalSet::new();
 
+    // Real-time pacing: no page fault may stall the physics thread.
+    if settings.rt_priority > 0 {
+        if let Err(e) = worker::lock_memory() {
+            eprintln!("vmp: memory not locked ({e}): page faults may delay ticks");
+        }
+    }
     let epoch = std::time::Instant::now();
     let worker = Worker::start(
         sim,
         epoch,
         WorkerConfig {
             spin: Duration::from_micros(settings.spin_us),
+            busy: settings.pacing == settings::Pacing::Busy,
             rt_priority: settings.rt_priority,
+            cpu: settings.physics_cpu,
         },
         demand_out,
         snap_in,

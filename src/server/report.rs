@@ -1,12 +1,15 @@
 //! The host conformance report: every `Event::Violation` the dialect raised, with time, peer,
 //! rule, detail and the offending bytes, written as JSON by `--conformance-report FILE.json`,
-//! summarised on stderr on exit.
+//! summarised on stderr on exit. Every violation is counted; the first `report_limit` of each
+//! rule are listed with their bytes, so a host that breaks one rule at every frame neither
+//! grows the daemon's memory without bound nor hides a rarer rule behind it.
 //!
 //! ```json
 //! {
 //!   "dialect": "moog-6dof2000e", "platform": "T3R3", "duration_s": 12.5,
 //!   "violations_total": 3, "violations_listed": 3,
-//!   "rules": [ { "rule": "malformed_datagram", "count": 2, "first_at_s": 1.02 }, … ],
+//!   "rules": [ { "rule": "malformed_datagram", "count": 2, "listed": 2,
+//!                "first_at_s": 1.02, "last_at_s": 3.4 }, … ],
 //!   "violations": [ { "at_s": 1.02, "peer": "udp:127.0.0.1:40000",
 //!                     "rule": "malformed_datagram", "detail": "…", "bytes": "0000…" }, … ]
 //! }
@@ -32,7 +35,10 @@ pub struct ViolationEntry {
 pub struct RuleSummary {
     pub rule: String,
     pub count: u64,
+    /// How many of them are in `violations`.
+    pub listed: usize,
     pub first_at_s: f64,
+    pub last_at_s: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -52,7 +58,15 @@ pub struct Conformance {
     limit: usize,
     total: u64,
     entries: Vec<ViolationEntry>,
-    rules: BTreeMap<&'static str, (u64, f64)>,
+    rules: BTreeMap<&'static str, RuleCount>,
+}
+
+#[derive(Clone, Debug)]
+struct RuleCount {
+    count: u64,
+    listed: usize,
+    first_at_s: f64,
+    last_at_s: f64,
 }
 
 pub fn hex(bytes: &[u8]) -> String {
@@ -64,20 +78,29 @@ pub fn hex(bytes: &[u8]) -> String {
 }
 
 impl Conformance {
-    pub fn new(limit: usize) -> Conformance {
+    /// A report that lists at most `limit_per_rule` violations of each rule.
+    pub fn new(limit_per_rule: usize) -> Conformance {
         Conformance {
-            limit,
+            limit: limit_per_rule,
             ..Conformance::default()
         }
     }
 
     pub fn add(&mut self, at: Instant, peer: Peer, rule: &'static str, detail: &str, bytes: &[u8]) {
         self.total += 1;
-        let e = self.rules.entry(rule).or_insert((0, at.as_secs_f64()));
-        e.0 += 1;
-        if self.entries.len() < self.limit {
+        let t = at.as_secs_f64();
+        let e = self.rules.entry(rule).or_insert(RuleCount {
+            count: 0,
+            listed: 0,
+            first_at_s: t,
+            last_at_s: t,
+        });
+        e.count += 1;
+        e.last_at_s = t;
+        if e.listed < self.limit {
+            e.listed += 1;
             self.entries.push(ViolationEntry {
-                at_s: at.as_secs_f64(),
+                at_s: t,
                 peer: peer.to_string(),
                 rule: rule.to_string(),
                 detail: detail.to_string(),
@@ -93,10 +116,12 @@ impl Conformance {
     pub fn rules(&self) -> Vec<RuleSummary> {
         self.rules
             .iter()
-            .map(|(r, (c, t))| RuleSummary {
+            .map(|(r, c)| RuleSummary {
                 rule: r.to_string(),
-                count: *c,
-                first_at_s: *t,
+                count: c.count,
+                listed: c.listed,
+                first_at_s: c.first_at_s,
+                last_at_s: c.last_at_s,
             })
             .collect()
     }
@@ -122,7 +147,7 @@ impl Conformance {
         let rules: Vec<String> = self
             .rules
             .iter()
-            .map(|(r, (c, _))| format!("{r} ×{c}"))
+            .map(|(r, c)| format!("{r} ×{}", c.count))
             .collect();
         format!(
             "conformance: {} violation(s) of {} rule(s): {}",
@@ -138,7 +163,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn counts_all_lists_up_to_the_limit() {
+    fn counts_all_lists_up_to_the_limit_of_each_rule() {
         let mut c = Conformance::new(2);
         let p = Peer::Udp("127.0.0.1:5000".parse().unwrap());
         for i in 0..3 {
@@ -150,14 +175,40 @@ mod tests {
                 &[0xab, 0x01],
             );
         }
+        // A rarer rule after the frequent one has used up its share is still listed.
         c.add(Instant::from_millis(9), p, "not_finite", "nan", &[]);
         assert_eq!(c.total(), 4);
         let j: serde_json::Value = serde_json::from_str(&c.to_json("moog", "T3R3", 1.0)).unwrap();
         assert_eq!(j["violations_total"], 4);
-        assert_eq!(j["violations"].as_array().unwrap().len(), 2);
-        assert_eq!(j["violations"][0]["bytes"], "ab01");
+        assert_eq!(j["violations_listed"], 3);
+        let v = j["violations"].as_array().unwrap();
+        assert_eq!(v.len(), 3);
+        assert_eq!(v[0]["bytes"], "ab01");
+        assert_eq!(v[2]["rule"], "not_finite");
         assert_eq!(j["rules"][0]["rule"], "malformed_datagram");
         assert_eq!(j["rules"][0]["count"], 3);
+        assert_eq!(j["rules"][0]["listed"], 2);
+        assert_eq!(j["rules"][0]["first_at_s"], 0.0);
+        assert_eq!(j["rules"][0]["last_at_s"], 0.002);
         assert!(c.summary().contains("not_finite ×1"));
+    }
+
+    /// What is kept is bounded by the number of rules, however many violations come.
+    #[test]
+    fn a_flood_of_one_rule_keeps_only_its_share() {
+        let mut c = Conformance::new(100);
+        let p = Peer::Udp("127.0.0.1:5000".parse().unwrap());
+        for i in 0..100_000 {
+            c.add(
+                Instant::from_millis(i),
+                p,
+                "declared_rate",
+                "late",
+                &[0; 64],
+            );
+        }
+        assert_eq!(c.total(), 100_000);
+        assert_eq!(c.entries.len(), 100);
+        assert!((c.rules()[0].last_at_s - 99.999).abs() < 1e-9);
     }
 }

@@ -34,6 +34,34 @@ pub enum DialectKind {
     Smc3,
 }
 
+/// How the physics thread waits for its next tick.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+pub enum Pacing {
+    /// Sleep until `spin_us` before the deadline, then spin: the thread leaves its CPU free
+    /// between ticks. The wake-up is as late as the OS (and, in a VM, the hypervisor waking an
+    /// idle virtual CPU) makes it.
+    #[default]
+    #[serde(rename = "sleep")]
+    #[value(name = "sleep")]
+    Sleep,
+    /// Spin through the whole period, never sleep: the thread holds one CPU at 100 %, and no
+    /// wake-up latency reaches the tick. Under SCHED_FIFO the kernel's real-time throttling
+    /// (`kernel.sched_rt_runtime_us`, 95 % by default) stops a thread that never sleeps for
+    /// 50 ms every second: use it with `rt_priority = 0`, or set that sysctl to -1.
+    #[serde(rename = "busy")]
+    #[value(name = "busy")]
+    Busy,
+}
+
+impl Pacing {
+    pub fn name(self) -> &'static str {
+        match self {
+            Pacing::Sleep => "sleep",
+            Pacing::Busy => "busy",
+        }
+    }
+}
+
 impl DialectKind {
     pub fn name(self) -> &'static str {
         match self {
@@ -85,8 +113,11 @@ pub struct ServerSettings {
     /// counts) them. Default 8192 (8 s at 1 kHz).
     #[serde(default = "default_record_queue")]
     pub record_queue: usize,
-    /// The worker sleeps until this long before each tick's deadline, then spins (µs).
-    /// Default 200.
+    /// How the physics thread waits for a tick: `"sleep"` (default) or `"busy"` ([`Pacing`]).
+    #[serde(default)]
+    pub pacing: Pacing,
+    /// With `pacing = "sleep"`, the worker sleeps until this long before each tick's deadline,
+    /// then spins (µs). Default 200.
     #[serde(default = "default_spin_us")]
     pub spin_us: u64,
     /// 1..=99: run the physics thread under SCHED_FIFO at this priority (Linux, needs
@@ -96,6 +127,11 @@ pub struct ServerSettings {
     /// The same for the network (tokio) thread; keep it below `rt_priority`. Default 0.
     #[serde(default)]
     pub net_rt_priority: u8,
+    /// Pin the physics thread to this CPU (Linux; 0-based, as in `taskset`). Pair it with
+    /// `isolcpus`/`nohz_full` or a cgroup cpuset that keeps other work off that CPU. Default:
+    /// not pinned.
+    #[serde(default)]
+    pub physics_cpu: Option<usize>,
     /// On SIGINT/SIGTERM, how long to wait for the dialect to park the platform (s).
     /// Default 30.
     #[serde(default = "default_shutdown_timeout_s")]
@@ -103,8 +139,8 @@ pub struct ServerSettings {
     /// Interval of the metrics log line on stderr (s); 0 turns it off. Default 10.
     #[serde(default = "default_metrics_interval_s")]
     pub metrics_interval_s: f64,
-    /// At most this many violations are kept with their bytes in the conformance report
-    /// (all are counted). Default 10000.
+    /// At most this many violations of each rule are listed with their bytes in the
+    /// conformance report (all are counted, with the first and last time). Default 100.
     #[serde(default = "default_report_limit")]
     pub report_limit: usize,
     /// Settings of the Moog dialect (`[server.moog]`).
@@ -153,7 +189,7 @@ pub fn default_metrics_interval_s() -> f64 {
     10.0
 }
 pub fn default_report_limit() -> usize {
-    10_000
+    100
 }
 
 impl Default for ServerSettings {
@@ -167,9 +203,11 @@ impl Default for ServerSettings {
             record: None,
             record_every: default_record_every(),
             record_queue: default_record_queue(),
+            pacing: Pacing::default(),
             spin_us: default_spin_us(),
             rt_priority: 0,
             net_rt_priority: 0,
+            physics_cpu: None,
             shutdown_timeout_s: default_shutdown_timeout_s(),
             metrics_interval_s: default_metrics_interval_s(),
             report_limit: default_report_limit(),
@@ -315,6 +353,14 @@ impl ServerSettings {
         ] {
             if v > 99 {
                 return Err(bad(key, format!("expected 0..=99, got {v}")));
+            }
+        }
+        if let Some(cpu) = self.physics_cpu {
+            if cpu >= 1024 {
+                return Err(bad(
+                    "physics_cpu",
+                    format!("expected a CPU number 0..=1023, got {cpu}"),
+                ));
             }
         }
         if !(self.shutdown_timeout_s.is_finite() && self.shutdown_timeout_s >= 0.0) {
@@ -468,6 +514,8 @@ mod tests {
             ("[server]\nudp = []\ntcp = []\n", "udp"),
             ("[server]\ndialect = \"moog-6dof2000e\"\nudp = []\n", "udp"),
             ("[server.vmp]\nwatchdog_ms = 0\n", "vmp"),
+            ("[server]\nphysics_cpu = 4096\n", "physics_cpu"),
+            ("[server]\npacing = \"fast\"\n", "fast"),
             (
                 "[server]\ndialect = \"moog-6dof2000e\"\n[server.moog]\nwatchdog_s = 0.0\n",
                 "moog",
@@ -482,6 +530,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("smc9"), "{e}");
+    }
+
+    #[test]
+    fn pacing_and_pinning_are_read() {
+        let s = ServerSettings::from_platform_toml(
+            "[server]\npacing = \"busy\"\nphysics_cpu = 1\n",
+            "f.toml",
+        )
+        .unwrap();
+        assert_eq!((s.pacing, s.physics_cpu), (Pacing::Busy, Some(1)));
+        let d = ServerSettings::from_platform_toml("[server]\n", "f.toml").unwrap();
+        assert_eq!((d.pacing, d.physics_cpu), (Pacing::Sleep, None));
     }
 
     #[test]

@@ -143,9 +143,14 @@ pub struct WorkerReport {
 pub struct WorkerConfig {
     /// Sleep until this long before each deadline, then spin.
     pub spin: Duration,
+    /// Never sleep: spin through the whole period (`pacing = "busy"`).
+    pub busy: bool,
     /// 1..=99: run the worker under SCHED_FIFO at this priority (needs CAP_SYS_NICE; falls
     /// back to normal scheduling with a warning). 0: normal scheduling.
     pub rt_priority: u8,
+    /// Pin the worker to this CPU (Linux; a refusal is a warning). `None`: wherever the
+    /// scheduler puts it.
+    pub cpu: Option<usize>,
 }
 
 /// A running worker.
@@ -208,6 +213,138 @@ fn tighten_timer_slack() {
     }
 }
 
+/// Pin the calling thread to `cpu` (Linux); the error text if the kernel refuses.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        if cpu >= libc::CPU_SETSIZE as usize {
+            return Err(format!("CPU {cpu} is beyond the CPU set size"));
+        }
+        // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes inside it (cpu is below
+        // CPU_SETSIZE, checked above); sched_setaffinity reads size_of::<cpu_set_t>() bytes of it.
+        let rc = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = cpu;
+        Err("CPU pinning is only supported on Linux".into())
+    }
+}
+
+/// Lock the process's memory, present and future (`mlockall`), so no page fault stalls the
+/// physics thread; the error text if the kernel refuses (RLIMIT_MEMLOCK, no CAP_IPC_LOCK).
+pub fn lock_memory() -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: mlockall takes flags only and touches no memory of ours.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        Err("memory locking is only supported on Linux".into())
+    }
+}
+
+/// Set the calling thread up as a paced thread: tight timer slack, then `config`'s CPU and
+/// priority; returns the warnings (a refused pin or priority), for the caller to print.
+fn prepare(config: &WorkerConfig, what: &str) -> Vec<String> {
+    tighten_timer_slack();
+    let mut notes = Vec::new();
+    if let Some(cpu) = config.cpu {
+        if let Err(e) = pin_to_cpu(cpu) {
+            notes.push(format!("{what} not pinned to CPU {cpu} ({e})"));
+        }
+    }
+    if config.rt_priority == 0 && config.busy {
+        // A thread that never sleeps must not run under a real-time policy it inherited
+        // (a process started under `chrt`, or spawned by a real-time thread): the kernel's
+        // real-time throttling would stop it for 50 ms every second.
+        if let Err(e) = realtime(0) {
+            notes.push(format!("{what}: normal scheduling refused ({e})"));
+        }
+    }
+    if config.rt_priority > 0 {
+        if let Err(e) = realtime(config.rt_priority) {
+            notes.push(format!(
+                "SCHED_FIFO refused ({e}): {what} at normal priority"
+            ));
+        } else if config.busy && rt_throttled() {
+            notes.push(format!(
+                "{what}: busy pacing under SCHED_FIFO with kernel.sched_rt_runtime_us != -1: \
+                 the kernel will stop it for 50 ms every second (use rt_priority = 0 with \
+                 busy pacing, or set the sysctl to -1)"
+            ));
+        }
+    }
+    notes
+}
+
+/// Whether the kernel throttles real-time threads that never sleep (Linux: the
+/// `sched_rt_runtime_us` sysctl is not -1; unknown counts as throttled).
+fn rt_throttled() -> bool {
+    std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
+        .map(|s| s.trim() != "-1")
+        .unwrap_or(true)
+}
+
+/// What [`pacer_baseline`] measured: the lateness of an empty loop paced exactly as the worker.
+#[derive(Clone, Debug, Default)]
+pub struct PacerReport {
+    pub lateness: Histogram,
+    pub overruns: u64,
+    pub notes: Vec<String>,
+}
+
+/// The machine's own pacing floor: a thread set up and paced exactly as the worker (`config`,
+/// period `dt`), doing nothing in its ticks, for `duration`. Its lateness is what the OS and the
+/// hypervisor add to any paced loop here; the worker's lateness above it is vmp's.
+pub fn pacer_baseline(
+    dt: Duration,
+    duration: Duration,
+    config: WorkerConfig,
+) -> std::io::Result<PacerReport> {
+    let t = std::thread::Builder::new()
+        .name("vmp-pacer".into())
+        .spawn(move || {
+            let mut r = PacerReport {
+                notes: prepare(&config, "pacer"),
+                ..PacerReport::default()
+            };
+            let dt_ns = dt.as_nanos().max(1) as u64;
+            let n = (duration.as_nanos() as u64 / dt_ns).max(1);
+            let epoch = Instant::now() + dt;
+            for k in 0..n {
+                let deadline = epoch + Duration::from_nanos(k.saturating_mul(dt_ns));
+                wait_until(deadline, config.spin, config.busy);
+                let late = deadline.elapsed().as_nanos() as u64;
+                r.lateness.record(late);
+                if late > dt_ns {
+                    r.overruns += 1;
+                }
+            }
+            if config.rt_priority > 0 {
+                let _ = realtime(0);
+            }
+            r
+        })?;
+    t.join()
+        .map_err(|_| std::io::Error::other("the pacer thread panicked"))
+}
+
 /// Ask for SCHED_FIFO at `prio` for the calling thread (0: back to normal scheduling); the
 /// error text if the kernel refuses.
 pub fn realtime(prio: u8) -> Result<(), String> {
@@ -236,15 +373,15 @@ pub fn realtime(prio: u8) -> Result<(), String> {
     }
 }
 
-/// Sleep until `spin` before `deadline`, then spin until it.
-fn wait_until(deadline: Instant, spin: Duration) {
+/// Sleep until `spin` before `deadline`, then spin until it; with `busy`, spin all the way.
+fn wait_until(deadline: Instant, spin: Duration, busy: bool) {
     loop {
         let now = Instant::now();
         if now >= deadline {
             return;
         }
         let left = deadline - now;
-        if left > spin {
+        if left > spin && !busy {
             std::thread::sleep(left - spin);
         } else {
             while Instant::now() < deadline {
@@ -264,16 +401,21 @@ fn run(
     recorder: Option<SyncSender<Record>>,
     shared: &WorkerShared,
 ) -> WorkerReport {
-    tighten_timer_slack();
-    if config.rt_priority > 0 {
-        // Before the first tick: the only line the worker ever prints.
-        match realtime(config.rt_priority) {
-            Ok(()) => eprintln!(
-                "vmp: physics thread at SCHED_FIFO priority {}",
-                config.rt_priority
-            ),
-            Err(e) => eprintln!("vmp: SCHED_FIFO refused ({e}): physics thread at normal priority"),
-        }
+    // Before the first tick: the only lines the worker ever prints.
+    let notes = prepare(&config, "physics thread");
+    for n in &notes {
+        eprintln!("vmp: {n}");
+    }
+    if notes.is_empty() && (config.rt_priority > 0 || config.cpu.is_some()) {
+        let prio = match config.rt_priority {
+            0 => "normal priority".to_string(),
+            p => format!("SCHED_FIFO priority {p}"),
+        };
+        let cpu = config
+            .cpu
+            .map(|c| format!(", on CPU {c}"))
+            .unwrap_or_default();
+        eprintln!("vmp: physics thread at {prio}{cpu}");
     }
     let dt_ns = (sim.dt() * 1e9).round().max(1.0) as u64;
     let n = sim.actuator_count();
@@ -286,7 +428,7 @@ fn run(
         }
         let k = sim.tick_index();
         let deadline = epoch + Duration::from_nanos(k.saturating_mul(dt_ns));
-        wait_until(deadline, config.spin);
+        wait_until(deadline, config.spin, config.busy);
         let start = Instant::now();
         let late = start.saturating_duration_since(deadline).as_nanos() as u64;
         report.lateness.record(late);
@@ -347,6 +489,13 @@ mod tests {
     use crate::config::{self, builtin};
 
     fn start_t3r3(queue: usize) -> (Worker, std::sync::mpsc::Receiver<Record>, Instant) {
+        start_paced(queue, false)
+    }
+
+    fn start_paced(
+        queue: usize,
+        busy: bool,
+    ) -> (Worker, std::sync::mpsc::Receiver<Record>, Instant) {
         let p = config::parse(builtin::T3R3, "t3r3").unwrap();
         let sim = Sim::new(&p);
         let (_din, dout) = triple_buffer::triple_buffer(&DemandSlot::default());
@@ -355,7 +504,9 @@ mod tests {
         let epoch = Instant::now();
         let cfg = WorkerConfig {
             spin: Duration::from_micros(200),
+            busy,
             rt_priority: 0,
+            cpu: None,
         };
         let w = Worker::start(sim, epoch, cfg, dout, sin, Some(tx)).unwrap();
         (w, rx, epoch)
@@ -385,6 +536,49 @@ mod tests {
         assert_eq!(rx.try_iter().count(), 16);
         assert_eq!(report.ticks, report.lateness.count());
         assert!(report.error.is_none());
+    }
+
+    /// Busy pacing (never sleeping) keeps the same deadlines: as many ticks as periods.
+    #[test]
+    fn busy_pacing_keeps_wall_time() {
+        let (w, _rx, epoch) = start_paced(16, true);
+        std::thread::sleep(Duration::from_millis(300));
+        let ticks = w.shared.ticks.load(Ordering::Relaxed) as f64;
+        let elapsed = epoch.elapsed().as_secs_f64();
+        let report = w.stop();
+        assert!(
+            (ticks - elapsed * 1000.0).abs() < 15.0,
+            "{ticks} ticks in {elapsed} s"
+        );
+        assert!(report.error.is_none());
+    }
+
+    /// The pacer baseline takes one sample per period of its duration, each one late by a
+    /// measured amount (never early), and reports a pin it could not make.
+    #[test]
+    fn pacer_baseline_samples_every_period() {
+        let cfg = WorkerConfig {
+            spin: Duration::from_micros(200),
+            busy: false,
+            rt_priority: 0,
+            cpu: None,
+        };
+        let r = pacer_baseline(Duration::from_millis(1), Duration::from_millis(200), cfg).unwrap();
+        assert_eq!(r.lateness.count(), 200);
+        assert!(r.notes.is_empty(), "{:?}", r.notes);
+        assert!(r.overruns <= r.lateness.count());
+        let bad_pin = WorkerConfig {
+            cpu: Some(1000),
+            ..cfg
+        };
+        let r =
+            pacer_baseline(Duration::from_millis(1), Duration::from_millis(5), bad_pin).unwrap();
+        assert_eq!(r.lateness.count(), 5);
+        assert!(
+            r.notes.iter().any(|n| n.contains("CPU 1000")),
+            "{:?}",
+            r.notes
+        );
     }
 
     #[test]
