@@ -289,4 +289,11 @@ pub trait Dialect: Send {
     /// True once the platform is parked (or was never engaged) after [`Dialect::shutdown`].
     fn is_parked(&self) -> bool;
     fn stats(&self) -> Stats;
+    /// The operator's restart, the daemon's equivalent of cycling the controller's power (the
+    /// daemon calls it on SIGHUP). Returns false, doing nothing, for a dialect whose controller
+    /// needs none (the default).
+    fn restart(&mut self, now: Instant) -> bool {
+        let _ = now;
+        false
+    }
 }

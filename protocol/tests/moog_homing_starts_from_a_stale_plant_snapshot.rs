@@ -14,6 +14,10 @@ use vmp_protocol::{Dialect, Instant};
 const FOUND: &[u8] = include_bytes!("data/moog_datagram-powerup-jump.bin");
 const FOUND_WITHOUT_POSITIONS: &[u8] =
     include_bytes!("data/moog_datagram-restart-without-positions-jump.bin");
+/// Found by a 600 s run after the fix: the check (not the dialect) was wrong about a second
+/// restart, without positions, before the first one sent a demand.
+const FOUND_SECOND_RESTART: &[u8] =
+    include_bytes!("data/moog_datagram-second-restart-without-positions-jump.bin");
 
 fn first_demand_after(d: &mut vmp_protocol::moog::MoogDialect) -> Vec<f64> {
     let t = d.poll_timeout().expect("the homing runs");
@@ -35,6 +39,24 @@ fn the_found_input_passes_the_jump_check() {
     // Panics (the harness's jump check) if the first homing demand jumps.
     assert!(run_datagram(FOUND).is_some());
     assert!(run_datagram(FOUND_WITHOUT_POSITIONS).is_some());
+    assert!(run_datagram(FOUND_SECOND_RESTART).is_some());
+}
+
+/// Two restarts at the same instant, the plant reporting no positions at the second: the
+/// homing starts where the plant was last seen (at the first restart), not at the last demand.
+#[test]
+fn a_second_restart_without_positions_keeps_the_first_ones_start() {
+    let mut d = fixture_dialect(settings_from_flags(0));
+    let a = [0u8, 170, 170, 170, 170, 170, 170];
+    let b = [0u8, 100, 100, 100, 100, 100, 100];
+    let none = [0x40u8];
+    let now = home(&mut d, &a); // the last demand is park
+    d.handle_plant(now, &fuzz_plant(now, &b));
+    d.restart(now);
+    d.handle_plant(now, &fuzz_plant(now, &none));
+    d.restart(now);
+    let first = first_demand_after(&mut d);
+    assert_near(&first, &fuzz_plant(now, &b).measured, "second restart");
 }
 
 /// Home the fixture from `a`, to IDLE; returns the time.

@@ -367,6 +367,25 @@ impl Driver {
         }
     }
 
+    /// SIGHUP: the operator's restart of the controller ([`Dialect::restart`]), logged.
+    pub fn on_restart(&mut self) {
+        let now = self.now();
+        if self.dialect.restart(now) {
+            eprintln!(
+                "vmp: {:>10.3} s SIGHUP: the {} controller restarts (power cycle)",
+                now.as_secs_f64(),
+                self.dialect.name()
+            );
+        } else {
+            eprintln!(
+                "vmp: {:>10.3} s SIGHUP ignored: the {} dialect has no restart",
+                now.as_secs_f64(),
+                self.dialect.name()
+            );
+        }
+        self.drain(now);
+    }
+
     pub fn on_recv_error(&mut self, what: &str, e: &std::io::Error) {
         let now = self.now();
         self.counters.recv_errors += 1;

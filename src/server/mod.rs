@@ -250,14 +250,20 @@ pub fn serve(
                 use tokio::signal::unix::{signal, SignalKind};
                 let mut term = signal(SignalKind::terminate())?;
                 let mut int = signal(SignalKind::interrupt())?;
+                let mut hup = signal(SignalKind::hangup())?;
                 let stop = stop.clone();
+                let d = drv.clone();
+                let w = wake.clone();
                 tokio::task::spawn_local(async move {
                     loop {
                         tokio::select! {
-                            _ = term.recv() => {}
-                            _ = int.recv() => {}
+                            _ = term.recv() => stop.stop(),
+                            _ = int.recv() => stop.stop(),
+                            _ = hup.recv() => {
+                                d.borrow_mut().on_restart();
+                                w.notify_one();
+                            }
                         }
-                        stop.stop();
                     }
                 });
             }
@@ -281,10 +287,12 @@ pub fn serve(
                 out.flush()?;
             }
             eprintln!(
-                "vmp: serving {} ({}) with the {} dialect",
+                "vmp: serving {} ({}) with the {} dialect; {} Hz physics, {} pacing",
                 platform.name(),
                 platform.origin,
-                drv.borrow().dialect_name()
+                drv.borrow().dialect_name(),
+                platform.file.controller.rate_hz,
+                settings.pacing.name()
             );
             driver::timer_loop(drv.clone(), wake, stop).await;
             anyhow::Ok(())

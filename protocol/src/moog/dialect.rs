@@ -1186,6 +1186,11 @@ impl Dialect for MoogDialect {
         }
     }
 
+    fn restart(&mut self, now: Instant) -> bool {
+        MoogDialect::restart(self, now);
+        true
+    }
+
     fn is_parked(&self) -> bool {
         if !self.ever_engaged {
             return true;

@@ -342,10 +342,14 @@ impl Harness for MoogHarness {
             d.restart(now);
             // A restart homes from where the plant is at the homing's first demand (§9 "Where
             // the plant is"); with no measured positions then, from where it was at the
-            // restart; with none then either, from the last setpoint.
+            // restart; with none then either, from the last setpoint (which is where an
+            // earlier restart that sent no demand yet put it).
+            if self.measured.len() == self.info.actuators.len() {
+                self.homing_start = Some(self.measured.clone());
+            } else if !self.homing {
+                self.homing_start = None;
+            }
             self.homing = true;
-            self.homing_start =
-                (self.measured.len() == self.info.actuators.len()).then(|| self.measured.clone());
         } else {
             d.shutdown(now);
         }
