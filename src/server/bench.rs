@@ -525,6 +525,17 @@ fn stream_around(
     Ok(())
 }
 
+/// One line of lateness figures: count, p50/p99/max and overruns.
+fn lateness_line(label: &str, h: &super::worker::Histogram, overruns: u64, note: &str) -> String {
+    format!(
+        "{label:<22} n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {overruns}{note}",
+        h.count(),
+        h.quantile_us(0.5),
+        h.quantile_us(0.99),
+        h.max_us(),
+    )
+}
+
 /// Run the benchmark and print its figures.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let platform = match &args.config {
@@ -709,21 +720,18 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     );
     if let Some(p) = &pacer {
         println!(
-            "pacer alone (baseline) n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {}",
-            p.lateness.count(),
-            p.lateness.quantile_us(0.5),
-            p.lateness.quantile_us(0.99),
-            p.lateness.max_us(),
-            p.overruns
+            "{}",
+            lateness_line("pacer alone (baseline)", &p.lateness, p.overruns, "")
         );
     }
     println!(
-        "tick lateness          n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {}   (target: p99 ≤ 100 µs, 0 overruns)",
-        w.lateness.count(),
-        w.lateness.quantile_us(0.5),
-        w.lateness.quantile_us(0.99),
-        w.lateness.max_us(),
-        w.overruns
+        "{}",
+        lateness_line(
+            "tick lateness",
+            &w.lateness,
+            w.overruns,
+            "   (target: p99 ≤ 100 µs, 0 overruns)"
+        )
     );
     println!(
         "physics step           p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs",

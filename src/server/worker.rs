@@ -213,6 +213,16 @@ fn tighten_timer_slack() {
     }
 }
 
+/// A libc call's return code as a result: 0 is success, else the error text of `errno`.
+#[cfg(target_os = "linux")]
+fn os_result(rc: libc::c_int) -> Result<(), String> {
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
+
 /// Pin the calling thread to `cpu` (Linux); the error text if the kernel refuses.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     #[cfg(target_os = "linux")]
@@ -222,16 +232,11 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
         }
         // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes inside it (cpu is below
         // CPU_SETSIZE, checked above); sched_setaffinity reads size_of::<cpu_set_t>() bytes of it.
-        let rc = unsafe {
+        os_result(unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(cpu, &mut set);
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error().to_string())
-        }
+        })
     }
     #[cfg(not(target_os = "linux"))]
     {
@@ -246,12 +251,7 @@ pub fn lock_memory() -> Result<(), String> {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: mlockall takes flags only and touches no memory of ours.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error().to_string())
-        }
+        os_result(unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) })
     }
     #[cfg(not(target_os = "linux"))]
     {
@@ -359,12 +359,7 @@ pub fn realtime(prio: u8) -> Result<(), String> {
             libc::SCHED_FIFO
         };
         // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param struct.
-        let rc = unsafe { libc::sched_setscheduler(0, policy, &param) };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error().to_string())
-        }
+        os_result(unsafe { libc::sched_setscheduler(0, policy, &param) })
     }
     #[cfg(not(target_os = "linux"))]
     {
