@@ -525,10 +525,15 @@ fn stream_around(
     Ok(())
 }
 
-/// One line of lateness figures: count, p50/p99/max and overruns.
-fn lateness_line(label: &str, h: &super::worker::Histogram, overruns: u64, note: &str) -> String {
+/// One line of lateness figures: count, p50/p99/max, overruns and the stalls they came in.
+fn lateness_line(
+    label: &str,
+    h: &super::worker::Histogram,
+    (overruns, stalls): (u64, u64),
+    note: &str,
+) -> String {
     format!(
-        "{label:<22} n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {overruns}{note}",
+        "{label:<22} n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {overruns} in {stalls} stall(s){note}",
         h.count(),
         h.quantile_us(0.5),
         h.quantile_us(0.99),
@@ -721,7 +726,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if let Some(p) = &pacer {
         println!(
             "{}",
-            lateness_line("pacer alone (baseline)", &p.lateness, p.overruns, "")
+            lateness_line(
+                "pacer alone (baseline)",
+                &p.lateness,
+                (p.overruns, p.overrun_episodes),
+                ""
+            )
         );
     }
     println!(
@@ -729,7 +739,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         lateness_line(
             "tick lateness",
             &w.lateness,
-            w.overruns,
+            (w.overruns, w.overrun_episodes),
             "   (target: p99 ≤ 100 µs, 0 overruns)"
         )
     );

@@ -364,10 +364,11 @@ fn summary(r: &ServeReport, conformance: &report::Conformance) -> String {
     let c = &r.counters;
     let s = &r.stats;
     let mut out = format!(
-        "vmp: served {:.3} s: {} ticks, {} overruns, tick lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs, step p50 {:.0} µs max {:.0} µs\n",
+        "vmp: served {:.3} s: {} ticks, {} overruns in {} stall(s), tick lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs, step p50 {:.0} µs max {:.0} µs\n",
         r.duration_s,
         w.ticks,
         w.overruns,
+        w.overrun_episodes,
         w.lateness.quantile_us(0.5),
         w.lateness.quantile_us(0.99),
         w.lateness.max_us(),

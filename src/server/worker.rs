@@ -127,11 +127,38 @@ impl Histogram {
     }
 }
 
+/// Overruns (ticks that start more than a period late) and the runs they come in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Overruns {
+    pub count: u64,
+    /// Runs of consecutive overruns: one stall makes every tick due during it late.
+    pub episodes: u64,
+    late_before: bool,
+}
+
+impl Overruns {
+    /// Count a tick `late_ns` after its deadline, with period `dt_ns`; true if it overran.
+    pub fn record(&mut self, late_ns: u64, dt_ns: u64) -> bool {
+        let over = late_ns > dt_ns;
+        if over {
+            self.count += 1;
+            if !self.late_before {
+                self.episodes += 1;
+            }
+        }
+        self.late_before = over;
+        over
+    }
+}
+
 /// What the worker reports when it stops.
 #[derive(Clone, Debug, Default)]
 pub struct WorkerReport {
     pub ticks: u64,
     pub overruns: u64,
+    /// Runs of consecutive overruns: one stall of the thread makes every tick due during it
+    /// late, then the worker catches up; this counts the stalls.
+    pub overrun_episodes: u64,
     pub lateness: Histogram,
     pub step: Histogram,
     /// Why the physics stopped early, if it did.
@@ -306,6 +333,8 @@ fn rt_throttled() -> bool {
 pub struct PacerReport {
     pub lateness: Histogram,
     pub overruns: u64,
+    /// Runs of consecutive overruns (see [`WorkerReport::overrun_episodes`]).
+    pub overrun_episodes: u64,
     pub notes: Vec<String>,
 }
 
@@ -327,18 +356,18 @@ pub fn pacer_baseline(
             let dt_ns = dt.as_nanos().max(1) as u64;
             let n = (duration.as_nanos() as u64 / dt_ns).max(1);
             let epoch = Instant::now() + dt;
+            let mut overruns = Overruns::default();
             for k in 0..n {
                 let deadline = epoch + Duration::from_nanos(k.saturating_mul(dt_ns));
                 wait_until(deadline, config.spin, config.busy);
                 let late = deadline.elapsed().as_nanos() as u64;
                 r.lateness.record(late);
-                if late > dt_ns {
-                    r.overruns += 1;
-                }
+                overruns.record(late, dt_ns);
             }
             if config.rt_priority > 0 {
                 let _ = realtime(0);
             }
+            (r.overruns, r.overrun_episodes) = (overruns.count, overruns.episodes);
             r
         })?;
     t.join()
@@ -417,6 +446,7 @@ fn run(
     let mut report = WorkerReport::default();
     let mut seq = 0u64;
     let mut recorder = recorder;
+    let mut overruns = Overruns::default();
     loop {
         if shared.stop.load(Ordering::Acquire) {
             break;
@@ -429,10 +459,10 @@ fn run(
         report.lateness.record(late);
         shared.recent_max_late_ns.fetch_max(late, Ordering::Relaxed);
         shared.max_late_ns.fetch_max(late, Ordering::Relaxed);
-        if late > dt_ns {
-            report.overruns += 1;
+        if overruns.record(late, dt_ns) {
             shared.overruns.fetch_add(1, Ordering::Relaxed);
         }
+        (report.overruns, report.overrun_episodes) = (overruns.count, overruns.episodes);
 
         if demand.update() {
             let d = *demand.peek_output_buffer();
@@ -573,6 +603,20 @@ mod tests {
             r.notes.iter().any(|n| n.contains("CPU 1000")),
             "{:?}",
             r.notes
+        );
+    }
+
+    #[test]
+    fn overruns_are_counted_with_the_stalls_they_come_in() {
+        let mut o = Overruns::default();
+        // A 3.5 ms stall at 1 kHz: the three ticks due during it overrun, then on time.
+        for late in [0, 3_500_000, 2_500_000, 1_500_000, 500_000, 0, 1_200_000, 0] {
+            o.record(late, 1_000_000);
+        }
+        assert_eq!((o.count, o.episodes), (4, 2));
+        assert!(
+            !o.record(1_000_000, 1_000_000),
+            "exactly a period late is on time"
         );
     }
 
