@@ -60,6 +60,9 @@ pub struct BenchArgs {
     /// `spin_us` default).
     #[arg(long)]
     pub spin_us: Option<u64>,
+    /// Lock the process's memory (the `lock_memory` setting; implied by --rt-priority).
+    #[arg(long)]
+    pub lock_memory: bool,
     /// Pin the physics thread (and the pacer baseline) to this CPU.
     #[arg(long)]
     pub physics_cpu: Option<usize>,
@@ -166,6 +169,7 @@ fn bench_settings(rate_hz: f64, args: &BenchArgs) -> ServerSettings {
         rt_priority: args.rt_priority,
         net_rt_priority: args.net_rt_priority,
         pacing: args.pacing,
+        lock_memory: args.lock_memory,
         spin_us: args
             .spin_us
             .unwrap_or_else(super::settings::default_spin_us),
@@ -583,8 +587,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
     let settings = bench_settings(100.0, args);
     settings.validate("bench-serve options")?;
-    if args.rt_priority > 0 {
-        // As `vmp serve` does with rt_priority > 0 (here for the pacer baseline too).
+    if args.rt_priority > 0 || args.lock_memory {
+        // As `vmp serve` does (here for the pacer baseline too).
         if let Err(e) = super::worker::lock_memory() {
             println!("memory not locked ({e})");
         }
@@ -797,6 +801,7 @@ mod tests {
             rt_priority: 0,
             net_rt_priority: 0,
             pacing: Pacing::Sleep,
+            lock_memory: false,
             spin_us: None,
             physics_cpu: None,
             no_baseline: true,

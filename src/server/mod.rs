@@ -184,7 +184,7 @@ pub fn serve(
     let local = tokio::task::LocalSet::new();
 
     // Real-time pacing: no page fault may stall the physics thread.
-    if settings.rt_priority > 0 {
+    if settings.rt_priority > 0 || settings.lock_memory {
         if let Err(e) = worker::lock_memory() {
             eprintln!("vmp: memory not locked ({e}): page faults may delay ticks");
         }

@@ -127,6 +127,11 @@ pub struct ServerSettings {
     /// The same for the network (tokio) thread; keep it below `rt_priority`. Default 0.
     #[serde(default)]
     pub net_rt_priority: u8,
+    /// Lock the daemon's memory (`mlockall`), so no page fault — a page the guest handed back
+    /// to a VM's host included — stalls the physics. Always on with `rt_priority` > 0; needs
+    /// CAP_IPC_LOCK or a large enough `ulimit -l`. Default false.
+    #[serde(default)]
+    pub lock_memory: bool,
     /// Pin the physics thread to this CPU (Linux; 0-based, as in `taskset`). Pair it with
     /// `isolcpus`/`nohz_full` or a cgroup cpuset that keeps other work off that CPU. Default:
     /// not pinned.
@@ -207,6 +212,7 @@ impl Default for ServerSettings {
             spin_us: default_spin_us(),
             rt_priority: 0,
             net_rt_priority: 0,
+            lock_memory: false,
             physics_cpu: None,
             shutdown_timeout_s: default_shutdown_timeout_s(),
             metrics_interval_s: default_metrics_interval_s(),
@@ -535,13 +541,19 @@ mod tests {
     #[test]
     fn pacing_and_pinning_are_read() {
         let s = ServerSettings::from_platform_toml(
-            "[server]\npacing = \"busy\"\nphysics_cpu = 1\n",
+            "[server]\npacing = \"busy\"\nphysics_cpu = 1\nlock_memory = true\n",
             "f.toml",
         )
         .unwrap();
-        assert_eq!((s.pacing, s.physics_cpu), (Pacing::Busy, Some(1)));
+        assert_eq!(
+            (s.pacing, s.physics_cpu, s.lock_memory),
+            (Pacing::Busy, Some(1), true)
+        );
         let d = ServerSettings::from_platform_toml("[server]\n", "f.toml").unwrap();
-        assert_eq!((d.pacing, d.physics_cpu), (Pacing::Sleep, None));
+        assert_eq!(
+            (d.pacing, d.physics_cpu, d.lock_memory),
+            (Pacing::Sleep, None, false)
+        );
     }
 
     #[test]

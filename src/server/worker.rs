@@ -277,6 +277,23 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
 pub fn lock_memory() -> Result<(), String> {
     #[cfg(target_os = "linux")]
     {
+        // With a finite RLIMIT_MEMLOCK, MCL_FUTURE makes every allocation past the limit fail
+        // (the process would abort later, not now): lock only without one, or as root.
+        let mut lim = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: getrlimit writes one rlimit struct, which `lim` is.
+        os_result(unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim) })?;
+        // SAFETY: geteuid takes nothing and cannot fail.
+        let root = unsafe { libc::geteuid() } == 0;
+        if lim.rlim_cur != libc::RLIM_INFINITY && !root {
+            return Err(format!(
+                "RLIMIT_MEMLOCK is {} KiB; raise it to unlimited (`ulimit -l unlimited`, \
+                 `--ulimit memlock=-1`) so later allocations cannot fail",
+                lim.rlim_cur / 1024
+            ));
+        }
         // SAFETY: mlockall takes flags only and touches no memory of ours.
         os_result(unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) })
     }
