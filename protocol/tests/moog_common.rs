@@ -7,84 +7,17 @@
 use std::net::SocketAddr;
 
 use vmp_protocol::moog::{Command, MachineState, Mcw, MoogDialect, MoogSettings};
-use vmp_protocol::{
-    actuator_flags, ActuatorInfo, ActuatorKind, Demand, Dialect, Event, Instant, Peer, PlantState,
-    PlatformInfo, Pose, Reach, ReachError, Transmit,
+use vmp_protocol::{actuator_flags, Demand, Dialect, Event, Instant, Peer, Pose, Reach, Transmit};
+
+/// The fixture's numbers, platform, kinematics and plant are the library's (the fuzz targets
+/// and the vector generator use the same ones). Not every test file uses every name.
+#[allow(unused_imports)]
+pub use vmp_protocol::moog::fuzzing::{
+    fixture_info as info, fixture_plant as plant, FakeReach, LEVER, MAX, MIN, NEUTRAL, PARK,
 };
 
-pub const MIN: f64 = 0.1;
-pub const MAX: f64 = 0.4;
-pub const NEUTRAL: f64 = 0.25;
-pub const PARK: f64 = 0.12;
-pub const LEVER: f64 = 0.3;
 /// One frame at 60 Hz, ns.
 pub const FRAME_NS: u64 = 16_666_667;
-
-pub fn info() -> PlatformInfo {
-    PlatformInfo {
-        name: "fixture-6dof-linear".into(),
-        dof: 6,
-        free_axes: [true; 6],
-        actuators: (0..6)
-            .map(|_| ActuatorInfo {
-                kind: ActuatorKind::Linear,
-                min: MIN,
-                max: MAX,
-                max_speed: 0.3,
-                max_effort: 5000.0,
-            })
-            .collect(),
-        neutral: vec![NEUTRAL; 6],
-        park: vec![PARK; 6],
-        park_pose: [0.0, 0.0, PARK - NEUTRAL, 0.0, 0.0, 0.0],
-        controller_rate_hz: 1000.0,
-        reach: [
-            [-0.15, 0.15],
-            [-0.15, 0.15],
-            [-0.13, 0.15],
-            [-0.5, 0.5],
-            [-0.5, 0.5],
-            [-0.5, 0.5],
-        ],
-    }
-}
-
-/// L_i = 0.25 + z + 0.3·m_i, m = (x, y, roll, pitch, yaw, −(x + y + roll + pitch + yaw)).
-pub struct FakeReach;
-
-impl Reach for FakeReach {
-    fn inverse(&self, pose: &Pose) -> Result<Vec<f64>, ReachError> {
-        if let Some(index) = pose.iter().position(|v| !v.is_finite()) {
-            return Err(ReachError::NotFinite { index });
-        }
-        let [x, y, z, r, p, yw] = *pose;
-        let m = [x, y, r, p, yw, -(x + y + r + p + yw)];
-        let t: Vec<f64> = m.iter().map(|mi| NEUTRAL + z + LEVER * mi).collect();
-        self.check_targets(&t)?;
-        Ok(t)
-    }
-
-    fn check_targets(&self, targets: &[f64]) -> Result<(), ReachError> {
-        if targets.len() != 6 {
-            return Err(ReachError::Count {
-                expected: 6,
-                got: targets.len(),
-            });
-        }
-        for (i, t) in targets.iter().enumerate() {
-            if !t.is_finite() {
-                return Err(ReachError::NotFinite { index: i });
-            }
-            if *t < MIN || *t > MAX {
-                return Err(ReachError::Actuator {
-                    actuator: i,
-                    why: format!("{t} outside [{MIN}, {MAX}]"),
-                });
-            }
-        }
-        Ok(())
-    }
-}
 
 /// Forward kinematics of [`FakeReach`].
 pub fn forward(l: &[f64]) -> Pose {
@@ -92,21 +25,6 @@ pub fn forward(l: &[f64]) -> Pose {
     let z = mean - NEUTRAL;
     let m: Vec<f64> = l.iter().map(|li| (li - NEUTRAL - z) / LEVER).collect();
     [m[0], m[1], z, m[2], m[3], m[4]]
-}
-
-/// The fixed plant of the vectors.
-pub fn plant() -> PlantState {
-    PlantState {
-        time: 0.0,
-        measured: vec![0.26, 0.27, 0.28, 0.24, 0.23, 0.22],
-        speed: vec![0.0; 6],
-        effort: vec![0.0; 6],
-        flags: vec![0; 6],
-        pose: [0.01, -0.02, 0.03, 0.04, -0.05, 0.06],
-        twist: [0.0; 6],
-        specific_force: [0.0, 0.0, 9.81],
-        angular_velocity: [0.0; 3],
-    }
 }
 
 pub fn host() -> Peer {

@@ -7,45 +7,14 @@ use std::collections::BTreeMap;
 use std::net::SocketAddr;
 
 use vmp_protocol::smc3::{Smc3Dialect, Smc3Settings};
-use vmp_protocol::{
-    ActuatorInfo, ActuatorKind, Demand, Dialect, Event, Instant, Peer, PlantState, PlatformInfo,
-    Pose, Reach, ReachError,
+use vmp_protocol::{Demand, Dialect, Event, Instant, Peer, PlantState, Pose, Reach, ReachError};
+
+/// `n` rotary actuators, ±1.0 rad, 5 rad/s, 100 N·m, parked at −0.9 rad; and the reader of
+/// the vector files' byte strings: the library's (the fuzz target's seeds use the same ones).
+#[allow(unused_imports)]
+pub use vmp_protocol::smc3::fuzzing::{
+    fixture_info as info, parse_bytes, MAX, MAX_EFFORT, MIN, PARK,
 };
-
-pub const MIN: f64 = -1.0;
-pub const MAX: f64 = 1.0;
-pub const MAX_EFFORT: f64 = 100.0;
-pub const PARK: f64 = -0.9;
-
-/// `n` rotary actuators, ±1.0 rad, 5 rad/s, 100 N·m; parked at −0.9 rad.
-pub fn info(n: usize) -> PlatformInfo {
-    PlatformInfo {
-        name: format!("fixture-{n}"),
-        dof: 3,
-        free_axes: [false, false, true, true, true, false],
-        actuators: (0..n)
-            .map(|_| ActuatorInfo {
-                kind: ActuatorKind::Rotary,
-                min: MIN,
-                max: MAX,
-                max_speed: 5.0,
-                max_effort: MAX_EFFORT,
-            })
-            .collect(),
-        neutral: vec![0.0; n],
-        park: vec![PARK; n],
-        park_pose: [0.0, 0.0, -0.1, 0.0, 0.0, 0.0],
-        controller_rate_hz: 1000.0,
-        reach: [
-            [0.0, 0.0],
-            [0.0, 0.0],
-            [-0.1, 0.1],
-            [-0.2, 0.2],
-            [-0.2, 0.2],
-            [0.0, 0.0],
-        ],
-    }
-}
 
 /// Checks count and limits of actuator targets; the SMC3 dialect never asks for a pose.
 pub struct FakeReach {
@@ -116,49 +85,6 @@ pub fn parse_peer(s: &str) -> Result<Peer, String> {
             .map_err(|e| format!("peer {s}: {e}"));
     }
     Err(format!("unknown peer {s}"))
-}
-
-/// Bytes written as a mix of quoted strings (with `\xNN`, `\\`, `\"` escapes) and bare hex
-/// bytes, e.g. `"[A" 02 00 "]"` or `"[A\x02\x00]"`.
-pub fn parse_bytes(s: &str) -> Result<Vec<u8>, String> {
-    let mut out = Vec::new();
-    let mut chars = s.trim().chars().peekable();
-    while let Some(c) = chars.next() {
-        match c {
-            ' ' | '\t' => {}
-            '"' => loop {
-                match chars.next() {
-                    None => return Err(format!("unterminated string in {s}")),
-                    Some('"') => break,
-                    Some('\\') => match chars.next() {
-                        Some('x') => {
-                            let h: String = chars.by_ref().take(2).collect();
-                            out.push(
-                                u8::from_str_radix(&h, 16).map_err(|e| format!("\\x{h}: {e}"))?,
-                            );
-                        }
-                        Some('\\') => out.push(b'\\'),
-                        Some('"') => out.push(b'"'),
-                        other => return Err(format!("bad escape \\{other:?} in {s}")),
-                    },
-                    Some(ch) if ch.is_ascii() => out.push(ch as u8),
-                    Some(ch) => return Err(format!("non-ASCII {ch:?} in {s}")),
-                }
-            },
-            h => {
-                let mut hex = String::from(h);
-                while let Some(&n) = chars.peek() {
-                    if n == ' ' || n == '"' {
-                        break;
-                    }
-                    hex.push(n);
-                    chars.next();
-                }
-                out.push(u8::from_str_radix(&hex, 16).map_err(|e| format!("hex {hex}: {e}"))?);
-            }
-        }
-    }
-    Ok(out)
 }
 
 fn parse_list(s: &str) -> Result<Vec<f64>, String> {
