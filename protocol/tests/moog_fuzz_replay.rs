@@ -2,7 +2,9 @@
 //! vectors in `protocol/vectors/moog-6dof2000e/`) and over whatever corpus and crash artifacts
 //! `fuzz/` holds: the stable, no-nightly check that CI runs with the tests.
 
-use std::path::Path;
+mod fuzz_corpus;
+
+use fuzz_corpus::replay_dir;
 use vmp_protocol::moog::fuzzing::{
     datagram_seeds, moog_datagram, moog_packet, packet_seeds, parse_vector, run_datagram,
     settings_from_flags, setup_records, setup_state, VectorFile, GARBAGE_PLANT_SEED,
@@ -21,27 +23,6 @@ fn vectors() -> Vec<(String, VectorFile)> {
     }
     out.sort_by(|a, b| a.0.cmp(&b.0));
     out
-}
-
-fn replay_dir(target: &str, f: fn(&[u8])) -> usize {
-    let mut n = 0;
-    for sub in ["corpus", "artifacts"] {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../fuzz")
-            .join(sub)
-            .join(target);
-        let Ok(rd) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        let mut files: Vec<_> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        files.sort();
-        for p in files.into_iter().filter(|p| p.is_file()) {
-            eprintln!("replay {}", p.display());
-            f(&std::fs::read(&p).expect("corpus file"));
-            n += 1;
-        }
-    }
-    n
 }
 
 #[test]

@@ -2,29 +2,10 @@
 //! `protocol/vectors/smc3/`) and over whatever corpus and crash artifacts `fuzz/` holds: the
 //! stable, no-nightly check that CI runs with the tests.
 
-use std::path::Path;
-use vmp_protocol::smc3::fuzzing::{smc3_stream, stream_seed};
+mod fuzz_corpus;
 
-fn replay_dir(target: &str, f: fn(&[u8])) -> usize {
-    let mut n = 0;
-    for sub in ["corpus", "artifacts"] {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../fuzz")
-            .join(sub)
-            .join(target);
-        let Ok(rd) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        let mut files: Vec<_> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        files.sort();
-        for p in files.into_iter().filter(|p| p.is_file()) {
-            eprintln!("replay {}", p.display());
-            f(&std::fs::read(&p).expect("corpus file"));
-            n += 1;
-        }
-    }
-    n
-}
+use fuzz_corpus::replay_dir;
+use vmp_protocol::smc3::fuzzing::{smc3_stream, stream_seed};
 
 #[test]
 fn stream_target_over_vector_seeds_and_corpus() {

@@ -1,7 +1,9 @@
 //! The fuzz targets' bodies over their seeds (from the vectors) and over whatever corpus and
 //! crash artifacts `fuzz/` holds: the stable, no-nightly check that CI runs with the tests.
 
-use std::path::Path;
+mod fuzz_corpus;
+
+use fuzz_corpus::replay_dir;
 use vmp_protocol::vmp::fuzzing::{encode_records, stream_seed, vmp_datagram, vmp_stream};
 use vmp_protocol::vmp::testkit::vector_inputs;
 
@@ -17,27 +19,6 @@ fn vector_texts() -> Vec<(String, String)> {
     }
     out.sort();
     out
-}
-
-fn replay_dir(target: &str, f: fn(&[u8])) -> usize {
-    let mut n = 0;
-    for sub in ["corpus", "artifacts"] {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../fuzz")
-            .join(sub)
-            .join(target);
-        let Ok(rd) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        let mut files: Vec<_> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        files.sort();
-        for p in files.into_iter().filter(|p| p.is_file()) {
-            eprintln!("replay {}", p.display());
-            f(&std::fs::read(&p).expect("corpus file"));
-            n += 1;
-        }
-    }
-    n
 }
 
 #[test]
