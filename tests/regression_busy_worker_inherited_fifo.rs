@@ -46,7 +46,7 @@ fn busy_worker_started_from_a_fifo_thread_runs_under_normal_scheduling() {
         std::thread::sleep(Duration::from_millis(100));
         let policy = policy_of("vmp-physics");
         let report = w.stop();
-        Some((policy, report.overruns))
+        Some((policy, report.overruns.count))
     });
     let Some((policy, _)) = t.join().expect("thread") else {
         return;

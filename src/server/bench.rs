@@ -533,15 +533,17 @@ fn stream_around(
 fn lateness_line(
     label: &str,
     h: &super::worker::Histogram,
-    (overruns, stalls): (u64, u64),
+    o: super::worker::Overruns,
     note: &str,
 ) -> String {
     format!(
-        "{label:<22} n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {overruns} in {stalls} stall(s){note}",
+        "{label:<22} n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  overruns {} in {} stall(s){note}",
         h.count(),
         h.quantile_us(0.5),
         h.quantile_us(0.99),
         h.max_us(),
+        o.count,
+        o.episodes,
     )
 }
 
@@ -730,12 +732,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if let Some(p) = &pacer {
         println!(
             "{}",
-            lateness_line(
-                "pacer alone (baseline)",
-                &p.lateness,
-                (p.overruns, p.overrun_episodes),
-                ""
-            )
+            lateness_line("pacer alone (baseline)", &p.lateness, p.overruns, "")
         );
     }
     println!(
@@ -743,7 +740,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         lateness_line(
             "tick lateness",
             &w.lateness,
-            (w.overruns, w.overrun_episodes),
+            w.overruns,
             "   (target: p99 ≤ 100 µs, 0 overruns)"
         )
     );
@@ -765,7 +762,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         (args.mem_duration * 500.0).round(),
         lost_m,
         host_m.notes(),
-        rep_m.worker.overruns,
+        rep_m.worker.overruns.count,
         rep_m.worker.lateness.quantile_us(0.99)
     );
     let series: Vec<String> = rss_series

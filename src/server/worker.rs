@@ -155,10 +155,9 @@ impl Overruns {
 #[derive(Clone, Debug, Default)]
 pub struct WorkerReport {
     pub ticks: u64,
-    pub overruns: u64,
-    /// Runs of consecutive overruns: one stall of the thread makes every tick due during it
-    /// late, then the worker catches up; this counts the stalls.
-    pub overrun_episodes: u64,
+    /// Overruns, and the stalls they came in (one stall of the thread makes every tick due
+    /// during it late, then the worker catches up).
+    pub overruns: Overruns,
     pub lateness: Histogram,
     pub step: Histogram,
     /// Why the physics stopped early, if it did.
@@ -349,9 +348,7 @@ fn rt_throttled() -> bool {
 #[derive(Clone, Debug, Default)]
 pub struct PacerReport {
     pub lateness: Histogram,
-    pub overruns: u64,
-    /// Runs of consecutive overruns (see [`WorkerReport::overrun_episodes`]).
-    pub overrun_episodes: u64,
+    pub overruns: Overruns,
     pub notes: Vec<String>,
 }
 
@@ -373,18 +370,16 @@ pub fn pacer_baseline(
             let dt_ns = dt.as_nanos().max(1) as u64;
             let n = (duration.as_nanos() as u64 / dt_ns).max(1);
             let epoch = Instant::now() + dt;
-            let mut overruns = Overruns::default();
             for k in 0..n {
                 let deadline = epoch + Duration::from_nanos(k.saturating_mul(dt_ns));
                 wait_until(deadline, config.spin, config.busy);
                 let late = deadline.elapsed().as_nanos() as u64;
                 r.lateness.record(late);
-                overruns.record(late, dt_ns);
+                r.overruns.record(late, dt_ns);
             }
             if config.rt_priority > 0 {
                 let _ = realtime(0);
             }
-            (r.overruns, r.overrun_episodes) = (overruns.count, overruns.episodes);
             r
         })?;
     t.join()
@@ -463,7 +458,6 @@ fn run(
     let mut report = WorkerReport::default();
     let mut seq = 0u64;
     let mut recorder = recorder;
-    let mut overruns = Overruns::default();
     loop {
         if shared.stop.load(Ordering::Acquire) {
             break;
@@ -476,10 +470,9 @@ fn run(
         report.lateness.record(late);
         shared.recent_max_late_ns.fetch_max(late, Ordering::Relaxed);
         shared.max_late_ns.fetch_max(late, Ordering::Relaxed);
-        if overruns.record(late, dt_ns) {
+        if report.overruns.record(late, dt_ns) {
             shared.overruns.fetch_add(1, Ordering::Relaxed);
         }
-        (report.overruns, report.overrun_episodes) = (overruns.count, overruns.episodes);
 
         if demand.update() {
             let d = *demand.peek_output_buffer();
@@ -608,7 +601,7 @@ mod tests {
         let r = pacer_baseline(Duration::from_millis(1), Duration::from_millis(200), cfg).unwrap();
         assert_eq!(r.lateness.count(), 200);
         assert!(r.notes.is_empty(), "{:?}", r.notes);
-        assert!(r.overruns <= r.lateness.count());
+        assert!(r.overruns.count <= r.lateness.count());
         let bad_pin = WorkerConfig {
             cpu: Some(1000),
             ..cfg
