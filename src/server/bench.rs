@@ -496,34 +496,30 @@ fn sleep_until(t: Instant) {
     }
 }
 
+/// Where [`stream`] calls its callback: before a command's exchange, or after it with
+/// the round trip (`None`: lost).
+enum Exchange {
+    Before,
+    After(Option<f64>),
+}
+
 /// Stream motion commands ([`Client::command`]: Moog, heave ±20 mm at 0.5 Hz and roll
 /// ±0.05 rad at 0.3 Hz; vmp, a 0.5 Hz sine of 2 % of each stroke) at `rate` for `secs`,
-/// calling `each` after each exchange.
+/// calling `each` before and after each exchange with the command's index.
 fn stream(
     host: &mut Client,
     rate: f64,
     secs: f64,
-    mut each: impl FnMut(Option<f64>) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
-    stream_around(host, rate, secs, |_| Ok(()), |_, r| each(r))
-}
-
-/// [`stream`] with a call before each exchange too; both get the command's index.
-fn stream_around(
-    host: &mut Client,
-    rate: f64,
-    secs: f64,
-    mut before: impl FnMut(u64) -> anyhow::Result<()>,
-    mut after: impl FnMut(u64, Option<f64>) -> anyhow::Result<()>,
+    mut each: impl FnMut(u64, Exchange) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let period = Duration::from_secs_f64(1.0 / rate);
     let n = (secs * rate).round() as u64;
     let t0 = Instant::now();
     for k in 0..n {
         let t = k as f64 / rate;
-        before(k)?;
+        each(k, Exchange::Before)?;
         let r = host.command(t)?;
-        after(k, r)?;
+        each(k, Exchange::After(r))?;
         sleep_until(t0 + period * (k as u32 + 1));
     }
     Ok(())
@@ -564,6 +560,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
+    let settings = bench_settings(100.0, args);
+    settings.validate("bench-serve options")?;
     let load_before = loadavg();
     println!(
         "bench-serve: dialect {}, {} ({} actuators, {} Hz physics), {cores} cores, load average before {load_before}; \
@@ -572,24 +570,20 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         platform.name(),
         platform.actuator_count(),
         platform.file.controller.rate_hz,
-        args.rt_priority,
-        args.net_rt_priority,
-        args.pacing.name(),
-        match args.pacing {
-            Pacing::Sleep => format!(
-                " (spin {} µs)",
-                args.spin_us.unwrap_or_else(super::settings::default_spin_us)
-            ),
+        settings.rt_priority,
+        settings.net_rt_priority,
+        settings.pacing.name(),
+        match settings.pacing {
+            Pacing::Sleep => format!(" (spin {} µs)", settings.spin_us),
             Pacing::Busy => String::new(),
         },
-        args.physics_cpu
+        settings
+            .physics_cpu
             .map(|c| format!(", physics on CPU {c}"))
             .unwrap_or_default()
     );
 
-    let settings = bench_settings(100.0, args);
-    settings.validate("bench-serve options")?;
-    if args.rt_priority > 0 || args.lock_memory {
+    if settings.locks_memory() {
         // As `vmp serve` does (here for the pacer baseline too).
         if let Err(e) = super::worker::lock_memory() {
             println!("memory not locked ({e})");
@@ -604,12 +598,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         let r = super::worker::pacer_baseline(
             Duration::from_secs_f64(1.0 / platform.file.controller.rate_hz),
             Duration::from_secs_f64(duration),
-            super::worker::WorkerConfig {
-                spin: Duration::from_micros(settings.spin_us),
-                busy: settings.pacing == Pacing::Busy,
-                rt_priority: settings.rt_priority,
-                cpu: settings.physics_cpu,
-            },
+            settings.worker_config(),
         )?;
         for n in &r.notes {
             println!("{n}");
@@ -659,7 +648,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     // thread on the path wakes from idle): the echo ping goes before the command on odd
     // commands and after it on even ones, so both figures hold as many first as second
     // exchanges.
-    let mut ping_echo = |_: ()| -> anyhow::Result<()> {
+    let mut ping_echo = || -> anyhow::Result<()> {
         let t0 = Instant::now();
         pinger.send(&ping)?;
         match pinger.recv(&mut buf) {
@@ -668,28 +657,22 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
         Ok(())
     };
-    let ping_echo = std::cell::RefCell::new(&mut ping_echo);
-    stream_around(
-        &mut host,
-        100.0,
-        duration,
-        |k| {
-            if k % 2 == 1 {
-                (ping_echo.borrow_mut())(())?;
+    stream(&mut host, 100.0, duration, |k, step| {
+        match step {
+            Exchange::Before if k % 2 == 1 => ping_echo()?,
+            Exchange::Before => {}
+            Exchange::After(r) => {
+                match r {
+                    Some(us) => daemon.0.push(us),
+                    None => lost_d += 1,
+                }
+                if k % 2 == 0 {
+                    ping_echo()?;
+                }
             }
-            Ok(())
-        },
-        |k, r| {
-            match r {
-                Some(us) => daemon.0.push(us),
-                None => lost_d += 1,
-            }
-            if k % 2 == 0 {
-                (ping_echo.borrow_mut())(())?;
-            }
-            Ok(())
-        },
-    )?;
+        }
+        Ok(())
+    })?;
     let rep = srv.finish()?;
     let _ = pinger.send(&[0xff]);
 
@@ -703,14 +686,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     // RSS at every tenth of the phase, to tell a plateau from a leak.
     let mem_n = (args.mem_duration * 500.0).round().max(1.0) as u64;
     let mut rss_series = Vec::new();
-    let mut sent_m = 0u64;
-    stream(&mut host_m, 500.0, args.mem_duration, |r| {
-        if r.is_none() {
-            lost_m += 1;
-        }
-        sent_m += 1;
-        if sent_m % (mem_n / 10).max(1) == 0 {
-            rss_series.push(rss_kib());
+    stream(&mut host_m, 500.0, args.mem_duration, |k, step| {
+        if let Exchange::After(r) = step {
+            if r.is_none() {
+                lost_m += 1;
+            }
+            if (k + 1) % (mem_n / 10).max(1) == 0 {
+                rss_series.push(rss_kib());
+            }
         }
         Ok(())
     })?;
@@ -817,13 +800,14 @@ mod tests {
         let mut host = Client::connect(dialect, srv.addr, platform.actuator_count()).unwrap();
         host.engage().unwrap();
         let (mut answered, mut lost) = (0, 0);
-        stream(&mut host, 100.0, 0.5, |r| {
-            match r {
-                Some(us) => {
+        stream(&mut host, 100.0, 0.5, |_, step| {
+            match step {
+                Exchange::Before => {}
+                Exchange::After(Some(us)) => {
                     assert!(us.is_finite() && us > 0.0);
                     answered += 1;
                 }
-                None => lost += 1,
+                Exchange::After(None) => lost += 1,
             }
             Ok(())
         })

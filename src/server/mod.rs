@@ -30,7 +30,6 @@ use std::cell::RefCell;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::rc::Rc;
-use std::time::Duration;
 
 use anyhow::Context;
 use tokio::sync::Notify;
@@ -43,7 +42,7 @@ use crate::config::Platform;
 use crate::sim::Sim;
 pub use driver::{Counters, StopHandle};
 pub use settings::{DialectKind, ServerSettings};
-use worker::{DemandSlot, Worker, WorkerConfig, WorkerReport};
+use worker::{DemandSlot, Worker, WorkerReport};
 
 /// Options of one serve run (the command line's).
 #[derive(Clone, Debug, Default)]
@@ -184,7 +183,7 @@ pub fn serve(
     let local = tokio::task::LocalSet::new();
 
     // Real-time pacing: no page fault may stall the physics thread.
-    if settings.rt_priority > 0 || settings.lock_memory {
+    if settings.locks_memory() {
         if let Err(e) = worker::lock_memory() {
             eprintln!("vmp: memory not locked ({e}): page faults may delay ticks");
         }
@@ -193,12 +192,7 @@ pub fn serve(
     let worker = Worker::start(
         sim,
         epoch,
-        WorkerConfig {
-            spin: Duration::from_micros(settings.spin_us),
-            busy: settings.pacing == settings::Pacing::Busy,
-            rt_priority: settings.rt_priority,
-            cpu: settings.physics_cpu,
-        },
+        settings.worker_config(),
         demand_out,
         snap_in,
         recorder.as_ref().map(|r| r.tx.clone()),

@@ -162,6 +162,23 @@ pub struct ServerSettings {
     pub smc3: Smc3Settings,
 }
 
+impl ServerSettings {
+    /// How the physics thread is paced and scheduled.
+    pub fn worker_config(&self) -> super::worker::WorkerConfig {
+        super::worker::WorkerConfig {
+            spin: std::time::Duration::from_micros(self.spin_us),
+            busy: self.pacing == Pacing::Busy,
+            rt_priority: self.rt_priority,
+            cpu: self.physics_cpu,
+        }
+    }
+
+    /// Whether the daemon locks its memory: `lock_memory`, or real-time scheduling.
+    pub fn locks_memory(&self) -> bool {
+        self.lock_memory || self.rt_priority > 0
+    }
+}
+
 pub fn default_dialect() -> DialectKind {
     DialectKind::Vmp
 }
