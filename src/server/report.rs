@@ -58,15 +58,7 @@ pub struct Conformance {
     limit: usize,
     total: u64,
     entries: Vec<ViolationEntry>,
-    rules: BTreeMap<&'static str, RuleCount>,
-}
-
-#[derive(Clone, Debug)]
-struct RuleCount {
-    count: u64,
-    listed: usize,
-    first_at_s: f64,
-    last_at_s: f64,
+    rules: BTreeMap<&'static str, RuleSummary>,
 }
 
 pub fn hex(bytes: &[u8]) -> String {
@@ -89,7 +81,8 @@ impl Conformance {
     pub fn add(&mut self, at: Instant, peer: Peer, rule: &'static str, detail: &str, bytes: &[u8]) {
         self.total += 1;
         let t = at.as_secs_f64();
-        let e = self.rules.entry(rule).or_insert(RuleCount {
+        let e = self.rules.entry(rule).or_insert_with(|| RuleSummary {
+            rule: rule.to_string(),
             count: 0,
             listed: 0,
             first_at_s: t,
@@ -114,16 +107,7 @@ impl Conformance {
     }
 
     pub fn rules(&self) -> Vec<RuleSummary> {
-        self.rules
-            .iter()
-            .map(|(r, c)| RuleSummary {
-                rule: r.to_string(),
-                count: c.count,
-                listed: c.listed,
-                first_at_s: c.first_at_s,
-                last_at_s: c.last_at_s,
-            })
-            .collect()
+        self.rules.values().cloned().collect()
     }
 
     pub fn to_json(&self, dialect: &str, platform: &str, duration_s: f64) -> String {
