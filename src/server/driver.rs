@@ -88,6 +88,11 @@ struct Limiter {
     suppressed: u64,
 }
 
+/// One line on stderr, stamped with the daemon's time.
+fn say(now: Instant, msg: std::fmt::Arguments) {
+    eprintln!("vmp: {:>10.3} s {msg}", now.as_secs_f64());
+}
+
 impl Limiter {
     fn log(&mut self, now: Instant, msg: impl FnOnce() -> String) {
         if now.nanos() >= self.next_ns {
@@ -96,7 +101,7 @@ impl Limiter {
             } else {
                 String::new()
             };
-            eprintln!("vmp: {:>10.3} s {}{more}", now.as_secs_f64(), msg());
+            say(now, format_args!("{}{more}", msg()));
             self.next_ns = now.nanos().saturating_add(1_000_000_000);
             self.suppressed = 0;
         } else {
@@ -370,17 +375,16 @@ impl Driver {
     /// SIGHUP: the operator's restart of the controller ([`Dialect::restart`]), logged.
     pub fn on_restart(&mut self) {
         let now = self.now();
+        let name = self.dialect.name();
         if self.dialect.restart(now) {
-            eprintln!(
-                "vmp: {:>10.3} s SIGHUP: the {} controller restarts (power cycle)",
-                now.as_secs_f64(),
-                self.dialect.name()
+            say(
+                now,
+                format_args!("SIGHUP: the {name} controller restarts (power cycle)"),
             );
         } else {
-            eprintln!(
-                "vmp: {:>10.3} s SIGHUP ignored: the {} dialect has no restart",
-                now.as_secs_f64(),
-                self.dialect.name()
+            say(
+                now,
+                format_args!("SIGHUP ignored: the {name} dialect has no restart"),
             );
         }
         self.drain(now);
@@ -560,10 +564,7 @@ impl Driver {
     pub fn on_stop_request(&mut self, count: u32) {
         let now = self.now();
         if self.shutdown_deadline.is_none() {
-            eprintln!(
-                "vmp: {:>10.3} s shutting down: parking the platform",
-                now.as_secs_f64()
-            );
+            say(now, format_args!("shutting down: parking the platform"));
             self.refresh_plant(now);
             self.dialect.shutdown(now);
             self.drain(now);
@@ -605,7 +606,7 @@ impl Driver {
         }
         if self.config.metrics_ns > 0 && now >= self.next_metrics {
             self.next_metrics = now.add_nanos(self.config.metrics_ns);
-            eprintln!("vmp: {:>10.3} s {}", now.as_secs_f64(), self.metrics_line());
+            say(now, format_args!("{}", self.metrics_line()));
         }
         if self.shared.failed.load(Ordering::Acquire) && !self.done {
             self.error = Some("the physics stopped (non-finite state)".into());
@@ -616,9 +617,9 @@ impl Driver {
             if self.dialect.is_parked() {
                 self.done = true;
             } else if now >= deadline && !self.done {
-                eprintln!(
-                    "vmp: {:>10.3} s the platform did not park within the shutdown timeout",
-                    now.as_secs_f64()
+                say(
+                    now,
+                    format_args!("the platform did not park within the shutdown timeout"),
                 );
                 self.parked_on_exit = false;
                 self.done = true;
