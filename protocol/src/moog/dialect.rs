@@ -82,7 +82,7 @@ struct Ramp {
     dur: u64,
     next: Instant,
     goal: Goal,
-    /// The ramp starts where the plant is (power-up homing, restart): at its first demand,
+    /// The ramp starts where the plant is (a homing: power-up, restart): at its first demand,
     /// `from` is taken again from the plant's latest measured positions (if it reports them),
     /// so the first demand is where the plant is then, not where it was when the ramp started.
     from_plant: bool,
@@ -224,7 +224,6 @@ impl MoogDialect {
         let from = self.setpoint.clone();
         let to = self.info.park.clone();
         self.start_ramp(now, from, to, self.s.power_up_s, Goal::Home);
-        self.ramp_from_plant();
     }
 
     /// The feedback packet the base would send now.
@@ -304,15 +303,6 @@ impl MoogDialect {
         self.setpoint = from.clone();
         let to = self.info.park.clone();
         self.start_ramp(now, from, to, self.s.power_up_s, Goal::Home);
-        self.ramp_from_plant();
-    }
-
-    /// Mark the ramp just started as starting from the plant: its first demand starts where the
-    /// plant is then (if the plant reports positions by then; else where the ramp started).
-    fn ramp_from_plant(&mut self) {
-        if let Some(r) = self.ramp.as_mut() {
-            r.from_plant = true;
-        }
     }
 
     fn set_state(&mut self, now: Instant, to: MachineState) {
@@ -419,7 +409,8 @@ impl MoogDialect {
             dur,
             next,
             goal,
-            from_plant: false,
+            // The power-up homing and the restart's homing are the ramps from the plant.
+            from_plant: goal == Goal::Home,
         });
     }
 
