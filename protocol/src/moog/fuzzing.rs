@@ -404,21 +404,16 @@ impl Harness for MoogHarness {
                 self.after_limp = true;
                 continue;
             }
-            let homing_from = if !self.homing {
-                None
-            } else if self.measured.len() == targets.len() {
-                Some(self.measured.clone())
-            } else {
-                self.homing_start.clone()
-            };
-            let reference = match &self.last_driven {
-                _ if homing_from.is_some() => homing_from,
-                Some(prev) => Some(prev.clone()),
-                None if self.after_limp && self.measured.len() == targets.len() => {
-                    Some(self.measured.clone())
-                }
-                None => None,
-            };
+            // The reference: a restart's homing starts where the plant is (or was at the
+            // restart); otherwise the last driven demand; after drives-off, the plant.
+            let measured = (self.measured.len() == targets.len()).then_some(&self.measured);
+            let reference = self
+                .homing
+                .then(|| measured.or(self.homing_start.as_ref()))
+                .flatten()
+                .or(self.last_driven.as_ref())
+                .or(measured.filter(|_| self.after_limp))
+                .cloned();
             if let Some(r) = reference {
                 let jump = max_change(&r, targets).unwrap_or(f64::INFINITY);
                 assert!(
