@@ -21,7 +21,7 @@ struct Cli {
 enum Command {
     /// Run a command file through the simulated platform, unpaced, and write every tick.
     Run(RunArgs),
-    /// Validate a platform file and print a summary.
+    /// Validate a platform file (its `[server]` table too) and print a summary.
     Check {
         /// The platform file(s).
         #[arg(required = true)]
@@ -96,13 +96,33 @@ fn main() -> ExitCode {
     }
 }
 
+/// A platform file and its `[server]` table (absent: the defaults), both validated: what
+/// `vmp serve --config` starts from and what `vmp check` checks.
+fn load_with_server(
+    path: &std::path::Path,
+) -> anyhow::Result<(config::Platform, vmp::server::ServerSettings)> {
+    let platform = config::load(path)?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let settings =
+        vmp::server::ServerSettings::from_platform_toml(&text, &path.display().to_string())?;
+    Ok((platform, settings))
+}
+
 fn cmd_check(files: &[PathBuf]) -> anyhow::Result<ExitCode> {
     let mut failed = false;
     for f in files {
-        match config::load(f) {
-            Ok(p) => print!("{}", vmp::batch::check::summary(&p)),
+        match load_with_server(f) {
+            Ok((p, s)) => {
+                print!("{}", vmp::batch::check::summary(&p));
+                println!(
+                    "  server: the {} dialect, {} pacing",
+                    s.dialect.name(),
+                    s.pacing.name()
+                );
+            }
             Err(e) => {
-                eprintln!("error: {:#}", anyhow::Error::from(e));
+                eprintln!("error: {e:#}");
                 failed = true;
             }
         }
@@ -154,13 +174,7 @@ fn cmd_run(args: &RunArgs) -> anyhow::Result<ExitCode> {
 fn cmd_serve(args: &ServeArgs) -> anyhow::Result<ExitCode> {
     use vmp::server::{self, ServeOptions, ServerSettings, StopHandle};
     let (platform, settings) = match &args.config {
-        Some(path) => {
-            let platform = config::load(path)?;
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            let settings = ServerSettings::from_platform_toml(&text, &path.display().to_string())?;
-            (platform, settings)
-        }
+        Some(path) => load_with_server(path)?,
         None => (
             config::parse(
                 server::settings::DEFAULT_SERVER_TOML,
