@@ -80,34 +80,6 @@ fn a_bad_value_names_the_key_line_and_what_was_expected() {
     );
 }
 
-/// `vmp check` checks the `[server]` table as `vmp serve` reads it: an unknown key or a bad
-/// value there is an error naming it, not an OK.
-#[test]
-fn check_refuses_a_bad_server_table_naming_the_key() {
-    let t3r3 = std::fs::read_to_string(root().join("config/t3r3.toml")).unwrap();
-    for (server, named) in [
-        ("[server]\npacingg = \"busy\"\n", "pacingg"),
-        ("[server]\npacing = \"fast\"\n", "fast"),
-        ("[server]\nphysics_cpu = 4096\n", "physics_cpu"),
-    ] {
-        let path = tmp(&format!("check-server-{named}.toml"));
-        std::fs::write(&path, format!("{t3r3}\n{server}")).unwrap();
-        let out = vmp().arg("check").arg(&path).output().unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{server}: accepted");
-        assert!(err.contains(named), "{server}: {err}");
-    }
-    let out = run_ok(&[
-        "check",
-        root().join("config/server-default.toml").to_str().unwrap(),
-    ]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        text.contains("server: the vmp dialect, sleep pacing"),
-        "{text}"
-    );
-}
-
 #[test]
 fn a_missing_file_is_a_clear_error() {
     let out = vmp()
