@@ -6,10 +6,15 @@
 #      (RUSTC_BOOTSTRAP=1 lets the stable compiler take cargo-fuzz's -Z sanitizer flags) and runs
 #      each for a bounded, SEEDED number of inputs: FUZZ_RUNS inputs (default: the per-target
 #      counts below, ~20 s each here) from the vector seeds alone, with libFuzzer's -seed=FUZZ_SEED
-#      (default 1) and -reload=0, into a fresh scratch corpus. Same seeds, same seed, same count:
-#      the same inputs every run (the run prints its inputs' count and final coverage, which
-#      match from run to run). Then it replays whatever they found on the stable build.
-#   FUZZ_RUNS=1000000 ./ci.sh is the documented longer run (README.md, "Long run").
+#      (default 1), -reload=0 and -use_cmp=0, into a fresh scratch corpus. Same seeds, same
+#      seed, same count: the same inputs every run (the run prints its inputs' count and a digest
+#      of the corpus it wrote, which match from run to run). -use_cmp=0 because libFuzzer's
+#      table of compared values takes in values that depend on memory addresses (ASLR, the
+#      environment's size), which made the vmp targets' inputs differ from run to run
+#      (README.md, "Determinism"); FUZZ_CMP=1 turns it back on (the long run does). Then it
+#      replays whatever they found on the stable build.
+#   FUZZ_RUNS=1000000 FUZZ_CMP=1 ./ci.sh is the documented longer run (README.md, "Long run");
+#   FUZZ_TARGETS="a b" runs only those targets (default: every target).
 # If cargo-fuzz is missing it is installed from crates.io (pinned, --locked): measured here at
 # 1 min 35 s wall (54 s CPU) on 2 shared, busy cores, within the ~2 min allowed for it; the
 # install is bounded by FUZZ_INSTALL_TIMEOUT (default 300 s) and FUZZ_INSTALL=0 skips it. If it
@@ -20,7 +25,9 @@
 set -euo pipefail
 runs_override="${FUZZ_RUNS:-}"
 seed="${FUZZ_SEED:-1}"
-case "$runs_override$seed" in (*[!0-9]*) echo "FUZZ_RUNS and FUZZ_SEED must be numbers" >&2; exit 2;; esac
+only="${FUZZ_TARGETS:-}"
+cmp="${FUZZ_CMP:-0}"
+case "$runs_override$seed$cmp" in (*[!0-9]*) echo "FUZZ_RUNS, FUZZ_SEED and FUZZ_CMP must be numbers" >&2; exit 2;; esac
 cd "$(dirname "$0")"
 start=$(date +%s)
 elapsed() { echo "$(( $(date +%s) - start )) s"; }
@@ -67,24 +74,29 @@ RUSTC_BOOTSTRAP=1 cargo fuzz build -O --fuzz-dir "$PWD"
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
 for t in $("$tool" list); do
+    if [ -n "$only" ] && ! [[ " $only " == *" $t "* ]]; then
+        continue
+    fi
     runs="${runs_override:-$(ci_runs "$t")}"
     # Only the vector seeds (vec-*), copied: what earlier runs left in corpus/ does not change
     # this run's inputs.
     mkdir -p "$scratch/$t/seeds" "$scratch/$t/new" "artifacts/$t"
     cp corpus/"$t"/vec-* "$scratch/$t/seeds/"
-    echo "== fuzzing $t: $runs inputs, seed $seed"
+    echo "== fuzzing $t: $runs inputs, seed $seed, use_cmp $cmp"
     t0=$(date +%s)
     status=0
     RUSTC_BOOTSTRAP=1 cargo fuzz run -O --fuzz-dir "$PWD" "$t" "$scratch/$t/new" "$scratch/$t/seeds" -- \
-        -seed="$seed" -runs="$runs" -reload=0 -print_final_stats=1 \
+        -seed="$seed" -runs="$runs" -reload=0 -use_cmp="$cmp" -print_final_stats=1 \
         -artifact_prefix="artifacts/$t/" >"$scratch/$t.log" 2>&1 || status=$?
-    grep -E "^#[0-9]+[[:space:]]+(INITED|DONE)|^stat::(number_of_executed_units|peak_rss)|^Done" "$scratch/$t.log" || true
+    grep -E "^#[0-9]+[[:space:]]+(INITED|DONE)|^stat::(number_of_executed_units|new_units_added|peak_rss)|^Done" "$scratch/$t.log" || true
     if [ "$status" != 0 ]; then
         tail -40 "$scratch/$t.log" >&2
         echo "== $t failed (exit $status); a crash is in artifacts/$t/" >&2
         exit 1
     fi
-    echo "== $t: $runs inputs in $(( $(date +%s) - t0 )) s, $(ls "$scratch/$t/new" | wc -l) new corpus entries"
+    # The corpus it wrote, by name (a name is its content's SHA-1): equal digests, equal inputs.
+    digest=$(ls "$scratch/$t/new" | LC_ALL=C sort | sha1sum | cut -c1-12)
+    echo "== $t: $runs inputs in $(( $(date +%s) - t0 )) s, $(ls "$scratch/$t/new" | wc -l) new corpus entries, corpus digest $digest"
 done
 "$tool" replay
 echo "== fuzz/ci.sh passed after $(elapsed)"
