@@ -113,6 +113,13 @@ pub struct BenchArgs {
     /// a shadow to a second daemon, interleaved in the same run ([`shadow`]).
     #[arg(long)]
     pub through_shadow: bool,
+    /// With --through-shadow: the shadow's `--spin-us`.
+    #[arg(long, default_value_t = crate::shadow::relay::udp::DEFAULT_SPIN.as_micros() as u64)]
+    pub shadow_spin_us: u64,
+    /// With --through-shadow: the shadow's queue to its model (1: nearly every copy dropped,
+    /// the relay measured without the model's work).
+    #[arg(long, default_value_t = 65_536)]
+    pub shadow_queue: usize,
 }
 
 /// The dialect `vmp bench-serve` measures.
@@ -780,6 +787,8 @@ mod tests {
             udp_receive_buffer: None,
             udp_peer_rate_hz: None,
             through_shadow: false,
+            shadow_spin_us: 0,
+            shadow_queue: 65_536,
         }
     }
 

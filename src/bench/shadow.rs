@@ -5,7 +5,8 @@
 //! Two hosts, one straight to the first daemon, one through the shadow to the second, send
 //! the same commands at 100 Hz for `--duration` s, interleaved (the direct one first on even
 //! commands, second on odd ones, so both see the same load and wake-ups). Printed: both round
-//! trips (p50, p99, max, lost), the p50 and p99 the shadow adds (target: p99 ≤ 50 µs), the
+//! trips (p50, p99, max, lost), the p50 and p99 the shadow adds (target: p99 ≤ 50 µs) and the
+//! quantiles of the per-command difference (through − direct, the two back to back), the
 //! copies the shadow's model did not get (queue drops), its worst channel, and the load
 //! average before and after.
 
@@ -47,9 +48,10 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         record: None,
         report: None,
         window: 10.0,
-        queue: 65_536,
+        queue: args.shadow_queue,
         quiet: true,
         model_boot: None,
+        spin_us: args.shadow_spin_us,
     };
     let shadow = Session::start(&p, &sargs)?;
     let Some(&shadow_addr) = shadow.udp.first() else {
@@ -62,6 +64,8 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
 
     println!("latency phase: 100 commands/s to each host for {duration} s …");
     let (mut d, mut s) = (Samples::default(), Samples::default());
+    // Per command k: through − direct, the two exchanges back to back.
+    let mut paired = Samples::default();
     let (mut lost_d, mut lost_s) = (0u64, 0u64);
     let total = (duration * rate).round() as u64;
     let t0 = Instant::now();
@@ -74,12 +78,16 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
             }
             Ok(())
         };
+        let (nd, ns) = (d.0.len(), s.0.len());
         if k % 2 == 0 {
             one(&mut h_direct, &mut d, &mut lost_d)?;
             one(&mut h_shadow, &mut s, &mut lost_s)?;
         } else {
             one(&mut h_shadow, &mut s, &mut lost_s)?;
             one(&mut h_direct, &mut d, &mut lost_d)?;
+        }
+        if let (Some(a), Some(b)) = (d.0.get(nd), s.0.get(ns)) {
+            paired.0.push(b - a);
         }
         let due = t0 + Duration::from_secs_f64((k + 1) as f64 / rate);
         let now = Instant::now();
@@ -98,6 +106,12 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         "added by the shadow    p50 {:>7.1} µs  p99 {:>7.1} µs   (target: p99 ≤ 50 µs)",
         s.q(0.5) - d.q(0.5),
         s.q(0.99) - d.q(0.99)
+    );
+    println!(
+        "paired (through − direct, same k) p50 {:>7.1} µs  p90 {:>7.1} µs  p99 {:>7.1} µs",
+        paired.q(0.5),
+        paired.q(0.9),
+        paired.q(0.99)
     );
     println!(
         "shadow: {} rows compared, worst {} {} %, {} queue drops{}{}",

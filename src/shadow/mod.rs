@@ -53,7 +53,7 @@ use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -105,6 +105,10 @@ pub struct ShadowArgs {
     /// machine switched on a while ago: its power-up and settling time (a few s).
     #[arg(long, value_name = "S")]
     pub model_boot: Option<f64>,
+    /// UDP: how long the relay keeps polling for the controller's reply after it forwarded a
+    /// host's datagram, µs, instead of sleeping until woken (0: sleep at once).
+    #[arg(long, default_value_t = relay::udp::DEFAULT_SPIN.as_micros() as u64)]
+    pub spin_us: u64,
 }
 
 /// Why a shadow cannot start.
@@ -276,7 +280,8 @@ impl Session {
                     lines.push(format!("listening udp {a}"));
                     listening.push(format!("udp:{a}"));
                     udp.push(a);
-                    threads.push(relay::udp::spawn(s, *addr, tap.clone())?);
+                    let spin = Duration::from_micros(args.spin_us);
+                    threads.push(relay::udp::spawn(s, *addr, spin, tap.clone())?);
                 }
                 for l in relay::tcp::bind_all(&listen.tcp)? {
                     let a = l.local_addr()?;
@@ -427,6 +432,9 @@ struct ModelSide {
     boot_ns: u64,
 }
 
+/// How often the model thread takes what the relay queued.
+const MODEL_POLL: Duration = Duration::from_millis(5);
+
 /// The model thread's nice value (relative priority below the relay threads').
 const MODEL_NICE: libc::c_int = 10;
 
@@ -535,17 +543,26 @@ impl ModelSide {
         let mut next_line = Duration::from_secs(1);
         let mut obs = Vec::new();
         let mut order = Reorder::default();
+        let mut disconnected = false;
         loop {
-            match rx.recv_timeout(Duration::from_millis(2)) {
-                Ok(ev) => order.push(ev),
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
+            // Polled, not woken: a relay thread's send never wakes this one (no futex wake on
+            // the relay's path), and the model's work comes in batches at its own times.
+            std::thread::sleep(MODEL_POLL);
+            loop {
+                match rx.try_recv() {
+                    Ok(ev) => order.push(ev),
+                    Err(TryRecvError::Empty) => break,
+                    Err(TryRecvError::Disconnected) => {
+                        disconnected = true;
+                        break;
+                    }
+                }
             }
             let now_ns = epoch.elapsed().as_nanos() as u64;
             while let Some(ev) = order.pop_before(now_ns.saturating_sub(REORDER_NS)) {
                 self.event(ev, &mut obs);
             }
-            if stop.load(Ordering::Relaxed) {
+            if stop.load(Ordering::Relaxed) || disconnected {
                 // What the relay queued before it stopped.
                 while let Ok(ev) = rx.try_recv() {
                     order.push(ev);

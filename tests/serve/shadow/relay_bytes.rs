@@ -143,10 +143,17 @@ fn vmp_tcp_bytes_pass_unchanged_both_ways() {
     let cfg = vmp_config(&dir, "t3r3.toml", None);
     let daemon = Proc::serve(&cfg, &["udp", "tcp"]);
     let spy = Spy::tcp(daemon.tcp.expect("tcp"));
+    let rep = dir.join("tcp.json");
     let shadow = Proc::shadow(
         &cfg,
         &spy.addr.to_string(),
-        &["--listen", "127.0.0.1:0", "--quiet"],
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--quiet",
+            "--report",
+            rep.to_str().expect("utf-8"),
+        ],
         &["udp", "tcp"],
     );
     let mut host = TcpStream::connect(shadow.tcp.expect("tcp")).expect("connect");
@@ -186,6 +193,13 @@ fn vmp_tcp_bytes_pass_unchanged_both_ways() {
     drop(host);
     let (status, _, err) = shadow.stop();
     assert!(status.success(), "{err}");
+    // The model side read both streams: the host's four messages, the daemon's feedback
+    // (the describe's description is no feedback).
+    let r = super::read_report(&rep);
+    assert_eq!(r["host_undecodable"], 0, "{r:#}");
+    assert_eq!(r["real_decoded"]["feedback"], 3, "{r:#}");
+    assert_eq!(r["real_decoded"]["other"], 1, "{r:#}");
+    assert_eq!(r["relay"]["tcp_connections"], 1, "{r:#}");
 }
 
 #[test]
