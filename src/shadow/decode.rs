@@ -10,9 +10,9 @@
 //!   convention ([`moog_to_vmp`]); in length mode there is no pose (counted, no row).
 //! - SMC3: the firmware's [`FrameParser`] on each stream; a `[A f t]` frame (and B, C) gives
 //!   motor M's pot feedback / 4, turned into an angle with the model's scale at the middle of
-//!   the 4 counts it stands for (4f + 1.5). A row is decoded
-//!   once every actuator has reported a position, then at each position frame, the others
-//!   held at their last value.
+//!   the 4 counts it stands for (4f + 1.5). Each position frame makes a row when every motor
+//!   has reported within the last [`SMC3_FRESH_NS`] (the others at their last value); a host
+//!   that reads one motor only (a monitoring stream of one) gives no rows.
 
 use std::collections::HashMap;
 
@@ -67,9 +67,14 @@ pub enum Decoder {
     Smc3 {
         streams: HashMap<Peer, FrameParser>,
         scale: Vec<MotorScale>,
-        last: Vec<Option<f64>>,
+        /// Per motor, the last position and when it came (shadow ns).
+        last: Vec<Option<(f64, u64)>>,
     },
 }
+
+/// SMC3: a row needs every motor's position from within this long (the firmware reports one
+/// motor per frame; an older value is stale, not the machine's state).
+pub const SMC3_FRESH_NS: u64 = 100_000_000;
 
 /// Streams a decoder keeps state for at most (further ones are decoded without history).
 const MAX_STREAMS: usize = 1024;
@@ -106,9 +111,11 @@ impl Decoder {
         }
     }
 
-    /// Decode bytes the real controller sent to `peer`; feedback goes to `out`.
+    /// Decode bytes the real controller sent to `peer` at shadow time `t_ns`; feedback goes to
+    /// `out`.
     pub fn real_bytes(
         &mut self,
+        t_ns: u64,
         peer: Peer,
         bytes: &[u8],
         counts: &mut DecodeCounts,
@@ -178,9 +185,13 @@ impl Decoder {
                                 counts.other += 1;
                                 continue;
                             };
-                            *slot = Some(sc.angle(f64::from(feedback) * 4.0 + 1.5));
+                            *slot = Some((sc.angle(f64::from(feedback) * 4.0 + 1.5), t_ns));
                             counts.feedback += 1;
-                            if let Some(m) = last.iter().copied().collect::<Option<Vec<f64>>>() {
+                            let fresh = |x: &Option<(f64, u64)>| {
+                                x.filter(|(_, at)| t_ns.saturating_sub(*at) <= SMC3_FRESH_NS)
+                                    .map(|(v, _)| v)
+                            };
+                            if let Some(m) = last.iter().map(fresh).collect::<Option<Vec<f64>>>() {
                                 out.push(Observation {
                                     measured: Some(m),
                                     ..Observation::default()
@@ -229,8 +240,8 @@ mod tests {
         let mut out = Vec::new();
         let peer = Peer::Udp("127.0.0.1:9".parse().unwrap());
         for d in [Decoder::vmp(), Decoder::moog(&MoogSettings::default())].iter_mut() {
-            d.real_bytes(peer, b"\xff\x00garbage", &mut counts, &mut out);
-            d.real_bytes(peer, &[], &mut counts, &mut out);
+            d.real_bytes(0, peer, b"\xff\x00garbage", &mut counts, &mut out);
+            d.real_bytes(0, peer, &[], &mut counts, &mut out);
         }
         assert_eq!(counts.undecodable, 4);
         assert!(out.is_empty());
@@ -240,11 +251,11 @@ mod tests {
         }]);
         let tcp = Peer::Tcp("127.0.0.1:9".parse().unwrap());
         let mut c = DecodeCounts::default();
-        d.real_bytes(tcp, b"[A\x80\x80x", &mut c, &mut out);
+        d.real_bytes(0, tcp, b"[A\x80\x80x", &mut c, &mut out);
         assert_eq!(c.undecodable, 1);
         // A position frame split over two reads, after the broken one.
-        d.real_bytes(tcp, b"[A\x80", &mut c, &mut out);
-        d.real_bytes(tcp, b"\x10]", &mut c, &mut out);
+        d.real_bytes(0, tcp, b"[A\x80", &mut c, &mut out);
+        d.real_bytes(0, tcp, b"\x10]", &mut c, &mut out);
         assert_eq!(out.len(), 1);
         let m = out[0].measured.clone().unwrap();
         let want = -1.0 + (128.0 * 4.0 + 1.5) / 1023.0 * 2.0;
@@ -268,7 +279,7 @@ mod tests {
         let mut counts = DecodeCounts::default();
         let mut out = Vec::new();
         let peer = Peer::Udp("127.0.0.1:9".parse().unwrap());
-        d.real_bytes(peer, &fb.to_bytes(), &mut counts, &mut out);
+        d.real_bytes(0, peer, &fb.to_bytes(), &mut counts, &mut out);
         assert_eq!(out.len(), 1);
         let p = out[0].pose.unwrap();
         assert!(p[2].abs() < 1e-7 && (p[1] + 0.01).abs() < 1e-7, "{p:?}");

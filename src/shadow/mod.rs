@@ -613,7 +613,8 @@ impl ModelSide {
                     self.delays.push(t_ns.saturating_sub(h) as f64 * 1e-3);
                 }
                 obs.clear();
-                self.decoder.real_bytes(peer, &bytes, &mut self.counts, obs);
+                self.decoder
+                    .real_bytes(t_ns, peer, &bytes, &mut self.counts, obs);
                 let t = t_ns as f64 * 1e-9;
                 for o in obs.iter() {
                     self.observe(t, o);

@@ -112,7 +112,7 @@ fn worst_of(report: &serde_json::Value, prefixes: &[&str]) -> f64 {
 }
 
 /// `vmp compare`, `vmp fit` and `vmp view` read a shadow recording and its model file.
-fn check_recording_reads(rec: &Path, config: &Path, channel: &str) {
+pub(super) fn check_recording_reads(rec: &Path, config: &Path, channel: &str) {
     let model = rec.with_file_name(format!(
         "{}.model.csv",
         rec.file_stem().expect("stem").to_string_lossy()

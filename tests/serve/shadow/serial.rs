@@ -113,8 +113,24 @@ fn smc3_through_the_shadows_pseudo_terminal_gets_the_daemons_bytes_and_is_record
         let r = ask(&mut port, q);
         assert_eq!((r[0], r[1], r[4]), (b'[', q[3], b']'), "{r:?}");
     }
+    // Both motors moving (a 0.5 Hz sine of ±120 counts about the centre) and both read, at
+    // 50 Hz, as a host polls them; then motor 1's monitoring stream for a moment (one motor
+    // reported: no rows of its own).
+    let t0 = Instant::now();
+    for k in 0..80u64 {
+        let x = (k as f64 / 50.0 * 0.5 * std::f64::consts::TAU).sin();
+        for (m, sign) in [(b'A', 1.0), (b'B', -1.0)] {
+            let c = (512.0 + sign * 120.0 * x).round() as u16;
+            let [hi, lo] = c.to_be_bytes();
+            port.write_all(&[b'[', m, hi, lo, b']']).expect("write");
+        }
+        port.write_all(b"[rdA][rdB]").expect("write");
+        let r = read_n(&mut port, 10);
+        assert_eq!((r[1], r[6]), (b'A', b'B'), "{r:?}");
+        crate::serve_common::pace(t0, k, 50.0);
+    }
     port.write_all(b"[mo1]").expect("write");
-    let stream = read_n(&mut port, 10 * 40);
+    let stream = read_n(&mut port, 4 * 10);
     port.write_all(b"[mo0]").expect("write");
     assert!(stream.chunks(5).all(|f| f[0] == b'[' && f[4] == b']'));
     std::thread::sleep(Duration::from_millis(100));
@@ -126,7 +142,8 @@ fn smc3_through_the_shadows_pseudo_terminal_gets_the_daemons_bytes_and_is_record
 
     let r = read_report(&rep);
     assert_eq!(r["dialect"], "smc3");
-    assert!(r["rows"].as_u64().unwrap_or(0) >= 15, "{r:#}");
+    // One row per poll (the two replies of one poll arrive together: one time).
+    assert!(r["rows"].as_u64().unwrap_or(0) >= 60, "{r:#}");
     assert_eq!(r["real_decoded"]["undecodable"], 0, "{r:#}");
     let real = crate::common::Table::read(&rec);
     let model = crate::common::Table::read(&dir.join("smc3.model.csv"));
@@ -136,12 +153,21 @@ fn smc3_through_the_shadows_pseudo_terminal_gets_the_daemons_bytes_and_is_record
         "the contract's SMC3 columns"
     );
     assert_eq!(real.rows.len(), model.rows.len());
+    super::deviation::check_recording_reads(&rec, &cfg, "thetam1");
     // The real positions (pot counts / 4) against the model's: within the 4 counts a
-    // reply's byte stands for (0.0127 rad on this scale).
+    // reply's byte stands for (0.0127 rad on this scale) and what the motors move in a few
+    // ms (the model's sample is the one at the reply's arrival).
     for (a, b) in real.rows.iter().zip(&model.rows) {
         assert_eq!(a[0], b[0]);
         for c in 3..5 {
-            assert!((a[c] - b[c]).abs() < 0.02, "{a:?} {b:?}");
+            assert!((a[c] - b[c]).abs() < 0.05, "{a:?} {b:?}");
         }
     }
+    let moved = real
+        .rows
+        .iter()
+        .map(|r| r[3])
+        .fold(f64::NEG_INFINITY, f64::max)
+        - real.rows.iter().map(|r| r[3]).fold(f64::INFINITY, f64::min);
+    assert!(moved > 0.1, "motor 1 moved {moved} rad");
 }
