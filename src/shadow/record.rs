@@ -145,7 +145,8 @@ impl Side {
 /// Counts of rows not written.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Skipped {
-    /// A decoded value was NaN or infinite (vmp: targets are NaN before the first demand).
+    /// A decoded value was NaN or infinite (vmp: targets are NaN before the first demand),
+    /// or the feedback lacks a channel of the layout (another actuator count).
     pub non_finite: u64,
     /// Not after the previous row's time (two feedbacks of the same controller tick).
     pub not_later: u64,

@@ -173,3 +173,104 @@ fn a_real_side_that_sends_garbage_then_goes_silent_is_reported_and_relayed_uncha
     // Nothing decoded: the report says so instead of a table.
     assert!(r["compare_error"].is_string(), "{r:#}");
 }
+
+#[test]
+fn a_fault_and_a_state_of_the_real_base_the_model_does_not_share_are_reported_with_when() {
+    use vmp::client::moog::MoogHost;
+    use vmp_protocol::moog::Mcw;
+    let dir = tmpdir("shadow-fault");
+    let model = moog_config(&dir, "moog.toml", None);
+    // The real base's envelope is narrower in surge (±2 cm) and a command beyond it parks
+    // the base (FAULT 1, then IDLE); the shadow's file has the published ±0.25 m.
+    let real_cfg = dir.join("moog-narrow.toml");
+    let text = std::fs::read_to_string(&model).expect("read");
+    std::fs::write(
+        &real_cfg,
+        format!(
+            "{text}range_fault_action = \"park\"\n\n[server.moog.envelope]\nsurge = [-0.02, 0.02]\n"
+        ),
+    )
+    .expect("write");
+    let daemon = Proc::serve(&real_cfg, &["udp"]);
+    std::thread::sleep(Duration::from_secs(2));
+    let rep = dir.join("fault.json");
+    let shadow = Proc::shadow(
+        &model,
+        &daemon.udp.expect("udp").to_string(),
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--model-boot",
+            "2",
+            "--report",
+            rep.to_str().expect("utf-8"),
+        ],
+        &["udp"],
+    );
+    let host =
+        MoogHost::with_timeout(shadow.udp.expect("udp"), Duration::from_millis(500)).expect("host");
+    host.engage(60.0).expect("ENGAGED through the shadow");
+    // The power-up and engage take at least 0.5 s of the base's timings (shadow clock).
+    let engaged_at = 0.5;
+    let n = host.neutral();
+    let t0 = Instant::now();
+    // Surge out to 4 cm in 1 mm steps, then hold it: 2 s at 60 Hz.
+    for k in 0..120u64 {
+        let mut v = n;
+        v[3] = (0.001 * (k + 1).min(40) as f64) as f32;
+        let _ = host.exchange(Mcw::NewPosition, v).expect("exchange");
+        crate::serve_common::pace(t0, k, 60.0);
+    }
+    let (status, _, err) = shadow.stop();
+    assert!(status.success(), "{err}");
+    let r = read_report(&rep);
+    let episodes = r["episodes"].as_array().expect("episodes");
+    let of = |kind: &str| {
+        episodes
+            .iter()
+            .find(|e| e["kind"] == kind)
+            .unwrap_or_else(|| panic!("no {kind} episode: {r:#}"))
+    };
+    let fault = of("fault");
+    let state = of("state");
+    assert!(
+        fault["detail"]
+            .as_str()
+            .unwrap_or("")
+            .contains("fault bits"),
+        "{r:#}"
+    );
+    assert!(
+        state["detail"]
+            .as_str()
+            .unwrap_or("")
+            .contains("the model ENGAGED")
+            || state["detail"]
+                .as_str()
+                .unwrap_or("")
+                .contains("the model engaged"),
+        "{r:#}"
+    );
+    // Both began after the engage (the shadow ran about 1–3 s by then) and before the end.
+    let duration = r["duration_s"].as_f64().expect("duration");
+    for e in [fault, state] {
+        let from = e["from_s"].as_f64().expect("from");
+        assert!(from > engaged_at && from < duration, "{e:#} in {r:#}");
+    }
+    assert!(
+        err.contains("the real controller reports fault bits"),
+        "{err}"
+    );
+    assert!(
+        err.contains("FAULT since") || err.contains("STATE since"),
+        "{err}"
+    );
+    assert_eq!(
+        r["model"]["state"]
+            .as_str()
+            .map(str::to_lowercase)
+            .as_deref(),
+        Some("engaged"),
+        "{r:#}"
+    );
+}
