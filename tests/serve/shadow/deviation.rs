@@ -244,3 +244,90 @@ fn vmp_shadow_of_an_unmodified_daemon_shows_no_deviation_and_of_a_heavier_one_a_
         "unmodified {same_pct} %, heavier {diff_pct} %: {diff:#}"
     );
 }
+
+/// A vmp host over TCP, on raw frames: one reply per message.
+struct TcpHost {
+    s: std::net::TcpStream,
+    asm: vmp_protocol::vmp::wire::Reassembler,
+    seq: u32,
+}
+
+impl TcpHost {
+    fn exchange(&mut self, m: Message) -> vmp_protocol::vmp::wire::Frame {
+        use std::io::{Read, Write};
+        use vmp_protocol::vmp::wire::{self as vw, Reassembled};
+        self.seq += 1;
+        let bytes = vw::Frame::new(self.seq, u64::from(self.seq), m).emit_framed();
+        self.s.write_all(&bytes).expect("write");
+        let mut buf = [0u8; 9000];
+        loop {
+            let n = self.s.read(&mut buf).expect("a reply through the shadow");
+            assert!(n > 0, "closed");
+            if let Some(Reassembled::Message(m)) = self.asm.push(&buf[..n]).into_iter().last() {
+                return vw::parse(&m).expect("a vmp message");
+            }
+        }
+    }
+}
+
+#[test]
+fn vmp_over_tcp_through_the_shadow_shows_no_deviation() {
+    use vmp_protocol::vmp::wire::WireState;
+    let dir = tmpdir("shadow-vmp-tcp-deviation");
+    let cfg = vmp_config(&dir, "t3r3.toml", None);
+    let daemon = Proc::serve(&cfg, &["udp", "tcp"]);
+    std::thread::sleep(Duration::from_secs(BOOT_S));
+    let rep = dir.join("tcp.json");
+    let shadow = Proc::shadow(
+        &cfg,
+        &daemon.tcp.expect("tcp").to_string(),
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--report",
+            rep.to_str().expect("utf-8"),
+            "--model-boot",
+            &BOOT_S.to_string(),
+        ],
+        &["udp", "tcp"],
+    );
+    let s = std::net::TcpStream::connect(shadow.tcp.expect("tcp")).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(5)))
+        .expect("timeout");
+    s.set_nodelay(true).expect("nodelay");
+    let mut host = TcpHost {
+        s,
+        asm: vmp_protocol::vmp::wire::Reassembler::new(),
+        seq: 0,
+    };
+    host.exchange(Message::Engage);
+    let t0 = Instant::now();
+    loop {
+        let f = host.exchange(Message::Poll);
+        if let vmp_protocol::vmp::wire::Message::Feedback(fb) = f.message {
+            if fb.state == WireState::Engaged {
+                break;
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "not engaged");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let t0 = Instant::now();
+    for k in 0..300u64 {
+        let pose = motion(k as f64 / 100.0).map(|x| 0.5 * x);
+        host.exchange(Message::Pose(pose));
+        pace(t0, k, 100.0);
+    }
+    drop(host);
+    let (status, _, err) = shadow.stop();
+    assert!(status.success(), "{err}");
+    let r = read_report(&rep);
+    let motion_pct = worst_of(&r, &["thetam", "x", "y", "z", "roll", "pitch", "yaw"]);
+    eprintln!(
+        "vmp over TCP: positions and pose {motion_pct} %, {}",
+        r["worst_channel"]
+    );
+    assert!(r["rows"].as_u64().unwrap_or(0) > 250, "{r:#}");
+    assert!(motion_pct < 1.0, "{r:#}");
+    assert_eq!(r["relay"]["tcp_connections"], 1, "{r:#}");
+}
