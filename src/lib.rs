@@ -5,6 +5,7 @@
 //! - [`sim`]: the rapier world, the actuator model and the fixed-step worker.
 //! - [`batch`]: `vmp run`, `vmp sweep` and `vmp compare`, without a clock.
 //! - [`server`]: the real-time daemon (`vmp serve`).
+//! - [`shadow`]: `vmp shadow`, a relay to a real controller with the model compared beside it.
 //! - [`client`]: hosts of the daemon's dialects (the benchmark's and the tests').
 //! - [`bench`]: `vmp bench-serve`, the daemon's latency and memory on this machine.
 //! - [`web`]: the live view in the browser, `/metrics`, `/health`, and `vmp view`.
@@ -15,5 +16,6 @@ pub mod client;
 pub mod config;
 pub mod kinematics;
 pub mod server;
+pub mod shadow;
 pub mod sim;
 pub mod web;

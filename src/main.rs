@@ -39,6 +39,9 @@ enum Command {
     Sweep(vmp::batch::sweep::SweepArgs),
     /// Serve the simulated platform in real time on the network (a drop-in controller).
     Serve(ServeArgs),
+    /// Relay a host to a real controller, unchanged, and compare the model with the real
+    /// feedback channel by channel (a line a second, a final report, `--record` both sides).
+    Shadow(vmp::shadow::ShadowArgs),
     /// Measure the daemon's round trip, tick lateness and memory on this machine.
     BenchServe(vmp::bench::BenchArgs),
     /// Replay a `vmp run` output or a `vmp serve --record` file in the browser.
@@ -128,6 +131,10 @@ fn main() -> ExitCode {
         Command::Sweep(args) => vmp::batch::sweep::run(&args),
         Command::Fit(args) => vmp::batch::fit::run(&args),
         Command::Serve(args) => cmd_serve(&args),
+        Command::Shadow(args) => {
+            log::init(LogFormat::Human);
+            vmp::shadow::run(&args)
+        }
         Command::BenchServe(args) => {
             log::init(LogFormat::Human);
             vmp::bench::run(&args).map(|()| ExitCode::SUCCESS)

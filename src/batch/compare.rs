@@ -227,24 +227,28 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
         write_svg(path, &al, &report, &labels)?;
     }
 
-    print!("{}", render_table(args, &a, &b, &opts, &report, verdict));
+    let labels = (args.a.display().to_string(), args.b.display().to_string());
+    print!(
+        "{}",
+        render_table((&labels.0, &labels.1), (&a, &b), &opts, &report, verdict)
+    );
     Ok(match verdict {
         Some(Verdict { pass: false, .. }) => ExitCode::from(1),
         _ => ExitCode::SUCCESS,
     })
 }
 
-/// The human-readable report `vmp compare` prints.
-fn render_table(
-    args: &CompareArgs,
-    a: &Recording,
-    b: &Recording,
+/// The human-readable report `vmp compare` prints, for recordings `a` and `b` named by
+/// `labels` (their paths; `vmp shadow` names its two sides).
+pub fn render_table(
+    labels: (&str, &str),
+    (a, b): (&Recording, &Recording),
     opts: &CompareOptions,
     report: &Report,
     verdict: Option<Verdict>,
 ) -> String {
     let mut out = String::new();
-    render_inputs(&mut out, args, (a, b), opts, report);
+    render_inputs(&mut out, labels, (a, b), opts, report);
     render_channels(&mut out, report);
     render_verdict(&mut out, report, verdict);
     out
@@ -253,7 +257,7 @@ fn render_table(
 /// The two recordings, the overlap compared, the delay search and the smoothing.
 fn render_inputs(
     out: &mut String,
-    args: &CompareArgs,
+    labels: (&str, &str),
     (a, b): (&Recording, &Recording),
     opts: &CompareOptions,
     report: &Report,
@@ -266,8 +270,8 @@ fn render_inputs(
             format_sig(r.t.last().copied().unwrap_or(0.0))
         )
     };
-    let _ = writeln!(out, "A: {}  ({})", args.a.display(), span(a));
-    let _ = writeln!(out, "B: {}  ({})", args.b.display(), span(b));
+    let _ = writeln!(out, "A: {}  ({})", labels.0, span(a));
+    let _ = writeln!(out, "B: {}  ({})", labels.1, span(b));
     let _ = writeln!(
         out,
         "overlap {}..{} s, {} samples of A; delay {}; smoothing {}",

@@ -93,15 +93,18 @@ pub struct Recording {
     pub angular_velocity: Option<Vec<Vec<f32>>>,
 }
 
+/// Where each channel is in the file. Only `t` and the targets are required: without
+/// `theta*` the drawing uses `thetam*` (or the targets), without a pose the forward kinematics
+/// of the angles, and missing efforts, speeds and flags read as 0.
 struct Columns {
     t: usize,
     theta: Vec<usize>,
     measured: Vec<usize>,
-    effort: Vec<usize>,
-    pose: Vec<usize>,
+    effort: Option<Vec<usize>>,
+    pose: Option<Vec<usize>>,
     target: Vec<usize>,
-    speed: Vec<usize>,
-    flags: Vec<usize>,
+    speed: Option<Vec<usize>>,
+    flags: Option<Vec<usize>>,
     host_kind: Option<usize>,
     host_count: Option<usize>,
     /// `accel_x..z` then `gyro_x..z`, when the file has all six.
@@ -138,9 +141,18 @@ impl Recording {
                 column: name,
             })
         };
-        let n = (1..)
-            .take_while(|i| find(&format!("theta{i}")).is_some())
-            .count();
+        // The actuator count: the true angles' columns, or where a file has none (a `vmp
+        // shadow` recording: what the real controller reports) the measured ones, or the
+        // targets.
+        let count = |p: &str| {
+            (1..)
+                .take_while(|i| find(&format!("{p}{i}")).is_some())
+                .count()
+        };
+        let n = [count("theta"), count("thetam"), count("target")]
+            .into_iter()
+            .find(|&k| k > 0)
+            .unwrap_or(0);
         if n == 0 {
             return Err(ReplayError::Column {
                 file: file.to_string(),
@@ -160,18 +172,29 @@ impl Recording {
         let per = |prefix: &str| -> Result<Vec<usize>, ReplayError> {
             (1..=n).map(|i| need(format!("{prefix}{i}"))).collect()
         };
+        // Columns a file may lack (a shadow recording has what its dialect reports): all of
+        // the group or none.
+        let maybe = |prefix: &str| -> Option<Vec<usize>> {
+            (1..=n).map(|i| find(&format!("{prefix}{i}"))).collect()
+        };
+        let target = per("target")?;
+        let measured = maybe("thetam");
+        let theta = maybe("theta")
+            .or_else(|| measured.clone())
+            .unwrap_or_else(|| target.clone());
+        let pose: Option<Vec<usize>> = ["x", "y", "z", "roll", "pitch", "yaw"]
+            .iter()
+            .map(|a| find(a))
+            .collect();
         let cols = Columns {
             t: need("t".into())?,
-            theta: per("theta")?,
-            measured: per("thetam")?,
-            effort: per("tau")?,
-            pose: ["x", "y", "z", "roll", "pitch", "yaw"]
-                .iter()
-                .map(|a| need(a.to_string()))
-                .collect::<Result<_, _>>()?,
-            target: per("target")?,
-            speed: per("omega")?,
-            flags: per("flags")?,
+            measured: measured.unwrap_or_else(|| theta.clone()),
+            theta,
+            effort: maybe("tau"),
+            pose,
+            target,
+            speed: maybe("omega"),
+            flags: maybe("flags"),
             host_kind: find("host_kind"),
             host_count: find("host_count"),
             imu: ["accel", "gyro"]
@@ -208,6 +231,7 @@ impl Recording {
         let mut flags_since = vec![0u8; n];
         let mut host_since = 0u64;
         let mut pending: Option<Row> = None;
+        let mut last_pose: Vec<f64> = vec![0.0; 6];
         let mut record = csv::StringRecord::new();
         while reader.read_record(&mut record).map_err(csv_err)? {
             rec.rows += 1;
@@ -231,7 +255,19 @@ impl Recording {
                 });
             }
             previous = t;
-            let row = Row::read(&cols, &num)?;
+            let mut row = Row::read(&cols, &num)?;
+            if cols.pose.is_none() {
+                // No pose in the file: where the angles put the plate (the last pose the
+                // guess; home where the kinematics do not converge).
+                let guess: [f64; 6] =
+                    std::array::from_fn(|a| last_pose.get(a).copied().unwrap_or(0.0));
+                let p = platform
+                    .kinematics
+                    .forward(&row.theta, &guess)
+                    .unwrap_or([0.0; 6]);
+                row.pose = p.to_vec();
+                last_pose = row.pose.clone();
+            }
             for (acc, f) in flags_since.iter_mut().zip(&row.flags) {
                 *acc |= f;
             }
@@ -372,19 +408,24 @@ impl Row {
         num: &dyn Fn(usize) -> Result<f64, ReplayError>,
     ) -> Result<Row, ReplayError> {
         let all = |idx: &[usize]| idx.iter().map(|&i| num(i)).collect::<Result<Vec<_>, _>>();
+        let n = c.target.len();
+        let or_zero = |idx: &Option<Vec<usize>>, k: usize| match idx {
+            Some(idx) => all(idx),
+            None => Ok(vec![0.0; k]),
+        };
         Ok(Row {
             t: num(c.t)?,
             theta: all(&c.theta)?,
             measured: all(&c.measured)?,
             target: all(&c.target)?,
-            effort: all(&c.effort)?,
-            speed: all(&c.speed)?,
+            effort: or_zero(&c.effort, n)?,
+            speed: or_zero(&c.speed, n)?,
             // Flags are small integers; anything else is cut to the three known bits.
-            flags: all(&c.flags)?
+            flags: or_zero(&c.flags, n)?
                 .iter()
                 .map(|f| (f.clamp(0.0, 255.0) as u8) & 0x07)
                 .collect(),
-            pose: all(&c.pose)?,
+            pose: or_zero(&c.pose, 6)?,
             host_kind: c.host_kind.map(num).transpose()?.unwrap_or(0.0),
             host_count: c
                 .host_count

@@ -16,6 +16,8 @@ mod serve_net;
 mod serve_session;
 mod serve_smc3;
 mod serve_vmp;
+// `vmp shadow` in front of a `vmp serve` daemon playing the real controller.
+mod shadow;
 // The live view, /metrics, /health and `vmp view` (the HTTP side, the real daemon, Chromium).
 mod web;
 

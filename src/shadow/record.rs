@@ -1,0 +1,299 @@
+//! `--record R.csv`: one row per decoded real feedback, and `R.model.csv` beside it with the
+//! same columns from the shadow's model at the same rows (the contract is in
+//! [`crate::shadow`]'s documentation and `docs/shadow.md`).
+//!
+//! The rows are also kept in memory (up to [`MAX_MEMORY_ROWS`]) for the final `vmp compare`
+//! table and the sliding window of the per-second line.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::batch::compare::Recording;
+use crate::server::DialectKind;
+use crate::sim::Snapshot;
+
+use super::decode::Observation;
+
+/// Rows kept in memory for the final report (about 10 minutes at 1 kHz of feedback); later
+/// rows are still written to the files.
+pub const MAX_MEMORY_ROWS: usize = 600_000;
+
+const POSE: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+
+/// Which channels a dialect's feedback carries, and their order in the files.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    pub kind: DialectKind,
+    pub n: usize,
+    /// Column names after `t`.
+    pub names: Vec<String>,
+    /// Which of them are measured channels (scored on the per-second line).
+    pub measured: Vec<bool>,
+}
+
+impl Layout {
+    pub fn new(kind: DialectKind, n: usize) -> Layout {
+        let per = |p: &'static str| (1..=n).map(move |i| format!("{p}{i}"));
+        let mut names: Vec<String> = per("target").collect();
+        match kind {
+            DialectKind::Vmp => {
+                names.extend(per("thetam"));
+                names.extend(per("omega"));
+                names.extend(per("tau"));
+                names.extend(POSE.iter().map(|s| s.to_string()));
+                names.push("state".into());
+            }
+            DialectKind::Moog6dof2000e => {
+                names.extend(POSE.iter().map(|s| s.to_string()));
+                names.push("state".into());
+            }
+            DialectKind::Smc3 => names.extend(per("thetam")),
+        }
+        let measured = names
+            .iter()
+            .map(|s| !s.starts_with("target") && s != "state")
+            .collect();
+        Layout {
+            kind,
+            n,
+            names,
+            measured,
+        }
+    }
+
+    /// The real row of `obs` (None when it lacks a channel this layout has). `model_target`
+    /// is the model's demand in force, the `target` of dialects whose feedback has none.
+    pub fn real_row(&self, obs: &Observation, model_target: &[f64]) -> Option<Vec<f64>> {
+        let mut row = Vec::with_capacity(self.names.len());
+        row.extend_from_slice(obs.targets.as_deref().unwrap_or(model_target));
+        match self.kind {
+            DialectKind::Vmp => {
+                row.extend_from_slice(obs.measured.as_deref()?);
+                row.extend_from_slice(obs.speed.as_deref()?);
+                row.extend_from_slice(obs.effort.as_deref()?);
+                row.extend_from_slice(obs.pose.as_ref()?);
+                row.push(f64::from(obs.state?));
+            }
+            DialectKind::Moog6dof2000e => {
+                row.extend_from_slice(obs.pose.as_ref()?);
+                row.push(f64::from(obs.state?));
+            }
+            DialectKind::Smc3 => row.extend_from_slice(obs.measured.as_deref()?),
+        }
+        (row.len() == self.names.len()).then_some(row)
+    }
+
+    /// The model's row: its snapshot, its dialect's demand in force and its state code.
+    pub fn model_row(&self, s: &Snapshot, target: &[f64], state: u32) -> Vec<f64> {
+        let mut row = Vec::with_capacity(self.names.len());
+        row.extend_from_slice(target);
+        match self.kind {
+            DialectKind::Vmp => {
+                row.extend_from_slice(s.measured());
+                row.extend_from_slice(s.speed());
+                row.extend_from_slice(s.torque());
+                row.extend_from_slice(&s.pose);
+                row.push(f64::from(state));
+            }
+            DialectKind::Moog6dof2000e => {
+                row.extend_from_slice(&s.pose);
+                row.push(f64::from(state));
+            }
+            DialectKind::Smc3 => row.extend_from_slice(s.measured()),
+        }
+        row
+    }
+}
+
+/// The path of the model's file beside `real`: `R.csv` → `R.model.csv`.
+pub fn model_path(real: &Path) -> PathBuf {
+    let stem = real
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "shadow".into());
+    let ext = real
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "csv".into());
+    real.with_file_name(format!("{stem}.model.{ext}"))
+}
+
+/// Both sides' rows in memory, column-wise.
+#[derive(Clone, Debug, Default)]
+pub struct Side {
+    pub t: Vec<f64>,
+    pub columns: Vec<Vec<f64>>,
+}
+
+impl Side {
+    fn push(&mut self, t: f64, row: &[f64]) {
+        if self.columns.len() != row.len() {
+            self.columns = vec![Vec::new(); row.len()];
+        }
+        self.t.push(t);
+        for (c, &v) in self.columns.iter_mut().zip(row) {
+            c.push(v);
+        }
+    }
+
+    pub fn recording(&self, names: &[String]) -> Option<Recording> {
+        Recording::new(names.to_vec(), self.t.clone(), self.columns.clone()).ok()
+    }
+}
+
+/// Counts of rows not written.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Skipped {
+    /// A decoded value was NaN or infinite (vmp: targets are NaN before the first demand).
+    pub non_finite: u64,
+    /// Not after the previous row's time (two feedbacks of the same controller tick).
+    pub not_later: u64,
+    /// Before the model had ticked (cannot happen after the first event) or with the model
+    /// failed.
+    pub no_model: u64,
+}
+
+/// Writes the rows (files optional) and keeps them in memory.
+pub struct Recorder {
+    pub layout: Layout,
+    files: Option<(BufWriter<File>, BufWriter<File>)>,
+    pub paths: Option<(PathBuf, PathBuf)>,
+    pub real: Side,
+    pub model: Side,
+    pub rows: u64,
+    pub skipped: Skipped,
+    last_t: Option<f64>,
+    pub error: Option<String>,
+}
+
+impl Recorder {
+    /// `path`: where the real rows go (`R.model.csv` beside it for the model's); none keeps
+    /// them in memory only.
+    pub fn new(layout: Layout, path: Option<&Path>) -> anyhow::Result<Recorder> {
+        use anyhow::Context;
+        let (files, paths) = match path {
+            Some(p) => {
+                let mp = model_path(p);
+                let open = |q: &Path| -> anyhow::Result<BufWriter<File>> {
+                    let f = File::create(q)
+                        .with_context(|| format!("cannot create the recording {}", q.display()))?;
+                    let mut w = BufWriter::new(f);
+                    writeln!(w, "t,{}", layout.names.join(","))
+                        .with_context(|| format!("cannot write {}", q.display()))?;
+                    Ok(w)
+                };
+                (Some((open(p)?, open(&mp)?)), Some((p.to_path_buf(), mp)))
+            }
+            None => (None, None),
+        };
+        Ok(Recorder {
+            layout,
+            files,
+            paths,
+            real: Side::default(),
+            model: Side::default(),
+            rows: 0,
+            skipped: Skipped::default(),
+            last_t: None,
+            error: None,
+        })
+    }
+
+    /// One decoded feedback at shadow time `t_arrival` (s), with the model's snapshot, its
+    /// dialect's demand in force and its state code. Returns the rows written, if any.
+    pub fn row(
+        &mut self,
+        obs: &Observation,
+        t_arrival: f64,
+        model: Option<(&Snapshot, &[f64], u32)>,
+    ) -> Option<(f64, Vec<f64>, Vec<f64>)> {
+        let Some((snap, target, state)) = model else {
+            self.skipped.no_model += 1;
+            return None;
+        };
+        let t = obs.sim_time.unwrap_or(t_arrival);
+        let Some(real) = self.layout.real_row(obs, target) else {
+            self.skipped.non_finite += 1;
+            return None;
+        };
+        if !t.is_finite() || real.iter().any(|v| !v.is_finite()) {
+            self.skipped.non_finite += 1;
+            return None;
+        }
+        if self.last_t.is_some_and(|l| t <= l) {
+            self.skipped.not_later += 1;
+            return None;
+        }
+        let model = self.layout.model_row(snap, target, state);
+        if model.iter().any(|v| !v.is_finite()) {
+            self.skipped.non_finite += 1;
+            return None;
+        }
+        self.last_t = Some(t);
+        self.rows += 1;
+        if (self.real.t.len()) < MAX_MEMORY_ROWS {
+            self.real.push(t, &real);
+            self.model.push(t, &model);
+        }
+        if let Some((rf, mf)) = &mut self.files {
+            if let Err(e) = write_row(rf, t, &real).and_then(|()| write_row(mf, t, &model)) {
+                self.error
+                    .get_or_insert(format!("writing the recording: {e}"));
+                self.files = None;
+            }
+        }
+        Some((t, real, model))
+    }
+
+    /// Flush the files (at the end).
+    pub fn finish(&mut self) {
+        if let Some((rf, mf)) = &mut self.files {
+            if let Err(e) = rf.flush().and_then(|()| mf.flush()) {
+                self.error
+                    .get_or_insert(format!("writing the recording: {e}"));
+            }
+        }
+        self.files = None;
+    }
+}
+
+/// Numbers in their shortest round-trip form (as `vmp run` writes them).
+fn write_row(w: &mut impl Write, t: f64, row: &[f64]) -> std::io::Result<()> {
+    write!(w, "{t}")?;
+    for v in row {
+        write!(w, ",{v}")?;
+    }
+    writeln!(w)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_file_sits_beside_the_recording() {
+        assert_eq!(
+            model_path(Path::new("/tmp/a/run.csv")),
+            PathBuf::from("/tmp/a/run.model.csv")
+        );
+        assert_eq!(model_path(Path::new("x")), PathBuf::from("x.model.csv"));
+    }
+
+    #[test]
+    fn layouts_name_the_contract_columns() {
+        let v = Layout::new(DialectKind::Vmp, 2);
+        assert_eq!(
+            v.names.join(","),
+            "target1,target2,thetam1,thetam2,omega1,omega2,tau1,tau2,x,y,z,roll,pitch,yaw,state"
+        );
+        let m = Layout::new(DialectKind::Moog6dof2000e, 6);
+        assert_eq!(m.names.len(), 6 + 6 + 1);
+        let s = Layout::new(DialectKind::Smc3, 3);
+        assert_eq!(
+            s.names.join(","),
+            "target1,target2,target3,thetam1,thetam2,thetam3"
+        );
+        assert!(!s.measured[0] && s.measured[3]);
+    }
+}

@@ -1,0 +1,216 @@
+//! The serial relay (SMC3): the shadow publishes a pseudo-terminal as `vmp serve` does (the
+//! same [`Pty`]: raw mode, a symlink, its lock) and relays it to a real serial device (a path
+//! such as `/dev/ttyUSB0`, put in raw mode when it is a terminal). Two threads, one per
+//! direction, each waiting in `poll(2)` on its source; what the destination does not take at
+//! once is retried until it does (for at most [`WRITE_PATIENCE`]; then the rest is dropped and
+//! counted as a send error).
+
+use std::fs::File;
+use std::io;
+use std::os::fd::{AsRawFd, RawFd};
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use vmp_protocol::Peer;
+
+use super::{Dir, Tap, POLL};
+use crate::server::serial::{Pty, ReadOutcome, CLOSED_POLL};
+
+/// How long a write waits for a destination that does not take bytes.
+pub const WRITE_PATIENCE: Duration = Duration::from_secs(1);
+
+const BUF: usize = 4096;
+
+/// Why the serial relay could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SerialError {
+    #[error("cannot open the real device {path}: {source}")]
+    Device {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("cannot open a pseudo-terminal at {path}: {source}")]
+    Pty {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+}
+
+/// The real serial device, opened read-write, non-blocking, not as a controlling terminal.
+pub fn open_device(path: &Path) -> Result<File, SerialError> {
+    let err = |source| SerialError::Device {
+        path: path.to_path_buf(),
+        source,
+    };
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
+        .open(path)
+        .map_err(err)?;
+    let fd = f.as_raw_fd();
+    // SAFETY: isatty/tcgetattr/cfmakeraw/tcsetattr on a descriptor we own, with our termios.
+    unsafe {
+        if libc::isatty(fd) == 1 {
+            let mut t: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(fd, &mut t) == 0 {
+                libc::cfmakeraw(&mut t);
+                if libc::tcsetattr(fd, libc::TCSANOW, &t) != 0 {
+                    return Err(err(io::Error::last_os_error()));
+                }
+            }
+        }
+    }
+    Ok(f)
+}
+
+/// Open the published pseudo-terminal at `link`.
+pub fn open_pty(link: &Path) -> Result<Pty, SerialError> {
+    Pty::open(Some(link)).map_err(|source| SerialError::Pty {
+        path: link.to_path_buf(),
+        source,
+    })
+}
+
+/// Relay line `index` (`Peer::Serial(index)`) between `pty` and `device`.
+pub fn spawn(pty: Pty, device: File, index: u32, tap: Tap) -> io::Result<Vec<JoinHandle<()>>> {
+    let pty = Arc::new(pty);
+    let device = Arc::new(device);
+    let (p1, d1, t1) = (pty.clone(), device.clone(), tap.clone());
+    let up = std::thread::Builder::new()
+        .name("shadow-serial-up".into())
+        .spawn(move || host_to_real(&p1, &d1, index, &t1))?;
+    let down = std::thread::Builder::new()
+        .name("shadow-serial-down".into())
+        .spawn(move || real_to_host(&pty, &device, index, &tap))?;
+    Ok(vec![up, down])
+}
+
+/// Wait until `fd` is readable (or writable), at most `timeout`.
+fn wait(fd: RawFd, events: libc::c_short, timeout: Duration) -> bool {
+    let mut p = libc::pollfd {
+        fd,
+        events,
+        revents: 0,
+    };
+    // SAFETY: poll on one pollfd we own.
+    let rc = unsafe { libc::poll(&mut p, 1, timeout.as_millis() as libc::c_int) };
+    rc > 0
+}
+
+fn host_to_real(pty: &Pty, device: &File, index: u32, tap: &Tap) {
+    let mut buf = vec![0u8; BUF];
+    let peer = Peer::Serial(index);
+    let mut open = false;
+    while !tap.stopped() {
+        if !wait(pty.as_raw_fd(), libc::POLLIN, POLL) {
+            continue;
+        }
+        match pty.read(&mut buf) {
+            Ok(ReadOutcome::Data(n)) => {
+                open = true;
+                let t = tap.now_ns();
+                let data = &buf[..n];
+                if write_all(device.as_raw_fd(), data, |d| {
+                    raw_write(device.as_raw_fd(), d)
+                })
+                .is_err()
+                {
+                    tap.send_error();
+                }
+                tap.forwarded(t, Dir::HostToReal, peer, data);
+            }
+            Ok(ReadOutcome::WouldBlock) => {}
+            Ok(ReadOutcome::Closed) => {
+                if open {
+                    open = false;
+                    tap.closed(peer);
+                }
+                // The master is "readable" all the while nobody has the slave open.
+                std::thread::sleep(CLOSED_POLL);
+            }
+            Err(e) => {
+                tracing::warn!("shadow: reading the pseudo-terminal: {e}");
+                std::thread::sleep(POLL);
+            }
+        }
+    }
+}
+
+fn real_to_host(pty: &Pty, device: &File, index: u32, tap: &Tap) {
+    let mut buf = vec![0u8; BUF];
+    let peer = Peer::Serial(index);
+    let fd = device.as_raw_fd();
+    let mut warned = false;
+    while !tap.stopped() {
+        if !wait(fd, libc::POLLIN, POLL) {
+            continue;
+        }
+        // SAFETY: reads into a buffer we own, of its length.
+        let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
+        if n > 0 {
+            let t = tap.now_ns();
+            let data = &buf[..n as usize];
+            if write_all(pty.as_raw_fd(), data, |d| pty.write(d)).is_err() {
+                tap.send_error();
+            }
+            tap.forwarded(t, Dir::RealToHost, peer, data);
+            continue;
+        }
+        let e = io::Error::last_os_error();
+        if n < 0 && matches!(e.raw_os_error(), Some(libc::EAGAIN) | Some(libc::EINTR)) {
+            continue;
+        }
+        // End of file or EIO: the device went away (unplugged, its other end closed).
+        if !warned {
+            warned = true;
+            tracing::warn!("shadow: the real device reads nothing ({e}); retrying");
+        }
+        std::thread::sleep(CLOSED_POLL);
+    }
+}
+
+fn raw_write(fd: RawFd, data: &[u8]) -> io::Result<usize> {
+    // SAFETY: writes from a buffer we own, of its length.
+    let n = unsafe { libc::write(fd, data.as_ptr().cast(), data.len()) };
+    if n >= 0 {
+        return Ok(n as usize);
+    }
+    let e = io::Error::last_os_error();
+    match e.raw_os_error() {
+        Some(libc::EAGAIN) | Some(libc::EINTR) => Ok(0),
+        _ => Err(e),
+    }
+}
+
+/// Write all of `data` with `write` (which takes what it can, 0 when full), waiting for
+/// `fd` to be writable in between, for at most [`WRITE_PATIENCE`].
+fn write_all(
+    fd: RawFd,
+    mut data: &[u8],
+    mut write: impl FnMut(&[u8]) -> io::Result<usize>,
+) -> io::Result<()> {
+    let start = Instant::now();
+    while !data.is_empty() {
+        let n = write(data)?;
+        data = &data[n..];
+        if data.is_empty() {
+            break;
+        }
+        if start.elapsed() > WRITE_PATIENCE {
+            return Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "the destination takes no bytes",
+            ));
+        }
+        if n == 0 {
+            wait(fd, libc::POLLOUT, Duration::from_millis(10));
+        }
+    }
+    Ok(())
+}

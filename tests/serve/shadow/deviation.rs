@@ -1,0 +1,246 @@
+//! The comparison: ~0 deviation against an unmodified daemon, a clear one against a daemon
+//! whose payload mass differs from the shadow's file; the recordings read by `vmp compare`,
+//! `vmp fit` and `vmp view`.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use vmp::client::moog::MoogHost;
+use vmp::client::vmp::VmpHost;
+use vmp_protocol::moog::Mcw;
+use vmp_protocol::vmp::wire::Message;
+
+use super::{moog_config, read_report, vmp_config, worst_pct, Proc};
+use crate::serve_common::{pace, tmpdir};
+
+/// How long the real daemon runs before the shadow starts, s (and the model's boot time).
+const BOOT_S: u64 = 2;
+
+/// Every axis moving, each at its own frequency (Hz) and amplitude (m, rad): no channel is
+/// nearly flat (a channel's NRMSE is over its own range).
+fn motion(t: f64) -> [f64; 6] {
+    const F: [f64; 6] = [0.5, 0.6, 0.7, 0.55, 0.65, 0.45];
+    const A: [f64; 6] = [0.04, 0.04, 0.04, 0.05, 0.05, 0.06];
+    std::array::from_fn(|i| A[i] * (t * F[i] * std::f64::consts::TAU).sin())
+}
+
+/// A Moog host through the shadow: engage, then 3 s of motion on every axis.
+fn drive_moog(addr: std::net::SocketAddr) {
+    use vmp_protocol::moog::frame::vmp_to_moog;
+    let host = MoogHost::with_timeout(addr, Duration::from_millis(500)).expect("host");
+    host.engage(60.0).expect("ENGAGED through the shadow");
+    let neutral_heave = f64::from(host.neutral()[2]);
+    let t0 = Instant::now();
+    for k in 0..180u64 {
+        let v = vmp_to_moog(&motion(k as f64 / 60.0), neutral_heave).map(|x| x as f32);
+        let _ = host.exchange(Mcw::NewPosition, v).expect("exchange");
+        pace(t0, k, 60.0);
+    }
+}
+
+/// `vmp serve` with `real_cfg` as the real base, the shadow on `model_cfg`; returns the
+/// report and the shadow's stdout.
+fn moog_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> (serde_json::Value, String) {
+    let daemon = Proc::serve(real_cfg, &["udp"]);
+    // The base powers up and settles parked; the shadow's model does the same before it
+    // starts (`--model-boot`): a settled park is the same state however long ago it began.
+    std::thread::sleep(Duration::from_secs(BOOT_S));
+    let rec = dir.join("moog.csv");
+    let rep = dir.join("moog.json");
+    let shadow = Proc::shadow(
+        model_cfg,
+        &daemon.udp.expect("udp").to_string(),
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--record",
+            rec.to_str().expect("utf-8"),
+            "--report",
+            rep.to_str().expect("utf-8"),
+            "--model-boot",
+            &BOOT_S.to_string(),
+        ],
+        &["udp"],
+    );
+    drive_moog(shadow.udp.expect("udp"));
+    let (status, out, err) = shadow.stop();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    (read_report(&rep), out)
+}
+
+#[test]
+fn moog_shadow_of_an_unmodified_base_shows_no_deviation_and_of_a_heavier_one_a_clear_one() {
+    let dir = tmpdir("shadow-moog-deviation");
+    let model = moog_config(&dir, "moog.toml", None);
+    let (same, out) = moog_session(&dir, &model, &model);
+    let same_pct = worst_pct(&same);
+    eprintln!("unmodified: worst {same_pct} %; {}", same["worst_channel"]);
+    assert!(same_pct < 1.0, "{same:#}");
+    assert_eq!(same["silent"], false, "{same:#}");
+    assert_eq!(same["relay"]["queue_drops"], 0);
+    assert!(same["rows"].as_u64().unwrap_or(0) > 150, "{same:#}");
+    // The `vmp compare` table on stdout.
+    assert!(out.contains("NRMSE %") && out.contains("worst:"), "{out}");
+    check_recording_reads(&dir.join("moog.csv"), &model, "x");
+
+    let heavy = moog_config(&dir, "moog-heavy.toml", Some(1100.0));
+    let (diff, _) = moog_session(&dir, &heavy, &model);
+    let diff_pct = worst_pct(&diff);
+    eprintln!(
+        "payload +500 kg: worst {diff_pct} %; {}",
+        diff["worst_channel"]
+    );
+    assert!(
+        diff_pct > 3.0 * same_pct && diff_pct > 0.5,
+        "unmodified {same_pct} %, heavier {diff_pct} %: {diff:#}"
+    );
+}
+
+/// The worst NRMSE % among the report's channels whose names start with one of `prefixes`.
+fn worst_of(report: &serde_json::Value, prefixes: &[&str]) -> f64 {
+    report["compare"]["channels"]
+        .as_array()
+        .expect("channels")
+        .iter()
+        .filter(|c| {
+            let n = c["name"].as_str().unwrap_or("");
+            prefixes.iter().any(|p| n.starts_with(p))
+        })
+        .filter_map(|c| c["nrmse_pct"].as_f64())
+        .fold(0.0, f64::max)
+}
+
+/// `vmp compare`, `vmp fit` and `vmp view` read a shadow recording and its model file.
+fn check_recording_reads(rec: &Path, config: &Path, channel: &str) {
+    let model = rec.with_file_name(format!(
+        "{}.model.csv",
+        rec.file_stem().expect("stem").to_string_lossy()
+    ));
+    let r = crate::common::Table::read(rec);
+    let m = crate::common::Table::read(&model);
+    assert_eq!(r.names, m.names);
+    assert_eq!(r.names[0], "t");
+    assert!(r.names.iter().any(|n| n == channel), "{:?}", r.names);
+    assert_eq!(r.rows.len(), m.rows.len());
+    assert!(
+        r.rows.iter().zip(&m.rows).all(|(a, b)| a[0] == b[0]),
+        "same t"
+    );
+    assert!(r.rows.iter().flatten().all(|v| v.is_finite()));
+
+    let cmp = crate::serve_common::vmp()
+        .args(["compare"])
+        .arg(rec)
+        .arg(&model)
+        .output()
+        .expect("vmp compare runs");
+    assert!(
+        cmp.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cmp.stderr)
+    );
+    let table = String::from_utf8_lossy(&cmp.stdout);
+    assert!(table.contains(channel), "{table}");
+
+    // The fit reads it: with no iteration it scores the file and fits nothing (exit 1, not the
+    // error status 2).
+    let fit = crate::serve_common::vmp()
+        .args(["fit", "--config"])
+        .arg(config)
+        .arg("--recording")
+        .arg(rec)
+        .args(["--free", "plate.mass", "--max-iterations", "0"])
+        .output()
+        .expect("vmp fit runs");
+    let ferr = String::from_utf8_lossy(&fit.stderr);
+    let fout = String::from_utf8_lossy(&fit.stdout);
+    // A host that missed its pace on a loaded machine leaves a gap the fit refuses (a step
+    // over 3 × the median): that refusal names a line of the file, so the file was read
+    // through to there; anything else must be a scored fit.
+    if fit.status.code() == Some(2) {
+        assert!(ferr.contains("a gap in time"), "{ferr}{fout}");
+    } else {
+        assert!(
+            fout.contains(channel) || ferr.contains(channel),
+            "{ferr}{fout}"
+        );
+    }
+
+    let platform = vmp::config::load(config).expect("config");
+    for f in [rec, model.as_path()] {
+        let v = vmp::web::replay::Recording::read(f, &platform).expect("vmp view reads it");
+        assert!(v.frames > 10, "{}", v.frames);
+    }
+}
+
+/// A vmp host through the shadow over UDP: engage, then 3 s of heave and roll as poses.
+fn drive_vmp(addr: std::net::SocketAddr) {
+    let mut host = VmpHost::with_timeout(addr, Duration::from_millis(500)).expect("host");
+    host.engage().expect("engaged through the shadow");
+    let t0 = Instant::now();
+    for k in 0..300u64 {
+        let pose = motion(k as f64 / 100.0).map(|x| 0.5 * x);
+        let _ = host.exchange(Message::Pose(pose)).expect("exchange");
+        pace(t0, k, 100.0);
+    }
+}
+
+fn vmp_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> serde_json::Value {
+    let daemon = Proc::serve(real_cfg, &["udp", "tcp"]);
+    std::thread::sleep(Duration::from_secs(BOOT_S));
+    let rec = dir.join("vmp.csv");
+    let rep = dir.join("vmp.json");
+    let shadow = Proc::shadow(
+        model_cfg,
+        &daemon.udp.expect("udp").to_string(),
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--record",
+            rec.to_str().expect("utf-8"),
+            "--report",
+            rep.to_str().expect("utf-8"),
+            "--model-boot",
+            &BOOT_S.to_string(),
+        ],
+        &["udp", "tcp"],
+    );
+    drive_vmp(shadow.udp.expect("udp"));
+    let (status, _, err) = shadow.stop();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    read_report(&rep)
+}
+
+#[test]
+fn vmp_shadow_of_an_unmodified_daemon_shows_no_deviation_and_of_a_heavier_one_a_clear_one() {
+    let dir = tmpdir("shadow-vmp-deviation");
+    let model = vmp_config(&dir, "t3r3.toml", None);
+    let same = vmp_session(&dir, &model, &model);
+    let same_pct = worst_pct(&same);
+    let same_motion = worst_of(&same, &["thetam", "x", "y", "z", "roll", "pitch", "yaw"]);
+    eprintln!(
+        "unmodified: worst {same_pct} % ({}), positions and pose {same_motion} %",
+        same["worst_channel"]
+    );
+    // The positions and the pose agree to a fraction of a percent. The torques less well: a
+    // command takes effect a tick earlier or later on either side when it lands near a tick
+    // (a loaded machine's late ticks on the daemon), and each command is a torque kick.
+    assert!(same_motion < 1.0, "{same:#}");
+    assert!(same_pct < 20.0, "{same:#}");
+    assert_eq!(same["silent"], false);
+    check_recording_reads(&dir.join("vmp.csv"), &model, "thetam1");
+
+    let heavy = vmp_config(&dir, "t3r3-heavy.toml", Some(400.0));
+    let diff = vmp_session(&dir, &heavy, &model);
+    let diff_pct = worst_pct(&diff);
+    eprintln!(
+        "payload +200 kg: worst {diff_pct} %; {}",
+        diff["worst_channel"]
+    );
+    assert!(
+        diff_pct > 3.0 * same_pct && diff_pct > 20.0,
+        "unmodified {same_pct} %, heavier {diff_pct} %: {diff:#}"
+    );
+}
