@@ -20,7 +20,8 @@
 //!    right after engaging and at the end.
 //!
 //! With `--flood KIND` the benchmark measures instead what a flood from another peer costs
-//! the commanding host, next to a no-flood baseline ([`flood`]).
+//! the commanding host, next to a no-flood baseline ([`flood`]); with `--through-shadow` what
+//! `vmp shadow` adds to a host's round trip ([`shadow`]).
 //!
 //! Printed: the dialect measured, p50/p99/max of both round trips and the added p99, the lateness figures, the RSS,
 //! and the load average before and after (the machine may be shared).
@@ -41,6 +42,7 @@ use crate::server::settings::{DialectKind, Pacing, ServerSettings};
 use crate::server::{serve, worker, OnListen, ServeOptions, ServeReport, StopHandle};
 
 pub mod flood;
+pub mod shadow;
 pub use flood::FloodKind;
 
 /// Options of `vmp bench-serve`.
@@ -107,6 +109,10 @@ pub struct BenchArgs {
     /// The daemon's `udp_peer_rate_hz` (0: no budget; default: the setting's default).
     #[arg(long)]
     pub udp_peer_rate_hz: Option<f64>,
+    /// Measure instead what `vmp shadow` adds: a host straight to a daemon and a host through
+    /// a shadow to a second daemon, interleaved in the same run ([`shadow`]).
+    #[arg(long)]
+    pub through_shadow: bool,
 }
 
 /// The dialect `vmp bench-serve` measures.
@@ -556,6 +562,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if let Some(kind) = args.flood {
         return flood::run(&platform, args, kind);
     }
+    if args.through_shadow {
+        return shadow::run(&platform, args);
+    }
     let duration = if args.long { 60.0 } else { args.duration };
     if !(duration.is_finite()
         && duration > 0.0
@@ -770,6 +779,7 @@ mod tests {
             flood_duration: 1.0,
             udp_receive_buffer: None,
             udp_peer_rate_hz: None,
+            through_shadow: false,
         }
     }
 

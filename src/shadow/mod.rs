@@ -214,98 +214,157 @@ fn listen_for(
     }
 }
 
-/// `vmp shadow`.
+/// `vmp shadow`: start, announce, run until SIGINT/SIGTERM, report.
 pub fn run(args: &ShadowArgs) -> anyhow::Result<ExitCode> {
     let platform = config::load(&args.config)?;
-    let settings = platform.server.clone();
-    let real = Real::parse(&args.real)?;
-    let listen = listen_for(&real, &settings, args, &platform.origin)?;
-    // The model first: a dialect whose settings do not fit is an error before any bind.
-    let model = Model::new(&settings, &platform)?;
-
+    // Before any thread starts (they inherit the mask).
     let signals = Signals::block()?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let epoch = std::time::Instant::now();
-    let (tap, rx) = Tap::new(args.queue, epoch, stop.clone());
-
-    let mut threads = Vec::new();
-    let mut lines = Vec::new();
-    let mut listening = Vec::new();
-    match &real {
-        Real::Addr(addr) => {
-            for s in relay::udp::bind_all(&listen.udp)? {
-                let a = s.local_addr()?;
-                lines.push(format!("listening udp {a}"));
-                listening.push(format!("udp:{a}"));
-                threads.push(relay::udp::spawn(s, *addr, tap.clone())?);
-            }
-            for l in relay::tcp::bind_all(&listen.tcp)? {
-                let a = l.local_addr()?;
-                lines.push(format!("listening tcp {a}"));
-                listening.push(format!("tcp:{a}"));
-                threads.push(relay::tcp::spawn(l, *addr, tap.clone())?);
-            }
-        }
-        Real::Device(path) => {
-            for (i, link) in listen.serial.iter().enumerate() {
-                let device = relay::serial::open_device(path)?;
-                let pty = relay::serial::open_pty(link)?;
-                lines.push(format!(
-                    "listening serial {} -> {}",
-                    link.display(),
-                    pty.slave_path().display()
-                ));
-                listening.push(format!("serial:{}", link.display()));
-                threads.extend(relay::serial::spawn(pty, device, i as u32, tap.clone())?);
-            }
-        }
-    }
+    let session = Session::start(&platform, args)?;
     {
         let mut out = std::io::stdout().lock();
-        for l in &lines {
+        for l in &session.lines {
             writeln!(out, "{l}")?;
         }
         out.flush()?;
     }
-    tracing::info!(
-        "shadowing {} at {} with the {} dialect ({}); the model: {} ({})",
-        args.real,
-        listening.join(", "),
-        settings.dialect.name(),
-        platform.name(),
-        platform.name(),
-        platform.origin
-    );
-
-    let counters = tap.counters.clone();
-    drop(tap);
-    let side = ModelSide::new(model, &settings, &platform, args)?;
-    let model_thread = {
-        let stop = stop.clone();
-        let counters = counters.clone();
-        std::thread::Builder::new()
-            .name("shadow-model".into())
-            .spawn(move || side.run(rx, &stop, &counters, epoch))
-            .context("cannot start the model thread")?
-    };
-
-    // This thread waits for SIGINT/SIGTERM.
-    while !stop.load(Ordering::Relaxed) {
-        if signals.wait(Duration::from_millis(100)) {
-            stop.store(true, Ordering::Relaxed);
-        }
-        if model_thread.is_finished() {
-            stop.store(true, Ordering::Relaxed);
+    while !session.stopped() {
+        if signals.wait(Duration::from_millis(100)) || session.model_thread.is_finished() {
+            session.stop.store(true, Ordering::Relaxed);
         }
     }
-    for t in threads {
-        let _ = t.join();
+    session.finish(true)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A running shadow: its relay threads, its model thread, what it listens on.
+pub struct Session {
+    args: ShadowArgs,
+    platform: Platform,
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+    model_thread: std::thread::JoinHandle<ModelSide>,
+    counters: Arc<RelayCounters>,
+    epoch: std::time::Instant,
+    listening: Vec<String>,
+    /// The `listening …` lines `vmp shadow` prints.
+    pub lines: Vec<String>,
+    /// The bound UDP and TCP addresses.
+    pub udp: Vec<SocketAddr>,
+    pub tcp: Vec<SocketAddr>,
+}
+
+impl Session {
+    /// Bind or open every endpoint, then start the relay and the model (`args.config` is not
+    /// read: `platform` is the file).
+    pub fn start(platform: &Platform, args: &ShadowArgs) -> anyhow::Result<Session> {
+        let settings = platform.server.clone();
+        let real = Real::parse(&args.real)?;
+        let listen = listen_for(&real, &settings, args, &platform.origin)?;
+        // The model first: a dialect whose settings do not fit is an error before any bind.
+        let model = Model::new(&settings, platform)?;
+
+        let stop = Arc::new(AtomicBool::new(false));
+        let epoch = std::time::Instant::now();
+        let (tap, rx) = Tap::new(args.queue, epoch, stop.clone());
+
+        let mut threads = Vec::new();
+        let (mut lines, mut listening, mut udp, mut tcp) = (vec![], vec![], vec![], vec![]);
+        match &real {
+            Real::Addr(addr) => {
+                for s in relay::udp::bind_all(&listen.udp)? {
+                    let a = s.local_addr()?;
+                    lines.push(format!("listening udp {a}"));
+                    listening.push(format!("udp:{a}"));
+                    udp.push(a);
+                    threads.push(relay::udp::spawn(s, *addr, tap.clone())?);
+                }
+                for l in relay::tcp::bind_all(&listen.tcp)? {
+                    let a = l.local_addr()?;
+                    lines.push(format!("listening tcp {a}"));
+                    listening.push(format!("tcp:{a}"));
+                    tcp.push(a);
+                    threads.push(relay::tcp::spawn(l, *addr, tap.clone())?);
+                }
+            }
+            Real::Device(path) => {
+                for (i, link) in listen.serial.iter().enumerate() {
+                    let device = relay::serial::open_device(path)?;
+                    let pty = relay::serial::open_pty(link)?;
+                    lines.push(format!(
+                        "listening serial {} -> {}",
+                        link.display(),
+                        pty.slave_path().display()
+                    ));
+                    listening.push(format!("serial:{}", link.display()));
+                    threads.extend(relay::serial::spawn(pty, device, i as u32, tap.clone())?);
+                }
+            }
+        }
+        tracing::info!(
+            "shadowing {} at {} with the {} dialect; the model: {} ({})",
+            args.real,
+            listening.join(", "),
+            settings.dialect.name(),
+            platform.name(),
+            platform.origin
+        );
+
+        let counters = tap.counters.clone();
+        drop(tap);
+        let side = ModelSide::new(model, &settings, platform, args)?;
+        let model_thread = {
+            let stop = stop.clone();
+            let counters = counters.clone();
+            std::thread::Builder::new()
+                .name("shadow-model".into())
+                .spawn(move || side.run(rx, &stop, &counters, epoch))
+                .context("cannot start the model thread")?
+        };
+        Ok(Session {
+            args: args.clone(),
+            platform: platform.clone(),
+            stop,
+            threads,
+            model_thread,
+            counters,
+            epoch,
+            listening,
+            lines,
+            udp,
+            tcp,
+        })
     }
-    let side = model_thread
-        .join()
-        .map_err(|_| anyhow::anyhow!("the model thread panicked"))?;
-    let duration_s = epoch.elapsed().as_secs_f64();
-    side.finish(args, &platform, &listening, &counters, duration_s)
+
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Queue copies the model side did not get so far.
+    pub fn queue_drops(&self) -> u64 {
+        RelayCounters::get(&self.counters.tap_drops)
+    }
+
+    /// Stop, let the model handle what was queued, write the recording and the report (and
+    /// the `vmp compare` table on stdout when `table`); the report as JSON.
+    pub fn finish(self, table: bool) -> anyhow::Result<serde_json::Value> {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads {
+            let _ = t.join();
+        }
+        let side = self
+            .model_thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the model thread panicked"))?;
+        let duration_s = self.epoch.elapsed().as_secs_f64();
+        side.finish(
+            &self.args,
+            &self.platform,
+            &self.listening,
+            &self.counters,
+            duration_s,
+            table,
+        )
+    }
 }
 
 /// SIGINT and SIGTERM, blocked in every thread and taken with `sigtimedwait` by the main one.
@@ -367,6 +426,9 @@ struct ModelSide {
     /// The model's time is the shadow's plus this ([`ShadowArgs::model_boot`]).
     boot_ns: u64,
 }
+
+/// The model thread's nice value (relative priority below the relay threads').
+const MODEL_NICE: libc::c_int = 10;
 
 /// How long the model side holds an event before it handles it, so that the events of the
 /// relay's threads are handled in the order of their timestamps (a reply's copy can reach the
@@ -463,6 +525,13 @@ impl ModelSide {
         counters: &RelayCounters,
         epoch: std::time::Instant,
     ) -> ModelSide {
+        // The relay's threads come first for the CPU: the model catches up (its queue holds
+        // the copies), the traffic must not wait.
+        // SAFETY: setpriority on this thread's own id.
+        unsafe {
+            let tid = libc::gettid();
+            let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, MODEL_NICE);
+        }
         let mut next_line = Duration::from_secs(1);
         let mut obs = Vec::new();
         let mut order = Reorder::default();
@@ -647,7 +716,8 @@ impl ModelSide {
         listening: &[String],
         counters: &RelayCounters,
         duration_s: f64,
-    ) -> anyhow::Result<ExitCode> {
+        print_table: bool,
+    ) -> anyhow::Result<serde_json::Value> {
         self.recorder.finish();
         let names = self.recorder.layout.names.clone();
         // Every channel but the state code (its transitions are in the episodes).
@@ -677,8 +747,10 @@ impl ModelSide {
                 Err("no real feedback was decoded".to_string()),
             ),
         };
-        print!("{table}");
-        let _ = std::io::stdout().flush();
+        if print_table {
+            print!("{table}");
+            let _ = std::io::stdout().flush();
+        }
 
         let g = RelayCounters::get;
         let episodes = &self.watch.episodes;
@@ -757,7 +829,7 @@ impl ModelSide {
         if let Some(e) = &self.recorder.error {
             anyhow::bail!("{e}");
         }
-        Ok(ExitCode::SUCCESS)
+        Ok(doc)
     }
 }
 
