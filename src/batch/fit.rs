@@ -60,10 +60,17 @@ The recording: CSV, first column `t` (s, increasing, no gaps), then the commands
 `target1..N` (vmp run / vmp serve --record), `m1..mN`, or `cmd_x,cmd_y,cmd_z,cmd_roll,
 cmd_pitch,cmd_yaw` (poses sent), and what was measured, any of `thetam1..N`, `theta1..N`,
 `tau1..N`, `omega1..N`, `x,y,z,roll,pitch,yaw`. The replay starts at home at t = 0, as every
-run does.
+run does; a row's command takes effect at the first tick at or after its time plus the delay
+(--delay: 0 for a per-tick file, 1 tick for a vmp controller's replies, estimated with auto).
+A live session: --from S scores only the rows from S on (the start parked or engaging is
+replayed, not scored), --max-gap S accepts the network's pauses up to S s.
 
 Parameters: the sweep's paths (`plate.mass`, `plate.inertia[2]`, `actuators.viscous_friction`,
 `controller.kd`, ...), each a real number.
+
+Converged means no move the recording can tell apart from its noise is left: the last step
+was below a tenth of every parameter's 1-σ uncertainty (or 0.01 % of its value), or no step
+lowers the misfit and what is left to gain is within the uncertainty.
 
 Exit status: 0 = fitted (and --output written), 1 = did not converge (nothing written),
 2 = error (bad file, bad path, a recording that does not fit the platform).";
@@ -94,6 +101,18 @@ pub struct FitArgs {
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub jobs: Option<u64>,
+    /// Score only the rows from this time on, s; the rows before are replayed, not scored (a
+    /// live session's start: parked, engaging).
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub from: f64,
+    /// When a row's command takes effect: at the first tick at or after its time plus this
+    /// many seconds, or `auto`: the best of 0, 1, 2 ticks (rows on the tick grid) or −1 … +2
+    /// ticks in quarters (rows timed by their arrival).
+    #[arg(long, default_value = "auto", value_name = "S|auto")]
+    pub delay: Delay,
+    /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
+    #[arg(long, value_name = "S")]
+    pub max_gap: Option<f64>,
 }
 
 /// One fitted parameter.
@@ -121,6 +140,8 @@ pub struct FitReport {
     pub status: Status,
     pub iterations: usize,
     pub evaluations: usize,
+    /// The command delay the figures are for, s.
+    pub delay: f64,
 }
 
 impl FitReport {
@@ -153,14 +174,210 @@ fn round_digits(x: f64) -> f64 {
     format!("{x:.*e}", DIGITS - 1).parse().unwrap_or(x)
 }
 
-/// Fit: screen the parameters, search, estimate the uncertainty, score before and after.
-/// Runs on the current rayon pool.
-pub fn fit(problem: &Problem<'_>, max_iterations: usize) -> Result<FitReport, EvalError> {
+/// The command delay of a fit (`--delay`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Delay {
+    /// This many seconds.
+    Fixed(f64),
+    /// The best of [`delay_candidates`] at the start values, checked again at the fitted ones.
+    Auto,
+}
+
+impl std::str::FromStr for Delay {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Delay, String> {
+        if s == "auto" {
+            return Ok(Delay::Auto);
+        }
+        let v: f64 = s
+            .parse()
+            .map_err(|_| format!("`{s}` is neither `auto` nor a number of seconds"))?;
+        if !v.is_finite() || v.abs() > 1.0 {
+            return Err(format!(
+                "{s} s: a delay is a finite number of seconds within ±1"
+            ));
+        }
+        Ok(Delay::Fixed(v))
+    }
+}
+
+/// The command delays `--delay auto` tries, s: 0, 1 and 2 ticks when every row is on the
+/// controller's tick grid (a per-tick file: 0; a vmp controller's replies, timed by its own
+/// clock: 1; a drive that takes a setpoint a tick late: 2), else −1 … +2 ticks in quarter
+/// ticks (rows timed by their arrival: the sample was taken before the row's time, and the
+/// command took effect at the controller's next tick).
+pub fn delay_candidates(t: &[f64], rate: f64) -> Vec<f64> {
+    let dt = 1.0 / rate;
+    if on_tick_grid(t, rate) {
+        vec![0.0, dt]
+    } else {
+        (-4..=8).map(|q| f64::from(q) * dt / 4.0).collect()
+    }
+}
+
+/// Every time a whole number of ticks at `rate` (to 1e-6 tick).
+pub fn on_tick_grid(t: &[f64], rate: f64) -> bool {
+    t.iter().all(|&t| {
+        let k = t * rate;
+        (k - k.round()).abs() < 1e-6
+    })
+}
+
+/// √ΣNRMSE² (%) at `values` for each of `delays`, in parallel.
+fn misfits(
+    problem: &Problem<'_>,
+    values: &[f64],
+    delays: &[f64],
+) -> Result<Vec<(f64, f64)>, EvalError> {
+    use rayon::prelude::*;
+    let costs: Vec<Result<f64, EvalError>> = delays
+        .par_iter()
+        .map(|&d| {
+            problem
+                .residuals_with(values, d)
+                .map(|r| 100.0 * r.iter().map(|x| x * x).sum::<f64>().sqrt())
+        })
+        .collect();
+    let mut out = Vec::with_capacity(delays.len());
+    for (d, c) in delays.iter().zip(costs) {
+        out.push((*d, c?));
+    }
+    Ok(out)
+}
+
+/// The delay with the lowest misfit at `values`: the best of [`delay_candidates`] (whole ticks
+/// for rows on the tick grid), refined off the grid by halving steps around it to 1/32 tick;
+/// every delay tried with its √ΣNRMSE² (%).
+fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f64)>), EvalError> {
+    let rate = problem.rate_hz();
+    let candidates = delay_candidates(&problem.rec.t, rate);
+    let mut tried = misfits(problem, values, &candidates)?;
+    let best_of = |tried: &[(f64, f64)]| {
+        tried
+            .iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .copied()
+            .unwrap_or((0.0, f64::INFINITY))
+    };
+    let step = candidates
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::INFINITY, f64::min);
+    // Rows on the tick grid took effect at whole ticks: no refinement.
+    let on_grid = on_tick_grid(&problem.rec.t, rate);
+    let mut h = 0.5 * step;
+    while !on_grid && step.is_finite() && h >= step / 8.0 - 1e-15 {
+        let (b, _) = best_of(&tried);
+        let more: Vec<f64> = [b - h, b + h]
+            .into_iter()
+            .filter(|d| {
+                *d >= candidates[0] - 1e-12 && !tried.iter().any(|t| (t.0 - d).abs() < 1e-12)
+            })
+            .collect();
+        tried.extend(misfits(problem, values, &more)?);
+        h *= 0.5;
+    }
+    tried.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok((best_of(&tried).0, tried))
+}
+
+/// A delay in ms, with its ticks.
+fn fmt_delay(d: f64, rate: f64) -> String {
+    let ticks = d * rate;
+    let ms = 1e3 * d;
+    let ms = if ms == 0.0 { 0.0 } else { ms };
+    format!("{:.4} ms ({:.3} ticks)", ms, ticks)
+}
+
+fn fmt_scan(scan: &[(f64, f64)]) -> String {
+    scan.iter()
+        .map(|(d, c)| format!("{:.4} ms {c:.4} %", 1e3 * d))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Fit with the command delay `delay`: with [`Delay::Auto`] the best delay at the start values
+/// is taken, the search run, and the delay estimated again at the fitted values; while it
+/// moves by more than 1/16 tick, the search runs on from where it was with the new one (at
+/// most three times). Runs on the current rayon pool.
+pub fn fit(
+    problem: &mut Problem<'_>,
+    max_iterations: usize,
+    delay: Delay,
+) -> Result<FitReport, EvalError> {
+    let rate = problem.rate_hz();
+    let p = problem.free.len();
+    let start: Vec<f64> = problem.free.iter().map(|f| f.start).collect();
+    let (d, scan) = match delay {
+        Delay::Fixed(d) => {
+            problem.delay = d;
+            let mut report = search(problem, max_iterations, &vec![0.0; p])?;
+            report.delay = d;
+            report.notes.insert(
+                0,
+                format!(
+                    "commands take effect {} after their rows (--delay)",
+                    fmt_delay(d, rate)
+                ),
+            );
+            return Ok(report);
+        }
+        Delay::Auto => best_delay(problem, &start)?,
+    };
+    problem.delay = d;
+    let mut notes = vec![format!(
+        "--delay auto: {} at the start values (√ΣNRMSE²: {})",
+        fmt_delay(d, rate),
+        fmt_scan(&scan)
+    )];
+    let mut report = search(problem, max_iterations, &vec![0.0; p])?;
+    for _ in 0..3 {
+        let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
+        let (d2, scan2) = best_delay(problem, &fitted)?;
+        if (d2 - problem.delay).abs() * rate <= 1.0 / 16.0 + 1e-9 {
+            break;
+        }
+        notes.push(format!(
+            "--delay auto: {} at the fitted values (√ΣNRMSE²: {}): the search goes on with it",
+            fmt_delay(d2, rate),
+            fmt_scan(&scan2)
+        ));
+        problem.delay = d2;
+        let init: Vec<f64> = problem
+            .free
+            .iter()
+            .zip(&fitted)
+            .map(|(f, v)| (v - f.start) / f.scale)
+            .collect();
+        let evaluations = report.evaluations;
+        report = search(problem, max_iterations, &init)?;
+        report.evaluations += evaluations;
+    }
+    report.delay = problem.delay;
+    notes.push(format!(
+        "commands take effect {} after their rows (--delay auto)",
+        fmt_delay(problem.delay, rate)
+    ));
+    notes.append(&mut report.notes);
+    report.notes = notes;
+    Ok(report)
+}
+
+/// Screen the parameters, search, estimate the uncertainty, score before and after, at the
+/// problem's command delay.
+///
+/// The search starts from `init` (solver coordinates: 0 is the start values, where the
+/// "before" figures are taken).
+fn search(
+    problem: &Problem<'_>,
+    max_iterations: usize,
+    init: &[f64],
+) -> Result<FitReport, EvalError> {
     let p = problem.free.len();
     let before = problem.nrmse_pct(&problem.values(&vec![0.0; p]))?;
     let residuals_all = |u: &[f64]| problem.residuals(&problem.values(u)).ok();
-    let r0 = problem.residuals(&problem.values(&vec![0.0; p]))?;
-    let (j0, runs) = solve::jacobian(&residuals_all, &vec![0.0; p], &r0);
+    let r0 = problem.residuals(&problem.values(init))?;
+    let (j0, runs) = solve::jacobian(&residuals_all, init, &r0);
     let mut warnings = Vec::new();
     let mut notes = Vec::new();
     // Screening: the misfit's sensitivity to a 10 % change.
@@ -179,9 +396,9 @@ pub fn fit(problem: &Problem<'_>, max_iterations: usize) -> Result<FitReport, Ev
         })
         .collect();
     let values_of = |ua: &[f64]| -> Vec<f64> {
-        let mut u = vec![0.0; p];
+        let mut u = init.to_vec();
         for (k, &j) in active.iter().enumerate() {
-            u[j] = ua[k];
+            u[j] += ua[k];
         }
         problem.values(&u)
     };
@@ -256,6 +473,7 @@ pub fn fit(problem: &Problem<'_>, max_iterations: usize) -> Result<FitReport, Ev
         status,
         iterations,
         evaluations: evaluations + 1,
+        delay: problem.delay,
     })
 }
 
@@ -398,6 +616,12 @@ fn provenance(report: &FitReport, args: &FitArgs, rec: &FitRecording) -> String 
             "Worst channel NRMSE: {bn} {b:.4} % with the start values, {an} {a:.4} % fitted."
         );
     }
+    let _ = writeln!(
+        s,
+        "Commands taken to act {} ms after their rows; rows from {} s scored.",
+        1e3 * report.delay,
+        args.from
+    );
     s.push_str("Every other value is the original file's.");
     s
 }
@@ -407,8 +631,44 @@ pub fn run(args: &FitArgs) -> anyhow::Result<ExitCode> {
     let platform = crate::config::load(&args.config)?;
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read {}", args.config.display()))?;
-    let rec = FitRecording::read(&args.recording, platform.actuator_count())?;
-    let (problem, mut notes) = Problem::new(&platform, &args.free, &rec, args.channels.as_deref())?;
+    anyhow::ensure!(
+        args.from.is_finite() && args.from >= 0.0,
+        "--from {}: a time in s, ≥ 0",
+        args.from
+    );
+    if let Some(g) = args.max_gap {
+        anyhow::ensure!(
+            g.is_finite() && g > 0.0,
+            "--max-gap {g}: a duration in s, > 0"
+        );
+    }
+    let rec = FitRecording::read_with(&args.recording, platform.actuator_count(), args.max_gap)?;
+    rec.check_travel(platform.kinematics.limits())?;
+    let (mut problem, mut notes) = Problem::new(
+        &platform,
+        &args.free,
+        &rec,
+        args.channels.as_deref(),
+        args.from,
+    )?;
+    let scored_rows = problem.scored_times().len();
+    if scored_rows < recording::MIN_ROWS {
+        anyhow::bail!(
+            "{}: --from {} s leaves {scored_rows} rows to score (the recording ends at {} s); a fit needs at least {}",
+            rec.origin,
+            args.from,
+            rec.duration(),
+            recording::MIN_ROWS
+        );
+    }
+    if problem.first > 0 {
+        notes.push(format!(
+            "rows before {} s ({} of them, to line {}) replayed, not scored (--from)",
+            args.from,
+            problem.first,
+            rec.lines.get(problem.first - 1).copied().unwrap_or(0)
+        ));
+    }
     if problem.scored.is_empty() {
         anyhow::bail!(
             "{}: no channel to score ({})",
@@ -436,7 +696,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<ExitCode> {
     }
     let pool = b.build().map_err(|e| anyhow::anyhow!("--jobs: {e}"))?;
     let mut report = pool
-        .install(|| fit(&problem, args.max_iterations))
+        .install(|| fit(&mut problem, args.max_iterations, args.delay))
         .context("the model does not run with the start values")?;
     notes.append(&mut report.notes);
     report.notes = notes;

@@ -7,6 +7,9 @@
 mod common;
 mod serve_common;
 
+// `vmp fit` against a live daemon (issue 14).
+mod fit_live;
+
 mod serve_config;
 mod serve_faults;
 mod serve_hardening;

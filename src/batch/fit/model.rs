@@ -2,13 +2,18 @@
 //! replayed through it, and its channels scored against the recording.
 //!
 //! The replay is `vmp run`'s: the run starts as every run does (home, integrators 0, gravity
-//! from t = 0), each recorded row's command holds from the first tick at or after its time, and
-//! the run lasts until the last row. The model's channels are taken at every tick and
+//! from t = 0), each recorded row's command holds from the first tick at or after its time plus
+//! the command delay ([`Problem::delay`]), and the run lasts until the last row. The delay is 0
+//! for a per-tick file (`vmp run`, `vmp serve --record`: a row's target is the one its tick
+//! used) and one tick for the replies of a vmp controller (a reply reports the setpoint it has
+//! just taken, which the drive gets from the next tick on); a recording timed by its arrival
+//! (Moog, SMC3) has its own, estimated by [`super::fit`]. Rows before [`Problem::first`] are
+//! replayed but not scored (the start of a live session: parked, engaging). The model's channels are taken at every tick and
 //! interpolated linearly onto the recording's times (exact when a row is on a tick). Effort
-//! channels (`tau*`) get the moving average `vmp compare` gives them: the model's at every tick
-//! before it is sampled (a recording taken every K-th tick does not alias the model's
-//! tick-to-tick chatter into the misfit), the recording's at its own rows (the same thing when
-//! it has every tick).
+//! channels (`tau*`) get the moving average `vmp compare` gives them (10 ms), the same operator
+//! on both sides: over the recording's rows, of the recording and of the model sampled at those
+//! rows (a recording of every K-th tick, or a live one at the network's pace, is compared with
+//! the model seen through the same sampling and the same smoothing).
 //!
 //! The residuals: for channel c with peak-to-peak range R_c over n_c samples, (model − recorded)
 //! / (R_c·√n_c), so that their sum of squares is Σ_c NRMSE_c², the quantity the fit
@@ -88,19 +93,27 @@ pub struct Problem<'a> {
     pub free: Vec<Free>,
     pub rec: &'a FitRecording,
     pub scored: Vec<Scored>,
-    /// The targets to replay when the recording has targets (they do not depend on the
-    /// parameters).
-    targets: Option<RunCommands>,
+    /// The command delay, s: a row's command takes effect at the first tick at or after its
+    /// time plus this.
+    pub delay: f64,
+    /// The first scored row (the rows before it are replayed, not scored).
+    pub first: usize,
+    /// The base platform's controller rate, Hz.
+    rate: f64,
 }
 
 impl<'a> Problem<'a> {
     /// Set up a fit of `paths` in `platform` to the recording's channels that `channels`
-    /// selects (all measured ones when `None`; `theta*` is left out when `thetam*` is there).
+    /// selects (when `None`: the positions and the pose, `theta*` left out when `thetam*` is
+    /// there; efforts and speeds only when the recording has neither).
+    ///
+    /// Rows before `from` (s) are replayed but not scored; the command delay starts at 0.
     pub fn new(
         platform: &Platform,
         paths: &[String],
         rec: &'a FitRecording,
         channels: Option<&[String]>,
+        from: f64,
     ) -> Result<(Problem<'a>, Vec<String>), FreeError> {
         let base = platform.file.to_value().map_err(|e| FreeError::Path {
             path: String::new(),
@@ -108,11 +121,8 @@ impl<'a> Problem<'a> {
         })?;
         let free = free_parameters(&base, paths)?;
         let rate = platform.file.controller.rate_hz;
-        let (scored, notes) = scored_channels(rec, channels);
-        let targets = match &rec.commands {
-            Commands::Targets(rows) => Some(replay(&rec.t, rows, rate)),
-            Commands::Poses(_) => None,
-        };
+        let first = rec.t.partition_point(|&t| t < from);
+        let (scored, notes) = scored_channels(rec, channels, first);
         Ok((
             Problem {
                 base,
@@ -120,10 +130,22 @@ impl<'a> Problem<'a> {
                 free,
                 rec,
                 scored,
-                targets,
+                delay: 0.0,
+                first,
+                rate,
             },
             notes,
         ))
+    }
+
+    /// The controller rate of the base platform, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        self.rate
+    }
+
+    /// The scored rows' times.
+    pub fn scored_times(&self) -> &[f64] {
+        &self.rec.t[self.first.min(self.rec.t.len())..]
     }
 
     /// The platform with the free parameters at `values`.
@@ -143,17 +165,18 @@ impl<'a> Problem<'a> {
 
     /// The model's scored channels at the recording's times, with the parameters at `values`.
     pub fn model(&self, values: &[f64]) -> Result<Vec<Vec<f64>>, EvalError> {
+        self.model_with(values, self.delay)
+    }
+
+    /// [`Problem::model`] with the command delay `delay` (s).
+    pub fn model_with(&self, values: &[f64], delay: f64) -> Result<Vec<Vec<f64>>, EvalError> {
         let platform = self
             .platform(values)
             .map_err(|e| EvalError::Config(e.to_string()))?;
         let rate = platform.file.controller.rate_hz;
-        let pose_commands;
-        let commands = match &self.targets {
-            Some(c) => c,
-            None => {
-                pose_commands = self.pose_replay(&platform)?;
-                &pose_commands
-            }
+        let commands = match &self.rec.commands {
+            Commands::Targets(rows) => replay(&self.rec.t, rows, rate, delay),
+            Commands::Poses(_) => self.pose_replay(&platform, delay)?,
         };
         let opts = RunOptions {
             duration: Some(self.rec.duration()),
@@ -162,7 +185,9 @@ impl<'a> Problem<'a> {
         let channels = &self.rec.channels;
         let mut times = Vec::new();
         let mut series: Vec<Vec<f64>> = vec![Vec::new(); self.scored.len()];
-        run::simulate(&platform, commands, &opts, |s, _| {
+        let at = self.scored_times();
+        let first = self.first.min(self.rec.t.len());
+        run::simulate(&platform, &commands, &opts, |s, _| {
             times.push(s.tick as f64 / rate);
             for (out, sc) in series.iter_mut().zip(&self.scored) {
                 let c = &channels[sc.channel];
@@ -183,10 +208,12 @@ impl<'a> Problem<'a> {
             .zip(&self.scored)
             .map(|(v, sc)| {
                 if sc.smoothing_s > 0.0 {
-                    let smooth = moving_average(&times, v, sc.smoothing_s);
-                    interpolate(&times, &smooth, &self.rec.t)
+                    let sampled = interpolate(&times, v, &self.rec.t);
+                    let mut smooth = moving_average(&self.rec.t, &sampled, sc.smoothing_s);
+                    smooth.drain(..first);
+                    smooth
                 } else {
-                    interpolate(&times, v, &self.rec.t)
+                    interpolate(&times, v, at)
                 }
             })
             .collect())
@@ -194,7 +221,12 @@ impl<'a> Problem<'a> {
 
     /// The residual vector (see the module's documentation) at `values`.
     pub fn residuals(&self, values: &[f64]) -> Result<Vec<f64>, EvalError> {
-        let model = self.model(values)?;
+        self.residuals_with(values, self.delay)
+    }
+
+    /// [`Problem::residuals`] with the command delay `delay` (s).
+    pub fn residuals_with(&self, values: &[f64], delay: f64) -> Result<Vec<f64>, EvalError> {
+        let model = self.model_with(values, delay)?;
         let mut r = Vec::with_capacity(self.scored.len() * self.rec.t.len());
         for (m, sc) in model.iter().zip(&self.scored) {
             let w = 1.0 / (sc.range * (sc.reference.len() as f64).sqrt());
@@ -226,7 +258,7 @@ impl<'a> Problem<'a> {
     }
 
     /// Pose commands turned into targets by this platform's inverse kinematics.
-    fn pose_replay(&self, platform: &Platform) -> Result<RunCommands, EvalError> {
+    fn pose_replay(&self, platform: &Platform, delay: f64) -> Result<RunCommands, EvalError> {
         let Commands::Poses(poses) = &self.rec.commands else {
             return Err(EvalError::Run("no pose commands".into()));
         };
@@ -247,12 +279,18 @@ impl<'a> Problem<'a> {
             &self.rec.t,
             &targets,
             platform.file.controller.rate_hz,
+            delay,
         ))
     }
 }
 
-/// The rows as `vmp run` commands, a row only where the targets change.
-fn replay(t: &[f64], rows: &[Vec<f64>], rate: f64) -> RunCommands {
+/// The rows as `vmp run` commands, a row only where the targets change, each taking effect
+/// at its time plus `delay`: at that tick when it falls on one, else blended in: at the tick
+/// before, the previous target moved towards the new one by the fraction of the tick the change
+/// comes early by, the new one from the tick after. A delay of 1.4 ticks is a drive that took 60 %
+/// of the setpoints one tick after the row and 40 % two ticks after, on average; and the
+/// misfit is a continuous function of the delay.
+fn replay(t: &[f64], rows: &[Vec<f64>], rate: f64, delay: f64) -> RunCommands {
     let mut c = RunCommands {
         kind: InputKind::Targets,
         times: Vec::new(),
@@ -260,13 +298,35 @@ fn replay(t: &[f64], rows: &[Vec<f64>], rate: f64) -> RunCommands {
         targets: Vec::new(),
         poses: Vec::new(),
     };
+    let push = |c: &mut RunCommands, tick: u64, q: Vec<f64>| {
+        // Two changes on one tick: the later one is in force there.
+        while c.ticks.last().is_some_and(|&last| last >= tick) {
+            c.times.pop();
+            c.ticks.pop();
+            c.targets.pop();
+        }
+        c.times.push(tick as f64 / rate);
+        c.ticks.push(tick);
+        c.targets.push(q);
+    };
+    let mut previous: Option<&Vec<f64>> = None;
     for (&t, q) in t.iter().zip(rows) {
-        if c.targets.last() == Some(q) {
+        if previous == Some(q) {
             continue;
         }
-        c.times.push(t.max(0.0));
-        c.ticks.push(run::tick_of(t.max(0.0), rate));
-        c.targets.push(q.clone());
+        let x = (t + delay).max(0.0) * rate;
+        let on_tick = (x - x.round()).abs() < 1e-6;
+        match previous {
+            Some(p) if !on_tick => {
+                let lo = x.floor();
+                let w = 1.0 - (x - lo);
+                let blend = p.iter().zip(q).map(|(a, b)| a + w * (b - a)).collect();
+                push(&mut c, lo as u64, blend);
+                push(&mut c, lo as u64 + 1, q.clone());
+            }
+            _ => push(&mut c, run::tick_of(x / rate, rate), q.clone()),
+        }
+        previous = Some(q);
     }
     c
 }
@@ -304,16 +364,33 @@ fn free_parameters(base: &toml::Value, paths: &[String]) -> Result<Vec<Free>, Fr
 }
 
 /// The channels to score (`patterns`: `vmp compare`'s), and a note for each left out.
-fn scored_channels(rec: &FitRecording, patterns: Option<&[String]>) -> (Vec<Scored>, Vec<String>) {
+/// Only the rows from `first` on are scored.
+fn scored_channels(
+    rec: &FitRecording,
+    patterns: Option<&[String]>,
+    first: usize,
+) -> (Vec<Scored>, Vec<String>) {
     let has_encoder = rec.channels.iter().any(|c| c.signal == Signal::Encoder);
+    let has_position = rec
+        .channels
+        .iter()
+        .any(|c| matches!(c.signal, Signal::Encoder | Signal::Position | Signal::Pose));
     let mut notes = Vec::new();
     let mut out = Vec::new();
+    let mut left_out = Vec::new();
     for (i, c) in rec.channels.iter().enumerate() {
         let chosen = match patterns {
             Some(p) => p
                 .iter()
                 .any(|p| crate::batch::compare::matches_pattern(p, &c.name)),
-            None => !(c.signal == Signal::Position && has_encoder),
+            None => match c.signal {
+                Signal::Position => !has_encoder,
+                Signal::Effort | Signal::Speed if has_position => {
+                    left_out.push(c.name.clone());
+                    false
+                }
+                _ => true,
+            },
         };
         if !chosen {
             continue;
@@ -323,11 +400,12 @@ fn scored_channels(rec: &FitRecording, patterns: Option<&[String]>) -> (Vec<Scor
         } else {
             0.0
         };
-        let reference = if smoothing_s > 0.0 {
+        let mut reference = if smoothing_s > 0.0 {
             moving_average(&rec.t, &c.values, smoothing_s)
         } else {
             c.values.clone()
         };
+        reference.drain(..first.min(reference.len()));
         let (lo, hi) = reference
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
@@ -349,5 +427,52 @@ fn scored_channels(rec: &FitRecording, patterns: Option<&[String]>) -> (Vec<Scor
             smoothing_s,
         });
     }
+    if !left_out.is_empty() {
+        notes.push(format!(
+            "not scored by default: {} (efforts and speeds chatter with the encoder's counts through the gains, a pattern no smooth change of a parameter follows; --channels scores them)",
+            left_out.join(", ")
+        ));
+    }
     (out, notes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rows_command_takes_effect_at_its_tick_plus_the_delay() {
+        let t = [0.0, 0.003, 0.004, 0.0101];
+        let rows = vec![vec![0.0], vec![1.0], vec![2.0], vec![3.0]];
+        // Per-tick rows: each at its own tick.
+        let c = replay(&t[..3], &rows[..3], 1000.0, 0.0);
+        assert_eq!(c.ticks, [0, 3, 4]);
+        // A vmp controller's replies: the tick after.
+        let c = replay(&t[..3], &rows[..3], 1000.0, 0.001);
+        assert_eq!(c.ticks, [1, 4, 5]);
+        // Off the grid: blended in at the tick before (0.9 of the way at tick 10, 0.1 tick
+        // early), in full at the tick after.
+        let c = replay(&t, &rows, 1000.0, 0.0);
+        assert_eq!(c.ticks, [0, 3, 4, 10, 11]);
+        assert!((c.targets[3][0] - 2.9).abs() < 1e-9, "{:?}", c.targets);
+        assert_eq!(c.targets[4], vec![3.0]);
+        // 1.5 ticks late: half-way at the first tick, in full at the second (the first row,
+        // with nothing before it, in full).
+        let c = replay(&t[..2], &rows[..2], 1000.0, 0.0015);
+        assert_eq!(c.ticks, [2, 4, 5]);
+        assert!((c.targets[1][0] - 0.5).abs() < 1e-9, "{:?}", c.targets);
+        assert_eq!(c.targets[2], vec![1.0]);
+        // Two changes landing on one tick: the later one is in force there.
+        let c = replay(
+            &[0.0, 0.003, 0.003],
+            &[vec![0.0], vec![1.0], vec![2.0]],
+            1000.0,
+            0.0,
+        );
+        assert_eq!(c.ticks, [0, 3]);
+        assert_eq!(c.targets, [vec![0.0], vec![2.0]]);
+        // A negative delay never goes before the start.
+        let c = replay(&t[..3], &rows[..3], 1000.0, -0.002);
+        assert_eq!(c.ticks, [0, 1, 2]);
+    }
 }

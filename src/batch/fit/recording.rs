@@ -14,8 +14,10 @@
 //!
 //! Other columns (`flags*`, `rod_err`, a shadow's `host_*`, …) are ignored. Refused, with the
 //! file and the line: a column family with another count than the platform's actuators (or
-//! with a hole), no command columns, no measured channel, a pose command missing a column, and
-//! a gap in time (a step more than [`GAP_FACTOR`] times the median step).
+//! with a hole), no command columns, no measured channel, a pose command missing a column, a
+//! gap in time (a step more than [`GAP_FACTOR`] times the median step, or longer than the
+//! `--max-gap` given: a live recording's rows come at the network's pace), and (checked against
+//! the platform, [`FitRecording::check_travel`]) a target outside an actuator's travel.
 
 use std::path::Path;
 
@@ -96,6 +98,8 @@ pub struct FitRecording {
     /// The 1-based line of the file each row is on.
     pub lines: Vec<u64>,
     pub commands: Commands,
+    /// The prefix of the command columns (`target`, `m`, `cmd_`).
+    pub command_prefix: String,
     /// Every measured channel the file has, in file order.
     pub channels: Vec<Channel>,
 }
@@ -141,7 +145,7 @@ pub enum FitInputError {
     NoChannels { file: String, line: u64 },
     #[error(
         "{file}: line {line}: a gap in time: t = {t} s follows {previous} s, {factor:.1} times \
-         the median step of {step} s"
+         the median step of {step} s (--max-gap S accepts steps up to S s)"
     )]
     Gap {
         file: String,
@@ -150,6 +154,30 @@ pub enum FitInputError {
         previous: f64,
         step: f64,
         factor: f64,
+    },
+    #[error(
+        "{file}: line {line}: a gap in time: t = {t} s follows {previous} s, longer than \
+         --max-gap {max} s"
+    )]
+    GapOverMax {
+        file: String,
+        line: u64,
+        t: f64,
+        previous: f64,
+        max: f64,
+    },
+    #[error(
+        "{file}: line {line}: `{column}` = {value} is outside actuator {actuator}'s travel \
+         {min} … {max} of the platform: the recording is of another machine"
+    )]
+    OutOfTravel {
+        file: String,
+        line: u64,
+        column: String,
+        actuator: usize,
+        value: f64,
+        min: f64,
+        max: f64,
     },
     #[error("{file}: {rows} data rows; a fit needs at least {min}")]
     TooShort {
@@ -173,8 +201,33 @@ impl FitRecording {
         Self::parse(&text, &file, n)
     }
 
+    /// Read and check a recording, a step in `t` longer than `max_gap` s (when given) being a
+    /// gap instead of [`GAP_FACTOR`] median steps.
+    pub fn read_with(
+        path: &Path,
+        n: usize,
+        max_gap: Option<f64>,
+    ) -> Result<FitRecording, FitInputError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| RecordingError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Self::parse_with(&text, &file, n, max_gap)
+    }
+
     /// Check CSV text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str, n: usize) -> Result<FitRecording, FitInputError> {
+        Self::parse_with(text, origin, n, None)
+    }
+
+    /// [`FitRecording::parse`] with `--max-gap`.
+    pub fn parse_with(
+        text: &str,
+        origin: &str,
+        n: usize,
+        max_gap: Option<f64>,
+    ) -> Result<FitRecording, FitInputError> {
         let rec = Recording::from_reader(text.as_bytes(), origin)?;
         let mut lines = data_lines(text);
         let header_line = if lines.is_empty() { 1 } else { lines.remove(0) };
@@ -185,6 +238,14 @@ impl FitRecording {
         let at = |row: usize| lines.get(row).copied().unwrap_or(header_line);
         let families = families(&rec, n, origin, header_line)?;
         let commands = commands(&rec, &families, origin, header_line)?;
+        let command_prefix = match &commands {
+            Commands::Poses(_) => "cmd_".to_string(),
+            Commands::Targets(_) => families
+                .iter()
+                .find(|f| f.1 == Family::Command)
+                .map(|f| f.0.to_string())
+                .unwrap_or_default(),
+        };
         let channels = channels(&rec, &families);
         if channels.is_empty() {
             return Err(FitInputError::NoChannels {
@@ -199,12 +260,13 @@ impl FitRecording {
                 min: MIN_ROWS,
             });
         }
-        check_gaps(&rec.t, origin, at)?;
+        check_gaps(&rec.t, origin, at, max_gap)?;
         Ok(FitRecording {
             origin: origin.to_string(),
             t: rec.t,
             lines,
             commands,
+            command_prefix,
             channels,
         })
     }
@@ -212,6 +274,31 @@ impl FitRecording {
     /// The last row's time, s.
     pub fn duration(&self) -> f64 {
         self.t.last().copied().unwrap_or(0.0)
+    }
+
+    /// Every target within its actuator's `[min, max]` travel (`limits`, the platform's).
+    pub fn check_travel(&self, limits: &[(f64, f64)]) -> Result<(), FitInputError> {
+        let Commands::Targets(rows) = &self.commands else {
+            return Ok(());
+        };
+        // A target a hair outside (rounded by a controller's log) is still the travel's end.
+        const SLACK: f64 = 1e-9;
+        for (k, row) in rows.iter().enumerate() {
+            for (i, (&q, &(lo, hi))) in row.iter().zip(limits).enumerate() {
+                if q < lo - SLACK || q > hi + SLACK {
+                    return Err(FitInputError::OutOfTravel {
+                        file: self.origin.clone(),
+                        line: self.lines.get(k).copied().unwrap_or(0),
+                        column: format!("{}{}", self.command_prefix, i + 1),
+                        actuator: i + 1,
+                        value: q,
+                        min: lo,
+                        max: hi,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -365,7 +452,22 @@ fn check_gaps(
     t: &[f64],
     origin: &str,
     line_of: impl Fn(usize) -> u64,
+    max_gap: Option<f64>,
 ) -> Result<(), FitInputError> {
+    if let Some(max) = max_gap {
+        for (k, w) in t.windows(2).enumerate() {
+            if w[1] - w[0] > max {
+                return Err(FitInputError::GapOverMax {
+                    file: origin.to_string(),
+                    line: line_of(k + 1),
+                    t: w[1],
+                    previous: w[0],
+                    max,
+                });
+            }
+        }
+        return Ok(());
+    }
     let mut steps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
     if steps.is_empty() {
         return Ok(());
@@ -517,5 +619,44 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("n.csv: line 7, column 2 (`thetam1`)"), "{e}");
+    }
+
+    #[test]
+    fn max_gap_replaces_the_median_rule() {
+        // 0.01 s steps with one of 0.05 s (row 11, line 12).
+        let times: Vec<f64> = (0..20)
+            .map(|k| k as f64 / 100.0 + if k >= 10 { 0.04 } else { 0.0 })
+            .collect();
+        let text = file_at(3, &times);
+        let e = FitRecording::parse(&text, "g.csv", 3)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 12: a gap in time"), "{e}");
+        assert!(e.contains("--max-gap"), "{e}");
+        assert!(FitRecording::parse_with(&text, "g.csv", 3, Some(0.1)).is_ok());
+        let e = FitRecording::parse_with(&text, "g.csv", 3, Some(0.02))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("g.csv: line 12: a gap in time: t = 0.14 s follows 0.09 s, longer than --max-gap 0.02 s"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_target_outside_the_travel_is_refused_with_its_line() {
+        let mut lines: Vec<String> = targets_file(3, 20).lines().map(String::from).collect();
+        let mut cells: Vec<String> = lines[9].split(',').map(String::from).collect();
+        cells[8] = "2.5".into();
+        lines[9] = cells.join(",");
+        let r = FitRecording::parse(&lines.join("\n"), "o.csv", 3).unwrap();
+        let limits = [(-1.0, 1.0); 3];
+        let e = r.check_travel(&limits).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "o.csv: line 10: `target2` = 2.5 is outside actuator 2's travel -1 … 1 of the platform: the recording is of another machine"
+        );
+        let ok = FitRecording::parse(&targets_file(3, 20), "o.csv", 3).unwrap();
+        assert!(ok.check_travel(&limits).is_ok());
     }
 }

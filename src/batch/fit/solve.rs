@@ -11,11 +11,15 @@
 //!    two that lowers ‖r‖² is taken (and its λ kept); when neither does, λ grows 100-fold and
 //!    the two are tried again.
 //! 3. Converged when a step lowers ‖r‖² by less than [`RELATIVE_DECREASE`] of it with every
-//!    |δ_j| < [`SMALL_STEP`], when a step is below [`TINY_STEP`], when ‖r‖² is 0 to rounding
-//!    (the model reproduces the recording), or when no step lowers it and the Gauss–Newton
-//!    model predicts less than [`RELATIVE_DECREASE`] of it to gain (the misfit is at its
-//!    floor: encoder quantisation, chatter). Not converged: the iteration limit, or no step
-//!    lowers ‖r‖² while more is predicted to be there.
+//!    |δ_j| < [`SMALL_STEP`], when a step is below [`TINY_STEP`], when a step moves every
+//!    parameter by less than [`WITHIN_SIGMA`] of its 1-σ uncertainty (below), when ‖r‖² is 0
+//!    to rounding (the model reproduces the recording), or when no step lowers it and either the
+//!    Gauss–Newton model predicts less than [`PREDICTED_GAIN`] of it to gain (the misfit is
+//!    at its floor: encoder quantisation, chatter, jitter) or the Gauss–Newton step is within every
+//!    parameter's 1-σ uncertainty (a live recording's jitter: the data cannot tell the
+//!    remaining step from where the search is). Not converged: the iteration limit, or no step
+//!    lowers ‖r‖² while the local model points beyond the uncertainty. "Converged" thus means:
+//!    no move the recording can tell apart from noise is left to make.
 //!
 //! Uncertainty: the covariance of the linearised least-squares problem at the solution,
 //! s²·(JᵀJ)⁻¹ with s² = ‖r‖² / (m − p). It takes the samples as independent; a recording's
@@ -33,6 +37,12 @@ pub const SMALL_STEP: f64 = 1e-3;
 /// Converged whatever the gain when every |δ_j| is below this (0.01 % of the start values:
 /// near the misfit's floor, quantisation lets ever smaller steps gain a little forever).
 pub const TINY_STEP: f64 = 1e-4;
+/// Converged when no step lowers the misfit and the Gauss–Newton model predicts less than this
+/// fraction of it to gain.
+pub const PREDICTED_GAIN: f64 = 1e-3;
+/// Converged when a step moves every parameter by less than this fraction of its 1-σ
+/// uncertainty.
+pub const WITHIN_SIGMA: f64 = 0.1;
 /// The damping λ starts here, and the search gives up above [`MAX_LAMBDA`].
 const START_LAMBDA: f64 = 1e-3;
 const MAX_LAMBDA: f64 = 1e12;
@@ -221,11 +231,19 @@ pub fn minimise<R: Residuals>(
                 None => lambda *= 100.0,
             }
         }
+        let sigma = sigmas(last_j.as_ref(), c);
         let Some((d, cc, rr)) = accepted else {
-            if predicted <= RELATIVE_DECREASE * c {
+            if predicted <= PREDICTED_GAIN * c {
                 break Status::Converged(
-                    "no step lowers the misfit, and less than 1e-6 of it is left to gain".into(),
+                    "no step lowers the misfit, and the local model predicts less than 0.1 % of it to gain".into(),
                 );
+            }
+            if let Some(gn) = gauss_newton.as_ref() {
+                if within(gn, &sigma, 1.0) {
+                    break Status::Converged(
+                        "no step lowers the misfit, and the step the local model still points to is within every parameter's 1-σ uncertainty".into(),
+                    );
+                }
             }
             break Status::NotConverged(format!(
                 "no step lowers the misfit ({:.3e}), yet the local model predicts {:.3e} to gain",
@@ -241,6 +259,12 @@ pub fn minimise<R: Residuals>(
         c = cc;
         last_j = None;
         progress(iterations, c, largest);
+        if within(&d, &sigma, WITHIN_SIGMA) {
+            break Status::Converged(
+                "the last step moved every parameter by less than a tenth of its 1-σ uncertainty"
+                    .into(),
+            );
+        }
         if largest < TINY_STEP {
             break Status::Converged(
                 "the last step moved every parameter by less than 0.01 % of its start value".into(),
@@ -268,6 +292,26 @@ pub fn minimise<R: Residuals>(
         jacobian_start: jacobian_start.unwrap_or_else(|| jacobian.clone()),
         jacobian,
     })
+}
+
+/// The 1-σ uncertainties in solver units at a Jacobian `j` and misfit `cost` (empty without a
+/// Jacobian).
+fn sigmas(j: Option<&DMatrix<f64>>, cost: f64) -> Vec<f64> {
+    // Without more residuals than parameters there is no noise to measure an uncertainty by.
+    let Some(j) = j.filter(|j| j.nrows() > j.ncols()) else {
+        return Vec::new();
+    };
+    let cov = covariance(j, cost);
+    (0..cov.nrows())
+        .map(|i| cov[(i, i)].max(0.0).sqrt())
+        .collect()
+}
+
+/// Every |δ_j| below `fraction`·σ_j (false without uncertainties).
+fn within(d: &DVector<f64>, sigma: &[f64], fraction: f64) -> bool {
+    !sigma.is_empty()
+        && d.len() == sigma.len()
+        && d.iter().zip(sigma).all(|(x, s)| x.abs() < fraction * s)
 }
 
 /// The covariance of the solution in solver units (s²·(JᵀJ)⁺, the pseudo-inverse where JᵀJ

@@ -1,0 +1,654 @@
+//! `vmp fit` against a live machine (issue 14, item 3): a second `vmp serve` daemon whose
+//! platform has the friction, the rotor inertia and the payload mass changed from the shipped
+//! file plays the real controller; a host drives it over loopback in real time (its jitter, its
+//! late ticks, the dialect's own ramps) with an excitation that tells the three apart (speed for
+//! the friction, acceleration for the inertia, the static load for the mass); `vmp fit`, given
+//! only the shipped file and the recording, recovers the three within 5 %.
+//!
+//! The recording has the columns of `vmp shadow --record` (docs/fit.md, "Recordings of a live
+//! machine"): one row per decoded feedback, `t`, `target1..N`, what the dialect reports in the
+//! vmp frame and SI units, `state`. Here the host writes it from each reply it decodes.
+//!
+//! - vmp's own dialect: `t` is the controller's simulated time from the feedback (its own
+//!   clock), the targets are the ones the feedback reports, the measured channels are the
+//!   encoder positions, speeds, efforts and the pose. The rows are on the controller's ticks
+//!   and a reply reports the setpoint it has just taken, which the drive gets from the next
+//!   tick: with the real machine's own parameters the misfit must be at the encoder's level
+//!   (the off-by-one check), and it is.
+//! - Moog 6DOF2000E: `t` is the host's clock when the reply arrived, the targets those of the
+//!   pose it commanded (what the base's dialect demands in ENGAGED), the measured channels the
+//!   pose only (the base reports nothing else).
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use vmp_protocol::moog::{Command, Mcw};
+use vmp_protocol::vmp::wire::{self as vw, Frame, Message, WireState};
+
+use crate::serve_common::*;
+
+/// A recording in the shadow's columns, rows kept strictly increasing in `t` (a later row at the
+/// same `t` replaces the earlier: its setpoint is the later one), rows with a value that is not
+/// finite skipped (a vmp controller reports NaN targets before its first demand).
+struct LiveRecording {
+    header: Vec<String>,
+    rows: Vec<(f64, Vec<f64>)>,
+    skipped: usize,
+}
+
+impl LiveRecording {
+    fn new(header: Vec<String>) -> LiveRecording {
+        LiveRecording {
+            header,
+            rows: Vec::new(),
+            skipped: 0,
+        }
+    }
+
+    fn push(&mut self, t: f64, cells: Vec<f64>) {
+        assert_eq!(cells.len() + 1, self.header.len());
+        if !t.is_finite() || cells.iter().any(|c| !c.is_finite()) {
+            self.skipped += 1;
+            return;
+        }
+        match self.rows.last() {
+            Some((last, _)) if t < *last => self.skipped += 1,
+            Some((last, _)) if t == *last => {
+                if let Some(r) = self.rows.last_mut() {
+                    r.1 = cells;
+                }
+            }
+            _ => self.rows.push((t, cells)),
+        }
+    }
+
+    fn write(&self, path: &Path) {
+        use std::fmt::Write as _;
+        let mut s = self.header.join(",");
+        s.push('\n');
+        for (t, cells) in &self.rows {
+            let _ = write!(s, "{t}");
+            for c in cells {
+                let _ = write!(s, ",{c}");
+            }
+            s.push('\n');
+        }
+        std::fs::write(path, s).expect("write the recording");
+    }
+}
+
+fn names(prefix: &str, n: usize) -> Vec<String> {
+    (1..=n).map(|i| format!("{prefix}{i}")).collect()
+}
+
+const POSE: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+
+/// `text` with each `(from, to)` replaced once, checked to change exactly those lines.
+fn changed(text: &str, edits: &[(&str, String)]) -> String {
+    let mut out = text.to_string();
+    for (from, to) in edits {
+        assert!(out.contains(from), "`{from}` not in the shipped file");
+        out = out.replacen(from, to, 1);
+    }
+    let differ = out
+        .lines()
+        .zip(text.lines())
+        .filter(|(a, b)| a != b)
+        .count();
+    assert_eq!(differ, edits.len(), "only the changed values differ");
+    out
+}
+
+/// `vmp fit ARGS…`: exit code, stdout, stderr.
+fn fit(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = vmp().arg("fit").args(args).output().expect("vmp fit runs");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The worst channel's NRMSE (%) before and after, from the report's `worst channel:` line.
+fn worst(stdout: &str) -> (f64, f64) {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("worst channel:"))
+        .unwrap_or_else(|| panic!("no worst-channel line in\n{stdout}"));
+    let num = |part: &str| -> f64 {
+        part.split_whitespace()
+            .nth(1)
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("no figure in `{line}`"))
+    };
+    let (before, after) = line
+        .trim_start_matches("worst channel: ")
+        .split_once(" before, ")
+        .unwrap_or_else(|| panic!("`{line}`"));
+    // "thetam3 0.1234 %" → the number is the second word.
+    (num(before), num(after))
+}
+
+fn within(name: &str, got: f64, want: f64, report: &str) {
+    let err = (got - want).abs() / want;
+    assert!(
+        err < 0.05,
+        "{name}: fitted {got}, real {want} ({:.2} % off)\n{report}",
+        100.0 * err
+    );
+    eprintln!(
+        "{name}: fitted {got}, real {want} ({:+.2} %)",
+        100.0 * (got - want) / want
+    );
+}
+
+/// A smooth excitation: per channel, two sines (distinct frequencies across channels) faded in
+/// over 0.5 s.
+fn excitation(tau: f64, channel: usize, amplitude: f64) -> f64 {
+    const F: [(f64, f64); 6] = [
+        (0.55, 1.9),
+        (0.7, 2.3),
+        (0.85, 1.6),
+        (0.6, 2.7),
+        (0.95, 2.1),
+        (0.75, 3.1),
+    ];
+    let (f1, f2) = F[channel % 6];
+    let ramp = (tau / 0.5).clamp(0.0, 1.0);
+    let w = std::f64::consts::TAU;
+    let phase = channel as f64;
+    ramp * amplitude
+        * (0.65 * (w * f1 * tau + phase).sin() + 0.35 * (w * f2 * tau + 2.0 * phase).sin())
+}
+
+/// A static offset of `size` held from 45 % to 60 % of `seconds` (the load at another
+/// height), eased in and out over 0.3 s (a step would saturate the drives).
+fn hold(tau: f64, seconds: f64, size: f64) -> f64 {
+    let ease = |x: f64| 0.5 - 0.5 * (std::f64::consts::PI * x.clamp(0.0, 1.0)).cos();
+    size * (ease((tau - 0.45 * seconds) / 0.3) - ease((tau - 0.6 * seconds) / 0.3))
+}
+
+/// Move `from` towards `to` by at most `step` per channel (the dialects refuse a bigger step;
+/// a host stalled by the load catches up over a few frames instead).
+fn towards(from: &[f64], to: &[f64], step: f64) -> Vec<f64> {
+    from.iter()
+        .zip(to)
+        .map(|(a, b)| a + (b - a).clamp(-step, step))
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// vmp's own dialect
+
+const T3R3_SERVER: &str = "[server]\ndialect = \"vmp\"\nudp = [\"127.0.0.1:0\"]\ntcp = []\n\
+    http = \"off\"\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\n\
+    [server.vmp]\nengage_time_s = 0.5\npark_time_s = 0.5\nwatchdog_ms = 2000\n\
+    validation_lifetime_ms = 600000\n";
+
+/// The "real machine": the shipped T3R3 with these values.
+const T3R3_REAL_MASS: f64 = 230.0;
+const T3R3_REAL_INERTIA: f64 = 0.29;
+const T3R3_REAL_FRICTION: f64 = 1.25;
+
+/// (shipped + server table, real + the same server table).
+fn t3r3_configs(dir: &Path) -> (PathBuf, PathBuf) {
+    let text = std::fs::read_to_string(root().join("config/t3r3.toml")).expect("t3r3.toml");
+    let real = changed(
+        &text,
+        &[
+            ("mass = 200.0", format!("mass = {T3R3_REAL_MASS:?}")),
+            (
+                "reflected_inertia = 0.25",
+                format!("reflected_inertia = {T3R3_REAL_INERTIA:?}"),
+            ),
+            (
+                "viscous_friction = 1.0",
+                format!("viscous_friction = {T3R3_REAL_FRICTION:?}"),
+            ),
+        ],
+    );
+    let shipped_path = dir.join("t3r3.toml");
+    let real_path = dir.join("t3r3-real.toml");
+    std::fs::write(&shipped_path, format!("{text}\n{T3R3_SERVER}")).expect("write");
+    std::fs::write(&real_path, format!("{real}\n{T3R3_SERVER}")).expect("write");
+    (shipped_path, real_path)
+}
+
+/// A vmp host on a raw socket that logs every feedback it decodes (replies and the 500 Hz
+/// stream) as a row.
+struct VmpLive {
+    sock: UdpSocket,
+    t0: Instant,
+    seq: u32,
+    n: usize,
+    rec: LiveRecording,
+    state: Option<WireState>,
+    errors: Vec<String>,
+    feedbacks: u64,
+}
+
+impl VmpLive {
+    fn new(server: SocketAddr, n: usize) -> VmpLive {
+        let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        sock.connect(server).expect("connect");
+        let mut header = vec!["t".to_string()];
+        for p in ["target", "thetam", "omega", "tau"] {
+            header.extend(names(p, n));
+        }
+        header.extend(POSE.iter().map(|s| s.to_string()));
+        header.push("state".into());
+        VmpLive {
+            sock,
+            t0: Instant::now(),
+            seq: 0,
+            n,
+            rec: LiveRecording::new(header),
+            state: None,
+            errors: Vec::new(),
+            feedbacks: 0,
+        }
+    }
+
+    fn send(&mut self, m: Message) {
+        self.seq += 1;
+        let stamp = self.t0.elapsed().as_nanos() as u64;
+        self.sock
+            .send(&Frame::new(self.seq, stamp, m).emit())
+            .expect("send");
+    }
+
+    /// Read and log what arrives until `until`.
+    fn drain(&mut self, until: Instant) {
+        let mut buf = [0u8; vw::MAX_MESSAGE_LEN];
+        loop {
+            let now = Instant::now();
+            if now >= until {
+                return;
+            }
+            let wait = (until - now).max(Duration::from_micros(100));
+            self.sock.set_read_timeout(Some(wait)).expect("timeout");
+            let Ok(len) = self.sock.recv(&mut buf) else {
+                return;
+            };
+            match vw::parse(&buf[..len]).map(|f| f.message) {
+                Ok(Message::Feedback(fb)) => self.log(&fb),
+                Ok(Message::Challenge { token, .. }) => self.send(Message::Validate { token }),
+                Ok(Message::Error(e)) => self.errors.push(format!("{:?} arg {}", e.code, e.arg)),
+                Ok(other) => self.errors.push(format!("unexpected {other:?}")),
+                Err(e) => self.errors.push(format!("undecodable: {e}")),
+            }
+        }
+    }
+
+    fn log(&mut self, fb: &vw::Feedback) {
+        self.feedbacks += 1;
+        self.state = Some(fb.state);
+        assert_eq!(fb.actuators.len(), self.n);
+        let a = &fb.actuators;
+        let mut cells: Vec<f64> = a.iter().map(|r| r.target).collect();
+        cells.extend(a.iter().map(|r| r.position));
+        cells.extend(a.iter().map(|r| r.speed));
+        cells.extend(a.iter().map(|r| r.effort));
+        cells.extend(fb.pose);
+        cells.push(f64::from(u8::from(fb.state)));
+        self.rec.push(fb.sim_time, cells);
+    }
+}
+
+/// Drive the daemon at `addr`: validate, subscribe at 500 Hz, engage, hold neutral for 1 s, then
+/// `seconds` of motion on every axis (pose commands, which the controller turns into targets)
+/// and a 0.5 s hold. Commands at 100 Hz.
+fn vmp_session(addr: SocketAddr, n: usize, seconds: f64) -> VmpLive {
+    let mut h = VmpLive::new(addr, n);
+    let frame = Duration::from_millis(10);
+    let t_start = Instant::now();
+    h.send(Message::Poll);
+    h.drain(Instant::now() + Duration::from_millis(200));
+    h.send(Message::Subscribe { rate_hz: 500 });
+    h.drain(Instant::now() + Duration::from_millis(20));
+    h.send(Message::Engage);
+    let mut next_frame = Instant::now();
+    while h.state != Some(WireState::Engaged) {
+        assert!(
+            t_start.elapsed() < Duration::from_secs(30),
+            "not engaged: {:?}, errors {:?}",
+            h.state,
+            h.errors
+        );
+        h.send(Message::Poll);
+        next_frame += frame;
+        h.drain(next_frame);
+    }
+    let t_engaged = Instant::now();
+    // Within the drives' torque and speed (0.00 % of the ticks saturated, 0.08 % speed-limited
+    // in a `vmp run` of the same motion): saturation hides the inertia and the friction.
+    let amplitude = [0.012, 0.012, 0.01, 0.018, 0.018, 0.024];
+    let mut sent = [0.0; 6];
+    loop {
+        let since = t_engaged.elapsed().as_secs_f64();
+        if since > 1.0 + seconds + 0.5 {
+            break;
+        }
+        let tau = since - 1.0;
+        let want: Vec<f64> = (0..6)
+            .map(|i| {
+                if (0.0..=seconds).contains(&tau) {
+                    let z = if i == 2 {
+                        hold(tau, seconds, 0.01)
+                    } else {
+                        0.0
+                    };
+                    excitation(tau, i, amplitude[i]) + z
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let next = towards(&sent, &want, 0.015);
+        sent.copy_from_slice(&next);
+        h.send(Message::Pose(sent));
+        next_frame += frame;
+        h.drain(next_frame);
+    }
+    h
+}
+
+#[test]
+fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within_5_pct() {
+    let t_test = Instant::now();
+    let dir = tmpdir("fit-live-vmp");
+    let (shipped, real) = t3r3_configs(&dir);
+    let truth = dir.join("truth.csv");
+    let d = Daemon::start(&real, &["--record", truth.to_str().unwrap()]);
+    let live = vmp_session(d.udp, 6, 9.0);
+    d.signal(libc::SIGTERM);
+    let (status, err) = d.wait(Duration::from_secs(30));
+    assert!(status.success(), "{err}");
+    assert!(live.errors.is_empty(), "refused: {:?}", live.errors);
+    let rec = dir.join("live.csv");
+    live.rec.write(&rec);
+    let t_session = t_test.elapsed();
+    eprintln!(
+        "session: {} feedbacks, {} rows, {} skipped, {:.1} s",
+        live.feedbacks,
+        live.rec.rows.len(),
+        live.rec.skipped,
+        t_session.as_secs_f64()
+    );
+    report_target_lag(&rec, &truth);
+
+    // The off-by-one check: the real machine's own file reproduces the recording to the
+    // encoder's level (no parameter moves: one iteration at most, the figures "before").
+    let (_, out_true, err_true) = fit(&[
+        "--config",
+        real.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        "plate.mass",
+        "--max-iterations",
+        "0",
+        "--max-gap",
+        "0.25",
+    ]);
+    eprintln!("with the real parameters:\n{out_true}");
+    let (at_truth, _) = worst(&out_true);
+    assert!(
+        out_true.contains("commands take effect 1.0000 ms (1.000 ticks) after their rows"),
+        "{out_true}\n{err_true}"
+    );
+
+    let fitted = dir.join("fitted.toml");
+    let t_fit = Instant::now();
+    let (code, stdout, stderr) = fit(&[
+        "--config",
+        shipped.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        "plate.mass,actuators.reflected_inertia,actuators.viscous_friction",
+        "--max-gap",
+        "0.25",
+        "--output",
+        fitted.to_str().unwrap(),
+    ]);
+    eprintln!("{stdout}");
+    assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+    let p = vmp::config::load(&fitted).expect("the fitted file loads");
+    let vmp::config::Machine::Rotary(m) = &p.file.machine else {
+        panic!("a rotary machine");
+    };
+    within("plate.mass", p.file.plate.mass, T3R3_REAL_MASS, &stdout);
+    within(
+        "actuators.reflected_inertia",
+        m.actuators.reflected_inertia.expect("written"),
+        T3R3_REAL_INERTIA,
+        &stdout,
+    );
+    within(
+        "actuators.viscous_friction",
+        m.actuators.viscous_friction,
+        T3R3_REAL_FRICTION,
+        &stdout,
+    );
+    let (before, after) = worst(&stdout);
+    eprintln!(
+        "worst channel: {before} % with the shipped values, {after} % fitted, {at_truth} % with the real ones; fit {:.1} s, test {:.1} s",
+        t_fit.elapsed().as_secs_f64(),
+        t_test.elapsed().as_secs_f64()
+    );
+    assert!(after < 0.1 * before, "{stdout}");
+    assert!(after <= 2.0 * at_truth.max(0.01), "{stdout}");
+}
+
+/// How many ticks after its row each new target took effect in the real daemon (its own
+/// `--record` file, the truth), printed: the delay `vmp fit` assumes is the common one.
+fn report_target_lag(rec: &Path, truth: &Path) {
+    let live = Table::read(rec);
+    let replay = Table::read(&truth.with_file_name("truth.replay.csv"));
+    let (lt, l1) = (live.col("t"), live.col("target1"));
+    let (rt, r1) = (replay.col("t"), replay.col("m1"));
+    let mut lags = std::collections::BTreeMap::<i64, usize>::new();
+    for k in 1..lt.len() {
+        if l1[k] == l1[k - 1] {
+            continue;
+        }
+        // The first tick of the truth at or after the row with that target value.
+        if let Some(j) = (0..rt.len()).find(|&j| r1[j] == l1[k] && rt[j] >= lt[k] - 0.05) {
+            let lag = ((rt[j] - lt[k]) * 1000.0).round() as i64;
+            *lags.entry(lag).or_default() += 1;
+        }
+    }
+    eprintln!("new target in force this many ticks after the first row reporting it: {lags:?}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Moog 6DOF2000E
+
+const MOOG_SERVER: &str = "[server]\ndialect = \"moog-6dof2000e\"\nudp = [\"127.0.0.1:0\"]\n\
+    tcp = []\nhttp = \"off\"\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\n\
+    [server.moog]\npower_up_s = 0.3\nengage_s = 0.5\npark_s = 0.5\nwatchdog_s = 1.0\n";
+
+const MOOG_REAL_MASS: f64 = 680.0;
+const MOOG_REAL_ROTOR_INERTIA: f64 = 1.3e-3;
+const MOOG_REAL_FRICTION: f64 = 2.1e-3;
+
+/// (shipped + server table, real + the same server table): the shipped file's own `[server]`
+/// table (port 991 on every interface) is replaced by a loopback one.
+fn moog_configs(dir: &Path) -> (PathBuf, PathBuf) {
+    let text =
+        std::fs::read_to_string(root().join("config/moog-6dof2000e.toml")).expect("moog toml");
+    let platform = &text[..text.find("\n[server]\n").expect("a [server] table") + 1];
+    let real = changed(
+        platform,
+        &[
+            ("mass = 600.0", format!("mass = {MOOG_REAL_MASS:?}")),
+            (
+                "rotor_inertia = 1.1e-3",
+                format!("rotor_inertia = {MOOG_REAL_ROTOR_INERTIA:e}"),
+            ),
+            (
+                "viscous_friction = 1.5e-3",
+                format!("viscous_friction = {MOOG_REAL_FRICTION:e}"),
+            ),
+        ],
+    );
+    let shipped_path = dir.join("moog.toml");
+    let real_path = dir.join("moog-real.toml");
+    std::fs::write(&shipped_path, format!("{platform}{MOOG_SERVER}")).expect("write");
+    std::fs::write(&real_path, format!("{real}{MOOG_SERVER}")).expect("write");
+    (shipped_path, real_path)
+}
+
+/// A Moog session at 60 Hz: engage, hold neutral 1 s, `seconds` of motion on every axis, hold
+/// 0.5 s. Each feedback is a row at the host's clock of its arrival; the targets are the
+/// commanded pose's (the f32 values on the wire, through the platform's inverse kinematics, as
+/// the base's dialect demands them). Returns the recording and the excitation's start (s).
+fn moog_session(addr: SocketAddr, config: &Path, seconds: f64) -> (LiveRecording, f64) {
+    use vmp_protocol::moog::frame::{moog_to_vmp, vmp_to_moog};
+    let platform = vmp::config::load(config).expect("the config loads");
+    let heave_neutral = f64::from(vmp::client::moog::NEUTRAL_HEAVE);
+    let host = vmp::client::moog::MoogHost::with_timeout(addr, Duration::from_millis(500))
+        .expect("a host");
+    let t0 = Instant::now();
+    host.engage(60.0).expect("ENGAGED");
+    let sock = host.socket();
+    let mut header = vec!["t".to_string()];
+    header.extend(names("target", 6));
+    header.extend(POSE.iter().map(|s| s.to_string()));
+    header.push("state".into());
+    let mut rec = LiveRecording::new(header);
+    // Within the drives (0.2 % of the ticks torque-saturated in a `vmp run` of the motion).
+    let amplitude = [0.025, 0.02, 0.015, 0.025, 0.025, 0.02];
+    let t_engaged = t0.elapsed().as_secs_f64();
+    let start = t_engaged + 1.0;
+    let mut sent = [0.0; 6];
+    let mut buf = [0u8; 128];
+    let mut k = 0u64;
+    let t_loop = Instant::now();
+    loop {
+        let now = t0.elapsed().as_secs_f64();
+        if now > start + seconds + 0.5 {
+            break;
+        }
+        let tau = now - start;
+        let want: Vec<f64> = (0..6)
+            .map(|i| {
+                if (0.0..=seconds).contains(&tau) {
+                    let z = if i == 2 {
+                        hold(tau, seconds, 0.015)
+                    } else {
+                        0.0
+                    };
+                    excitation(tau, i, amplitude[i]) + z
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let next = towards(&sent, &want, 0.015);
+        sent.copy_from_slice(&next);
+        let wire = vmp_to_moog(&sent, heave_neutral).map(|v| v as f32);
+        let commanded = moog_to_vmp(&wire.map(f64::from), heave_neutral);
+        let targets = platform
+            .kinematics
+            .inverse(&commanded)
+            .expect("the excitation is in reach");
+        sock.send(&Command::new(Mcw::NewPosition, wire).to_bytes())
+            .expect("send");
+        if let Ok(len) = sock.recv(&mut buf) {
+            let t = t0.elapsed().as_secs_f64();
+            let fb = vmp_protocol::moog::parse_feedback(&buf[..len]).expect("a feedback");
+            let pose = moog_to_vmp(&fb.values.map(f64::from), heave_neutral);
+            let mut cells = targets;
+            cells.extend(pose);
+            cells.push(f64::from(fb.status & 0x0f));
+            rec.push(t, cells);
+        }
+        pace(t_loop, k, 60.0);
+        k += 1;
+    }
+    (rec, start)
+}
+
+#[test]
+fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_pose_within_5_pct() {
+    let t_test = Instant::now();
+    let dir = tmpdir("fit-live-moog");
+    let (shipped, real) = moog_configs(&dir);
+    let d = Daemon::start(&real, &[]);
+    let (live, start) = moog_session(d.udp, &shipped, 9.0);
+    d.signal(libc::SIGTERM);
+    let (status, err) = d.wait(Duration::from_secs(30));
+    assert!(status.success(), "{err}");
+    let rec = dir.join("live.csv");
+    live.write(&rec);
+    eprintln!(
+        "session: {} rows, {} skipped, excitation from {start:.3} s, {:.1} s",
+        live.rows.len(),
+        live.skipped,
+        t_test.elapsed().as_secs_f64()
+    );
+    let from = format!("{start}");
+    let (_, out_true, _) = fit(&[
+        "--config",
+        real.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        "plate.mass",
+        "--max-iterations",
+        "0",
+        "--max-gap",
+        "0.25",
+        "--from",
+        &from,
+    ]);
+    eprintln!("with the real parameters:\n{out_true}");
+    let (at_truth, _) = worst(&out_true);
+
+    let fitted = dir.join("fitted.toml");
+    let t_fit = Instant::now();
+    let (code, stdout, stderr) = fit(&[
+        "--config",
+        shipped.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        "plate.mass,actuators.rotor_inertia,actuators.viscous_friction",
+        "--max-gap",
+        "0.25",
+        "--from",
+        &from,
+        "--output",
+        fitted.to_str().unwrap(),
+    ]);
+    eprintln!("{stdout}");
+    assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+    let p = vmp::config::load(&fitted).expect("the fitted file loads");
+    let vmp::config::Machine::Linear(m) = &p.file.machine else {
+        panic!("a linear machine");
+    };
+    within("plate.mass", p.file.plate.mass, MOOG_REAL_MASS, &stdout);
+    within(
+        "actuators.rotor_inertia",
+        m.actuators.rotor_inertia.expect("written"),
+        MOOG_REAL_ROTOR_INERTIA,
+        &stdout,
+    );
+    within(
+        "actuators.viscous_friction",
+        m.actuators.viscous_friction,
+        MOOG_REAL_FRICTION,
+        &stdout,
+    );
+    let (before, after) = worst(&stdout);
+    eprintln!(
+        "worst channel: {before} % with the shipped values, {after} % fitted, {at_truth} % with the real ones; fit {:.1} s, test {:.1} s",
+        t_fit.elapsed().as_secs_f64(),
+        t_test.elapsed().as_secs_f64()
+    );
+    assert!(after < 0.2 * before, "{stdout}");
+    assert!(after <= 2.0 * at_truth.max(0.01), "{stdout}");
+}
