@@ -361,7 +361,7 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     let (shipped, real) = t3r3_configs(&dir);
     let truth = dir.join("truth.csv");
     let d = Daemon::start(&real, &["--record", truth.to_str().unwrap()]);
-    let live = vmp_session(d.udp, 6, 9.0);
+    let live = vmp_session(d.udp, 6, 7.0);
     d.signal(libc::SIGTERM);
     let (status, err) = d.wait(Duration::from_secs(30));
     assert!(status.success(), "{err}");
@@ -410,6 +410,8 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
         "plate.mass,actuators.reflected_inertia,actuators.viscous_friction",
         "--max-gap",
         "0.25",
+        "--max-iterations",
+        "60",
         "--output",
         fitted.to_str().unwrap(),
     ]);
@@ -578,7 +580,7 @@ fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_po
     let dir = tmpdir("fit-live-moog");
     let (shipped, real) = moog_configs(&dir);
     let d = Daemon::start(&real, &[]);
-    let (live, start) = moog_session(d.udp, &shipped, 9.0);
+    let (live, start) = moog_session(d.udp, &shipped, 7.0);
     d.signal(libc::SIGTERM);
     let (status, err) = d.wait(Duration::from_secs(30));
     assert!(status.success(), "{err}");
@@ -619,6 +621,8 @@ fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_po
         "plate.mass,actuators.rotor_inertia,actuators.viscous_friction",
         "--max-gap",
         "0.25",
+        "--max-iterations",
+        "60",
         "--from",
         &from,
         "--output",
