@@ -14,7 +14,10 @@
 //!   `actuators.viscous_friction`, `controller.kp`, …), each a real number in the platform
 //!   file (its default filled in when the file does not write it).
 //! - The model ([`model`]): the recorded commands replayed through the platform with the
-//!   parameters set, scored by the NRMSE of every measured channel; the misfit is Σ NRMSE².
+//!   parameters set, each from its row's time plus the command delay (`--delay`, [`Delay`]:
+//!   found with `auto`), scored by the NRMSE of the positions and the pose (efforts and speeds
+//!   with `--channels`) from `--from` on; the misfit is Σ NRMSE². `docs/fit.md` has the method
+//!   and what limits a fit to a live machine.
 //! - The search ([`solve`]): Levenberg–Marquardt with a finite-difference Jacobian, its
 //!   model runs in parallel on a rayon pool as a sweep's variants are (`--jobs`).
 //! - Before the search, a parameter whose 10 % change moves the misfit less than
@@ -24,7 +27,8 @@
 //!   poorly determined: both are warnings.
 //! - The fitted values are rounded to 6 significant digits, and the "after" figures are those
 //!   of the rounded values. `--output` gets the platform file with only those values changed
-//!   ([`output`]), written only when the search converged and the misfit went down.
+//!   ([`output`]), written only when the search converged (no move the recording can tell
+//!   apart from its noise is left: [`solve`]) and the misfit went down.
 //!
 //! Exit status: 0 fitted (and written), 1 the search did not converge (nothing written),
 //! 2 error.
@@ -311,7 +315,7 @@ pub fn fit(
     let (d, scan) = match delay {
         Delay::Fixed(d) => {
             problem.delay = d;
-            let mut report = search(problem, max_iterations, &vec![0.0; p])?;
+            let mut report = search(problem, max_iterations, &vec![0.0; p], false)?;
             report.delay = d;
             report.notes.insert(
                 0,
@@ -330,7 +334,16 @@ pub fn fit(
         fmt_delay(d, rate),
         fmt_scan(&scan)
     )];
-    let mut report = search(problem, max_iterations, &vec![0.0; p])?;
+    if !on_tick_grid(&problem.rec.t, rate) {
+        // Off the grid the misfit is a continuous function of the delay: searched for with
+        // the parameters (a delay and a friction or an inertia can stand in for each other).
+        let mut report = search(problem, max_iterations, &vec![0.0; p], true)?;
+        problem.delay = report.delay;
+        notes.append(&mut report.notes);
+        report.notes = notes;
+        return Ok(report);
+    }
+    let mut report = search(problem, max_iterations, &vec![0.0; p], false)?;
     for _ in 0..3 {
         let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
         let (d2, scan2) = best_delay(problem, &fitted)?;
@@ -350,7 +363,7 @@ pub fn fit(
             .map(|(f, v)| (v - f.start) / f.scale)
             .collect();
         let evaluations = report.evaluations;
-        report = search(problem, max_iterations, &init)?;
+        report = search(problem, max_iterations, &init, false)?;
         report.evaluations += evaluations;
     }
     report.delay = problem.delay;
@@ -368,10 +381,13 @@ pub fn fit(
 ///
 /// The search starts from `init` (solver coordinates: 0 is the start values, where the
 /// "before" figures are taken).
+/// With `free_delay` the command delay is searched for with the parameters (from the
+/// problem's, in ticks), and reported in the notes with its uncertainty.
 fn search(
     problem: &Problem<'_>,
     max_iterations: usize,
     init: &[f64],
+    free_delay: bool,
 ) -> Result<FitReport, EvalError> {
     let p = problem.free.len();
     let before = problem.nrmse_pct(&problem.values(&vec![0.0; p]))?;
@@ -402,7 +418,15 @@ fn search(
         }
         problem.values(&u)
     };
-    let f = |ua: &[f64]| problem.residuals(&values_of(ua)).ok();
+    let dt = 1.0 / problem.rate_hz();
+    let delay_of = |ua: &[f64]| -> f64 {
+        if free_delay {
+            problem.delay + dt * ua.get(active.len()).copied().unwrap_or(0.0)
+        } else {
+            problem.delay
+        }
+    };
+    let f = |ua: &[f64]| problem.residuals_with(&values_of(ua), delay_of(ua)).ok();
     let (status, ua, jac, cost, iterations, evaluations) = if active.is_empty() {
         (
             Status::NotConverged("no free parameter has an effect on the recording".into()),
@@ -413,7 +437,12 @@ fn search(
             1 + runs,
         )
     } else {
-        let j_active = j0.select_columns(&active);
+        let (j_active, extra) = if free_delay {
+            solve::jacobian(&f, &vec![0.0; active.len() + 1], &r0)
+        } else {
+            (j0.select_columns(&active), 0)
+        };
+        let runs = runs + extra;
         let out = solve::minimise(
             &f,
             (r0.clone(), j_active),
@@ -453,8 +482,22 @@ fn search(
         e.sigma = Some(problem.free[j].scale * cov[(k, k)].max(0.0).sqrt());
     }
     warnings.extend(judge(&estimates, &active, &cov));
+    let delay = delay_of(&ua);
+    if free_delay {
+        let k = active.len();
+        let sigma = if cov.nrows() > k {
+            dt * cov[(k, k)].max(0.0).sqrt()
+        } else {
+            0.0
+        };
+        notes.push(format!(
+            "command delay fitted with the parameters: {} ± {:.4} ms",
+            fmt_delay(delay, problem.rate_hz()),
+            1e3 * sigma
+        ));
+    }
     let rounded: Vec<f64> = estimates.iter().map(|e| e.fitted).collect();
-    let after = problem.nrmse_pct(&rounded)?;
+    let after = problem.nrmse_pct_with(&rounded, delay)?;
     let channels = problem
         .scored
         .iter()
@@ -473,7 +516,7 @@ fn search(
         status,
         iterations,
         evaluations: evaluations + 1,
-        delay: problem.delay,
+        delay,
     })
 }
 

@@ -237,7 +237,12 @@ impl<'a> Problem<'a> {
 
     /// Per scored channel, the NRMSE in % of the model at `values`.
     pub fn nrmse_pct(&self, values: &[f64]) -> Result<Vec<f64>, EvalError> {
-        let model = self.model(values)?;
+        self.nrmse_pct_with(values, self.delay)
+    }
+
+    /// [`Problem::nrmse_pct`] with the command delay `delay` (s).
+    pub fn nrmse_pct_with(&self, values: &[f64], delay: f64) -> Result<Vec<f64>, EvalError> {
+        let model = self.model_with(values, delay)?;
         Ok(model
             .iter()
             .zip(&self.scored)
