@@ -72,9 +72,10 @@ replayed, not scored), --max-gap S accepts the network's pauses up to S s.
 Parameters: the sweep's paths (`plate.mass`, `plate.inertia[2]`, `actuators.viscous_friction`,
 `controller.kd`, ...), each a real number.
 
-Converged means no move the recording can tell apart from its noise is left: the last step
-was below a tenth of every parameter's 1-σ uncertainty (or 0.01 % of its value), or no step
-lowers the misfit and what is left to gain is within the uncertainty.
+Converged means no move the recording can tell apart from its noise is left: the undamped
+step from there is below a tenth of every parameter's 1-σ uncertainty (or the last step below
+0.01 % of its value), or no step lowers the misfit and what is left to gain is within the
+uncertainty.
 
 Exit status: 0 = fitted (and --output written), 1 = did not converge (nothing written),
 2 = error (bad file, bad path, a recording that does not fit the platform).";

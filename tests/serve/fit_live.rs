@@ -182,7 +182,7 @@ fn towards(from: &[f64], to: &[f64], step: f64) -> Vec<f64> {
 // vmp's own dialect
 
 const T3R3_SERVER: &str = "[server]\ndialect = \"vmp\"\nudp = [\"127.0.0.1:0\"]\ntcp = []\n\
-    http = \"off\"\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\nrt_priority = 20\n\
+    http = \"off\"\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\nrt_priority = 20\nnet_rt_priority = 10\n\
     [server.vmp]\nengage_time_s = 0.5\npark_time_s = 0.5\nwatchdog_ms = 2000\n\
     validation_lifetime_ms = 600000\n";
 
@@ -535,7 +535,7 @@ fn report_target_lag(rec: &Path, truth: &Path) {
 // Moog 6DOF2000E
 
 const MOOG_SERVER: &str = "[server]\ndialect = \"moog-6dof2000e\"\nudp = [\"127.0.0.1:0\"]\n\
-    tcp = []\nhttp = \"off\"\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\nrt_priority = 20\n\
+    tcp = []\nhttp = \"off\"\nmetrics_interval_s = 0.0\nshutdown_timeout_s = 5.0\nrt_priority = 20\nnet_rt_priority = 10\n\
     [server.moog]\npower_up_s = 0.3\nengage_s = 0.5\npark_s = 0.5\nwatchdog_s = 1.0\n";
 
 const MOOG_REAL_MASS: f64 = 680.0;

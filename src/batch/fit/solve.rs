@@ -11,8 +11,9 @@
 //!    two that lowers ‖r‖² is taken (and its λ kept); when neither does, λ grows 100-fold and
 //!    the two are tried again.
 //! 3. Converged when a step lowers ‖r‖² by less than [`RELATIVE_DECREASE`] of it with every
-//!    |δ_j| < [`SMALL_STEP`], when a step is below [`TINY_STEP`], when a step moves every
-//!    parameter by less than [`WITHIN_SIGMA`] of its 1-σ uncertainty (below), when ‖r‖² is 0
+//!    |δ_j| < [`SMALL_STEP`], when a step is below [`TINY_STEP`], when the undamped
+//!    (Gauss–Newton) step is below [`WITHIN_SIGMA`] of every parameter's 1-σ uncertainty
+//!    (below), when ‖r‖² is 0
 //!    to rounding (the model reproduces the recording), or when no step lowers it and either the
 //!    Gauss–Newton model predicts less than [`PREDICTED_GAIN`] of it to gain (the misfit is
 //!    at its floor: encoder quantisation, chatter, jitter) or the Gauss–Newton step is within every
@@ -40,8 +41,8 @@ pub const TINY_STEP: f64 = 1e-4;
 /// Converged when no step lowers the misfit and the Gauss–Newton model predicts less than this
 /// fraction of it to gain.
 pub const PREDICTED_GAIN: f64 = 1e-3;
-/// Converged when a step moves every parameter by less than this fraction of its 1-σ
-/// uncertainty.
+/// Converged when the Gauss–Newton step moves every parameter by less than this fraction of its
+/// 1-σ uncertainty.
 pub const WITHIN_SIGMA: f64 = 0.1;
 /// The damping λ starts here, and the search gives up above [`MAX_LAMBDA`].
 const START_LAMBDA: f64 = 1e-3;
@@ -196,6 +197,16 @@ pub fn minimise<R: Residuals>(
             .map(|d| -(g.dot(d) + 0.5 * d.dot(&(&a * d))))
             .unwrap_or(f64::INFINITY);
         last_j = Some(j);
+        // The undamped step from here is lost in the estimates' noise: this is the minimum as
+        // far as the recording can tell (a damped step may be small far from it).
+        let sigma = sigmas(last_j.as_ref(), c);
+        if let Some(gn) = gauss_newton.as_ref() {
+            if within(gn, &sigma, WITHIN_SIGMA) {
+                break Status::Converged(
+                    "the Gauss–Newton step from here is below a tenth of every parameter's 1-σ uncertainty".into(),
+                );
+            }
+        }
         let mut accepted = None;
         while lambda <= MAX_LAMBDA && accepted.is_none() {
             let lambdas = [lambda / 10.0, lambda];
@@ -231,7 +242,6 @@ pub fn minimise<R: Residuals>(
                 None => lambda *= 100.0,
             }
         }
-        let sigma = sigmas(last_j.as_ref(), c);
         let Some((d, cc, rr)) = accepted else {
             if predicted <= PREDICTED_GAIN * c {
                 break Status::Converged(
@@ -259,12 +269,6 @@ pub fn minimise<R: Residuals>(
         c = cc;
         last_j = None;
         progress(iterations, c, largest);
-        if within(&d, &sigma, WITHIN_SIGMA) {
-            break Status::Converged(
-                "the last step moved every parameter by less than a tenth of its 1-σ uncertainty"
-                    .into(),
-            );
-        }
         if largest < TINY_STEP {
             break Status::Converged(
                 "the last step moved every parameter by less than 0.01 % of its start value".into(),
