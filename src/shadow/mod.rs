@@ -23,7 +23,8 @@
 //!
 //! One row per decoded real feedback, header first, numbers in their shortest round-trip form,
 //! every cell a finite number (a row with a NaN or infinite decoded value is skipped and
-//! counted, as is a row whose `t` is not after the previous one's):
+//! counted, as is a row whose `t` is before the previous one's; of two rows with the same `t`,
+//! the later is kept):
 //!
 //! - `t`, s: for the vmp dialect the real controller's simulated time from the feedback
 //!   (offset 36: its own clock, immune to network jitter); for Moog and SMC3 the shadow's

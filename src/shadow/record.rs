@@ -148,8 +148,11 @@ pub struct Skipped {
     /// A decoded value was NaN or infinite (vmp: targets are NaN before the first demand),
     /// or the feedback lacks a channel of the layout (another actuator count).
     pub non_finite: u64,
-    /// Not after the previous row's time (two feedbacks of the same controller tick).
+    /// Before the previous row's time (a feedback that arrived out of order).
     pub not_later: u64,
+    /// Replaced by a later feedback of the same time (two feedbacks of one controller tick:
+    /// the later one is kept, it reports the newer setpoint).
+    pub superseded: u64,
     /// Before the model had ticked (cannot happen after the first event) or with the model
     /// failed.
     pub no_model: u64,
@@ -165,6 +168,9 @@ pub struct Recorder {
     pub rows: u64,
     pub skipped: Skipped,
     last_t: Option<f64>,
+    /// The latest row, held until a row of a later time (or the end) shows it is the last of
+    /// its time.
+    pending: Option<(f64, Vec<f64>, Vec<f64>)>,
     pub error: Option<String>,
 }
 
@@ -197,6 +203,7 @@ impl Recorder {
             rows: 0,
             skipped: Skipped::default(),
             last_t: None,
+            pending: None,
             error: None,
         })
     }
@@ -222,7 +229,7 @@ impl Recorder {
             self.skipped.non_finite += 1;
             return None;
         }
-        if self.last_t.is_some_and(|l| t <= l) {
+        if self.last_t.is_some_and(|l| t < l) {
             self.skipped.not_later += 1;
             return None;
         }
@@ -231,7 +238,22 @@ impl Recorder {
             self.skipped.non_finite += 1;
             return None;
         }
+        if self.last_t == Some(t) {
+            // The same controller tick again: this later feedback replaces the held row.
+            self.skipped.superseded += 1;
+        } else {
+            self.flush_pending();
+        }
         self.last_t = Some(t);
+        self.pending = Some((t, real.clone(), model.clone()));
+        Some((t, real, model))
+    }
+
+    /// Write the held row.
+    fn flush_pending(&mut self) {
+        let Some((t, real, model)) = self.pending.take() else {
+            return;
+        };
         self.rows += 1;
         if (self.real.t.len()) < MAX_MEMORY_ROWS {
             self.real.push(t, &real);
@@ -244,11 +266,11 @@ impl Recorder {
                 self.files = None;
             }
         }
-        Some((t, real, model))
     }
 
-    /// Flush the files (at the end).
+    /// Write the held row and flush the files (at the end).
     pub fn finish(&mut self) {
+        self.flush_pending();
         if let Some((rf, mf)) = &mut self.files {
             if let Err(e) = rf.flush().and_then(|()| mf.flush()) {
                 self.error
@@ -271,6 +293,76 @@ fn write_row(w: &mut impl Write, t: f64, row: &[f64]) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn snap() -> Snapshot {
+        Snapshot {
+            tick: 0,
+            time: 0.0,
+            n: 2,
+            theta: [0.0; 6],
+            measured: [0.0; 6],
+            speed: [0.0; 6],
+            torque: [0.0; 6],
+            target: [0.0; 6],
+            flags: [0; 6],
+            pose: [0.0; 6],
+            twist: [0.0; 6],
+            specific_force: [0.0; 3],
+            angular_velocity: [0.0; 3],
+            specific_force_raw: [0.0; 3],
+            angular_velocity_raw: [0.0; 3],
+            rod_error: 0.0,
+        }
+    }
+
+    fn vmp_feedback(t: f64, target: f64) -> Observation {
+        Observation {
+            sim_time: Some(t),
+            targets: Some(vec![target; 2]),
+            measured: Some(vec![0.0; 2]),
+            speed: Some(vec![0.0; 2]),
+            effort: Some(vec![0.0; 2]),
+            pose: Some([0.0; 6]),
+            state: Some(2),
+            faults: 0,
+        }
+    }
+
+    /// A reply and a streamed feedback of one controller tick: the later one reports the newer
+    /// setpoint, and `vmp fit` needs that one (keeping the first lost every new target that a
+    /// 500 Hz stream reported first).
+    #[test]
+    fn regression_two_feedbacks_of_one_tick_kept_the_first() {
+        let dir = std::env::temp_dir().join(format!("vmp-shadow-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("r.csv");
+        let mut r = Recorder::new(Layout::new(DialectKind::Vmp, 2), Some(&path)).unwrap();
+        let s = snap();
+        let m = Some((&s, &[0.0, 0.0][..], 2));
+        for (t, target) in [
+            (0.001, 1.0),
+            (0.002, 1.0),
+            (0.002, 2.0),
+            (0.0015, 9.0),
+            (0.003, 3.0),
+        ] {
+            r.row(&vmp_feedback(t, target), 0.0, m);
+        }
+        r.finish();
+        assert_eq!(
+            (r.rows, r.skipped.superseded, r.skipped.not_later),
+            (3, 1, 1)
+        );
+        let text = std::fs::read_to_string(&path).unwrap();
+        let targets: Vec<&str> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(1).unwrap())
+            .collect();
+        assert_eq!(targets, ["1", "2", "3"], "{text}");
+        assert_eq!(r.real.t, [0.001, 0.002, 0.003]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn model_file_sits_beside_the_recording() {
