@@ -460,7 +460,7 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_one_ti
 }
 
 #[test]
-#[ignore = "flaky under load: the daemon's drive takes some setpoints two or more ticks after the \
+#[ignore = "fails more often than it passes, even on a quiet machine: the daemon's drive takes some setpoints two or more ticks after the \
             reply that reports them (docs/fit.md, \"What limits a live fit\"); run it with --ignored"]
 fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within_5_pct() {
     let t_test = Instant::now();
@@ -646,7 +646,7 @@ fn moog_session(
 }
 
 #[test]
-#[ignore = "flaky under load: rows timed by their arrival carry the network's and the daemon's \
+#[ignore = "fails more often than it passes, even on a quiet machine: rows timed by their arrival carry the network's and the daemon's \
             jitter, which the friction trades against (docs/fit.md, \"What limits a live fit\"); \
             run it with --ignored"]
 fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_pose_within_5_pct() {
