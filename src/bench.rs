@@ -147,14 +147,9 @@ impl BenchDialect {
 struct Samples(Vec<f64>);
 
 impl Samples {
+    /// The `q` quantile (nearest rank), NaN without samples.
     fn q(&self, q: f64) -> f64 {
-        if self.0.is_empty() {
-            return f64::NAN;
-        }
-        let mut v = self.0.clone();
-        v.sort_by(f64::total_cmp);
-        let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-        v[i]
+        crate::shadow::report::quantile(&mut self.0.clone(), q).unwrap_or(f64::NAN)
     }
     fn line(&self, name: &str, lost: u64) -> String {
         format!(

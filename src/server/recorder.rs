@@ -192,24 +192,10 @@ mod tests {
     use super::*;
 
     fn snap(tick: u64, target: f64) -> Snapshot {
-        Snapshot {
-            tick,
-            time: tick as f64 * 1e-3,
-            n: 2,
-            theta: [0.1 * tick as f64; 6],
-            measured: [0.0; 6],
-            speed: [0.0; 6],
-            torque: [0.0; 6],
-            target: [target; 6],
-            flags: [0; 6],
-            pose: [0.0; 6],
-            twist: [0.0; 6],
-            specific_force: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            specific_force_raw: [0.0; 3],
-            angular_velocity_raw: [0.0; 3],
-            rod_error: 0.0,
-        }
+        let mut s = Snapshot::blank(tick, 2, tick as f64 * 1e-3);
+        s.theta = [0.1 * tick as f64; 6];
+        s.target = [target; 6];
+        s
     }
 
     #[test]

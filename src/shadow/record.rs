@@ -294,27 +294,6 @@ fn write_row(w: &mut impl Write, t: f64, row: &[f64]) -> std::io::Result<()> {
 mod tests {
     use super::*;
 
-    fn snap() -> Snapshot {
-        Snapshot {
-            tick: 0,
-            time: 0.0,
-            n: 2,
-            theta: [0.0; 6],
-            measured: [0.0; 6],
-            speed: [0.0; 6],
-            torque: [0.0; 6],
-            target: [0.0; 6],
-            flags: [0; 6],
-            pose: [0.0; 6],
-            twist: [0.0; 6],
-            specific_force: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            specific_force_raw: [0.0; 3],
-            angular_velocity_raw: [0.0; 3],
-            rod_error: 0.0,
-        }
-    }
-
     fn vmp_feedback(t: f64, target: f64) -> Observation {
         Observation {
             sim_time: Some(t),
@@ -337,7 +316,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("r.csv");
         let mut r = Recorder::new(Layout::new(DialectKind::Vmp, 2), Some(&path)).unwrap();
-        let s = snap();
+        let s = Snapshot::blank(0, 2, 0.0);
         let m = Some((&s, &[0.0, 0.0][..], 2));
         for (t, target) in [
             (0.001, 1.0),

@@ -120,6 +120,28 @@ pub struct Snapshot {
 }
 
 impl Snapshot {
+    /// Tick `tick` at `time` (s) of `n` actuators, every value 0: what a tick fills in.
+    pub fn blank(tick: u64, n: usize, time: f64) -> Snapshot {
+        Snapshot {
+            tick,
+            time,
+            n,
+            theta: [0.0; MAX_ACTUATORS],
+            measured: [0.0; MAX_ACTUATORS],
+            speed: [0.0; MAX_ACTUATORS],
+            torque: [0.0; MAX_ACTUATORS],
+            target: [0.0; MAX_ACTUATORS],
+            flags: [0; MAX_ACTUATORS],
+            pose: [0.0; 6],
+            twist: [0.0; 6],
+            specific_force: [0.0; 3],
+            angular_velocity: [0.0; 3],
+            specific_force_raw: [0.0; 3],
+            angular_velocity_raw: [0.0; 3],
+            rod_error: 0.0,
+        }
+    }
+
     pub fn theta(&self) -> &[f64] {
         &self.theta[..self.n]
     }
@@ -556,32 +578,11 @@ impl Sim {
         }
     }
 
-    fn blank_snapshot(&self, n: usize, time: f64) -> Snapshot {
-        Snapshot {
-            tick: self.tick,
-            time,
-            n,
-            theta: [0.0; MAX_ACTUATORS],
-            measured: [0.0; MAX_ACTUATORS],
-            speed: [0.0; MAX_ACTUATORS],
-            torque: [0.0; MAX_ACTUATORS],
-            target: [0.0; MAX_ACTUATORS],
-            flags: [0; MAX_ACTUATORS],
-            pose: [0.0; 6],
-            twist: [0.0; 6],
-            specific_force: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            specific_force_raw: [0.0; 3],
-            angular_velocity_raw: [0.0; 3],
-            rod_error: 0.0,
-        }
-    }
-
     /// One controller tick: read the state, compute the torques, take the snapshot, then step
     /// the physics over the tick.
     pub fn tick(&mut self) -> Result<Snapshot, SimError> {
         let time = self.tick as f64 * self.dt;
-        let mut s = self.blank_snapshot(self.actuator_count(), time);
+        let mut s = Snapshot::blank(self.tick, self.actuator_count(), time);
         let (pt, pr) = self
             .plate
             .read(&self.world.bodies, self.kin.home_height(), self.dt, &mut s);

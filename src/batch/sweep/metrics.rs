@@ -288,24 +288,7 @@ mod tests {
     use super::*;
 
     fn snap(tick: u64, flag: u8, twist_z: f64) -> Snapshot {
-        let mut s = Snapshot {
-            tick,
-            time: tick as f64 * 1e-3,
-            n: 2,
-            theta: [0.0; MAX_ACTUATORS],
-            measured: [0.0; MAX_ACTUATORS],
-            speed: [0.0; MAX_ACTUATORS],
-            torque: [0.0; MAX_ACTUATORS],
-            target: [0.0; MAX_ACTUATORS],
-            flags: [0; MAX_ACTUATORS],
-            pose: [0.0; 6],
-            twist: [0.0; 6],
-            specific_force: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            specific_force_raw: [0.0; 3],
-            angular_velocity_raw: [0.0; 3],
-            rod_error: 0.0,
-        };
+        let mut s = Snapshot::blank(tick, 2, tick as f64 * 1e-3);
         s.flags[0] = flag;
         s.twist[2] = twist_z;
         s.target[1] = 0.01 * tick as f64;
