@@ -89,32 +89,13 @@ fn moog_recording() -> std::path::PathBuf {
         .clone()
 }
 
-fn fit(args: &[&str]) -> (Option<i32>, String, String) {
-    let out = vmp().arg("fit").args(args).output().unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-/// The worst channel's NRMSE after the fit, from the report's `worst channel:` line.
-fn worst_after(stdout: &str) -> f64 {
-    let line = stdout
-        .lines()
-        .find(|l| l.starts_with("worst channel:"))
-        .unwrap_or_else(|| panic!("no worst-channel line in\n{stdout}"));
-    let after = line.split(" before, ").nth(1).unwrap();
-    after.split_whitespace().nth(1).unwrap().parse().unwrap()
-}
-
 #[test]
 fn fit_recovers_the_friction_rotor_inertia_and_payload_of_a_moog_base_within_5_pct() {
     let rec = moog_recording();
     let out = tmp("fit_moog_fitted.toml");
     let _ = std::fs::remove_file(&out);
     let shipped = root().join(MOOG);
-    let (code, stdout, stderr) = fit(&[
+    let (code, stdout, stderr) = vmp_fit(&[
         "--config",
         shipped.to_str().unwrap(),
         "--recording",
@@ -156,7 +137,7 @@ fn fit_recovers_the_friction_rotor_inertia_and_payload_of_a_moog_base_within_5_p
     assert_eq!(fitted.file.sensor.position, [0.0, 0.0, 1.0]);
     // The fit brings every channel down to the encoder's level: 0.15 µm in a travel of
     // centimetres is ~1e-4 %; the efforts are smoothed as `vmp compare` does.
-    let after = worst_after(&stdout);
+    let after = fit_worst_channel(&stdout).1;
     assert!(
         after < 0.05,
         "worst channel after the fit {after} %\n{stdout}"
@@ -189,7 +170,7 @@ fn a_fit_that_does_not_converge_says_so_and_writes_nothing() {
     let rec = moog_recording();
     let out = tmp("fit_moog_never.toml");
     let _ = std::fs::remove_file(&out);
-    let (code, stdout, stderr) = fit(&[
+    let (code, stdout, stderr) = vmp_fit(&[
         "--config",
         root().join(MOOG).to_str().unwrap(),
         "--recording",
@@ -213,7 +194,7 @@ fn a_fit_that_does_not_converge_says_so_and_writes_nothing() {
 fn refused(recording: &str, name: &str) -> String {
     let path = tmp(name);
     std::fs::write(&path, recording).unwrap();
-    let (code, stdout, stderr) = fit(&[
+    let (code, stdout, stderr) = vmp_fit(&[
         "--config",
         root().join("config/t1r2.toml").to_str().unwrap(),
         "--recording",

@@ -71,6 +71,36 @@ pub fn nrmse(a: &[f64], b: &[f64]) -> f64 {
     100.0 * ms.sqrt() / (max - min)
 }
 
+/// `vmp fit ARGS…`: exit code, stdout, stderr.
+pub fn vmp_fit(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = vmp().arg("fit").args(args).output().expect("vmp fit runs");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The worst channel's NRMSE (%) before and after, from `vmp fit`'s `worst channel:` line
+/// ("worst channel: thetam3 0.1234 % before, thetam3 0.0012 % after").
+pub fn fit_worst_channel(stdout: &str) -> (f64, f64) {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("worst channel:"))
+        .unwrap_or_else(|| panic!("no worst-channel line in\n{stdout}"));
+    let num = |part: &str| -> f64 {
+        part.split_whitespace()
+            .nth(1)
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("no figure in `{line}`"))
+    };
+    let (before, after) = line
+        .trim_start_matches("worst channel: ")
+        .split_once(" before, ")
+        .unwrap_or_else(|| panic!("`{line}`"));
+    (num(before), num(after))
+}
+
 pub fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vmp-tests-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");

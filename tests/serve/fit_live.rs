@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 use vmp_protocol::moog::{Command, Mcw};
 use vmp_protocol::vmp::wire::{self as vw, Frame, Message, WireState};
 
+use crate::common::{fit_worst_channel, vmp_fit};
 use crate::serve_common::*;
 
 /// A recording in the shadow's columns, rows kept strictly increasing in `t` (a later row at the
@@ -98,36 +99,6 @@ fn changed(text: &str, edits: &[(&str, String)]) -> String {
         .count();
     assert_eq!(differ, edits.len(), "only the changed values differ");
     out
-}
-
-/// `vmp fit ARGS…`: exit code, stdout, stderr.
-fn fit(args: &[&str]) -> (Option<i32>, String, String) {
-    let out = vmp().arg("fit").args(args).output().expect("vmp fit runs");
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-/// The worst channel's NRMSE (%) before and after, from the report's `worst channel:` line.
-fn worst(stdout: &str) -> (f64, f64) {
-    let line = stdout
-        .lines()
-        .find(|l| l.starts_with("worst channel:"))
-        .unwrap_or_else(|| panic!("no worst-channel line in\n{stdout}"));
-    let num = |part: &str| -> f64 {
-        part.split_whitespace()
-            .nth(1)
-            .and_then(|x| x.parse().ok())
-            .unwrap_or_else(|| panic!("no figure in `{line}`"))
-    };
-    let (before, after) = line
-        .trim_start_matches("worst channel: ")
-        .split_once(" before, ")
-        .unwrap_or_else(|| panic!("`{line}`"));
-    // "thetam3 0.1234 %" → the number is the second word.
-    (num(before), num(after))
 }
 
 fn within(name: &str, got: f64, want: f64, report: &str) {
@@ -208,10 +179,21 @@ fn t3r3_configs(dir: &Path) -> (PathBuf, PathBuf) {
             ),
         ],
     );
-    let shipped_path = dir.join("t3r3.toml");
-    let real_path = dir.join("t3r3-real.toml");
-    std::fs::write(&shipped_path, format!("{text}\n{T3R3_SERVER}")).expect("write");
-    std::fs::write(&real_path, format!("{real}\n{T3R3_SERVER}")).expect("write");
+    write_pair(dir, "t3r3", (&text, &real), &format!("\n{T3R3_SERVER}"))
+}
+
+/// `STEM.toml` (the shipped platform) and `STEM-real.toml` (the changed one), each followed
+/// by `server`.
+fn write_pair(
+    dir: &Path,
+    stem: &str,
+    (shipped, real): (&str, &str),
+    server: &str,
+) -> (PathBuf, PathBuf) {
+    let shipped_path = dir.join(format!("{stem}.toml"));
+    let real_path = dir.join(format!("{stem}-real.toml"));
+    std::fs::write(&shipped_path, format!("{shipped}{server}")).expect("write");
+    std::fs::write(&real_path, format!("{real}{server}")).expect("write");
     (shipped_path, real_path)
 }
 
@@ -424,7 +406,7 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_one_ti
     // The off-by-one check: a reply reports the setpoint it has just taken, which the drive gets
     // from the next tick on; with the real machine's own file the recording is reproduced best
     // one tick after its rows (nothing fitted: the figures "before").
-    let (code, out, err) = fit(&[
+    let (code, out, err) = vmp_fit(&[
         "--config",
         real.to_str().unwrap(),
         "--recording",
@@ -468,7 +450,7 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     let (shipped, _, rec, _) = vmp_live_session(&dir);
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
-    let (code, stdout, stderr) = fit(&[
+    let (code, stdout, stderr) = vmp_fit(&[
         "--config",
         shipped.to_str().unwrap(),
         "--recording",
@@ -501,7 +483,7 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
         T3R3_REAL_FRICTION,
         &stdout,
     );
-    let (before, after) = worst(&stdout);
+    let (before, after) = fit_worst_channel(&stdout);
     eprintln!(
         "worst channel: {before} % with the shipped values, {after} % fitted; fit {:.1} s, test {:.1} s",
         t_fit.elapsed().as_secs_f64(),
@@ -562,11 +544,7 @@ fn moog_configs(dir: &Path) -> (PathBuf, PathBuf) {
             ),
         ],
     );
-    let shipped_path = dir.join("moog.toml");
-    let real_path = dir.join("moog-real.toml");
-    std::fs::write(&shipped_path, format!("{platform}{MOOG_SERVER}")).expect("write");
-    std::fs::write(&real_path, format!("{real}{MOOG_SERVER}")).expect("write");
-    (shipped_path, real_path)
+    write_pair(dir, "moog", (platform, &real), MOOG_SERVER)
 }
 
 /// A Moog session at 60 Hz: engage, hold neutral 1 s, `seconds` of motion on every axis, hold
@@ -675,7 +653,7 @@ fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_po
     );
     assert!(rows * 10 > live.rows.len() * 9, "{rows} rows recorded");
     let from = format!("{}", start + 0.5);
-    let (_, out_true, _) = fit(&[
+    let (_, out_true, _) = vmp_fit(&[
         "--config",
         real.to_str().unwrap(),
         "--recording",
@@ -690,11 +668,11 @@ fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_po
         &from,
     ]);
     eprintln!("with the real parameters:\n{out_true}");
-    let (_, at_truth) = worst(&out_true);
+    let (_, at_truth) = fit_worst_channel(&out_true);
 
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
-    let (code, stdout, stderr) = fit(&[
+    let (code, stdout, stderr) = vmp_fit(&[
         "--config",
         shipped.to_str().unwrap(),
         "--recording",
@@ -729,7 +707,7 @@ fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_po
         MOOG_REAL_FRICTION,
         &stdout,
     );
-    let (before, after) = worst(&stdout);
+    let (before, after) = fit_worst_channel(&stdout);
     eprintln!(
         "worst channel: {before} % with the shipped values, {after} % fitted, {at_truth} % with the real ones; fit {:.1} s, test {:.1} s",
         t_fit.elapsed().as_secs_f64(),

@@ -38,15 +38,22 @@ fn drive_moog(addr: std::net::SocketAddr) {
     }
 }
 
-/// `vmp serve` with `real_cfg` as the real base, the shadow on `model_cfg`; returns the
-/// report and the shadow's stdout.
-fn moog_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> (serde_json::Value, String) {
-    let daemon = Proc::serve(real_cfg, &["udp"]);
-    // The base powers up and settles parked; the shadow's model does the same before it
+/// `vmp serve` with `real_cfg` as the real controller on `transports`, the shadow on
+/// `model_cfg` in front of it recording `NAME.csv` and reporting `NAME.json`, and `drive` as
+/// the host on the shadow's UDP address; returns the report and the shadow's stdout.
+fn session(
+    dir: &Path,
+    (real_cfg, model_cfg): (&Path, &Path),
+    name: &str,
+    transports: &[&str],
+    drive: fn(std::net::SocketAddr),
+) -> (serde_json::Value, String) {
+    let daemon = Proc::serve(real_cfg, transports);
+    // The machine powers up and settles parked; the shadow's model does the same before it
     // starts (`--model-boot`): a settled park is the same state however long ago it began.
     std::thread::sleep(Duration::from_secs(BOOT_S));
-    let rec = dir.join("moog.csv");
-    let rep = dir.join("moog.json");
+    let rec = dir.join(format!("{name}.csv"));
+    let rep = dir.join(format!("{name}.json"));
     let shadow = Proc::shadow(
         model_cfg,
         &daemon.udp.expect("udp").to_string(),
@@ -60,13 +67,18 @@ fn moog_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> (serde_json::V
             "--model-boot",
             &BOOT_S.to_string(),
         ],
-        &["udp"],
+        transports,
     );
-    drive_moog(shadow.udp.expect("udp"));
+    drive(shadow.udp.expect("udp"));
     let (status, out, err) = shadow.stop();
     assert!(status.success(), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     (read_report(&rep), out)
+}
+
+/// A Moog base (`real_cfg`) through the shadow on `model_cfg`: the report and the stdout.
+fn moog_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> (serde_json::Value, String) {
+    session(dir, (real_cfg, model_cfg), "moog", &["udp"], drive_moog)
 }
 
 #[test]
@@ -187,30 +199,14 @@ fn drive_vmp(addr: std::net::SocketAddr) {
 }
 
 fn vmp_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> serde_json::Value {
-    let daemon = Proc::serve(real_cfg, &["udp", "tcp"]);
-    std::thread::sleep(Duration::from_secs(BOOT_S));
-    let rec = dir.join("vmp.csv");
-    let rep = dir.join("vmp.json");
-    let shadow = Proc::shadow(
-        model_cfg,
-        &daemon.udp.expect("udp").to_string(),
-        &[
-            "--listen",
-            "127.0.0.1:0",
-            "--record",
-            rec.to_str().expect("utf-8"),
-            "--report",
-            rep.to_str().expect("utf-8"),
-            "--model-boot",
-            &BOOT_S.to_string(),
-        ],
+    session(
+        dir,
+        (real_cfg, model_cfg),
+        "vmp",
         &["udp", "tcp"],
-    );
-    drive_vmp(shadow.udp.expect("udp"));
-    let (status, _, err) = shadow.stop();
-    assert!(status.success(), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
-    read_report(&rep)
+        drive_vmp,
+    )
+    .0
 }
 
 #[test]
