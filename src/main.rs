@@ -44,7 +44,7 @@ enum Command {
     Shadow(vmp::shadow::ShadowArgs),
     /// Measure the daemon's round trip, tick lateness and memory on this machine.
     BenchServe(vmp::bench::BenchArgs),
-    /// Replay a `vmp run` output or a `vmp serve --record` file in the browser.
+    /// Replay a `vmp run` output or a `vmp serve`/`vmp shadow` `--record` file in the browser.
     View(ViewArgs),
     /// Ask a running daemon whether it is healthy (`GET /health`): exit 0 if so, 1 if not.
     Health {

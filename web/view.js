@@ -15,6 +15,18 @@
   };
   const SERIES = ['#4fc3f7', '#ffb74d', '#81c784', '#f06292', '#ba68c8', '#e0e0e0'];
   const AXIS_COLORS = [COLOR.x, COLOR.y, COLOR.z];
+  // Where each channel comes from (GET /api/recording's `channels`; a live frame has them
+  // all): 'file', 'absent', or what it was derived from ('theta', 'measured', 'pose',
+  // 'targets'). An absent channel is shown as "not in this file", never as a number.
+  const ALL_CHANNELS = {
+    theta: 'file', measured: 'file', effort: 'file', speed: 'file', flags: 'file', pose: 'file', imu: 'file', host: 'file',
+  };
+  let channels = ALL_CHANNELS;
+  const NOT_IN_FILE = 'not in this file';
+  const FROM = {
+    theta: 'the true positions', measured: 'the measured positions', pose: 'the recorded pose',
+    targets: 'the targets (nothing measured in this file)',
+  };
 
   function flagColor(f) {
     if (f & AT_END_STOP) return COLOR.stop;
@@ -60,8 +72,10 @@
     const t = [pose[0], pose[1], scene.home_height + pose[2]];
     const legs = scene.legs.map((leg, i) => {
       const anchor = add(t, mul(R, leg.anchor));
-      const q = num(frame.theta[i], 0);
+      const q = frame.theta[i];
       if (scene.kind === 'rotary') {
+        // No position (a pose the inverse kinematics does not reach): no crank drawn.
+        if (typeof q !== 'number' || !isFinite(q)) return { base: leg.base, tip: null, anchor, flags: frame.flags[i] | 0 };
         const d = leg.direction;
         const c = Math.cos(q), s = Math.sin(q);
         const tip = add(leg.base, scale([c * d[0], c * d[1], c * d[2] + 0], scene.crank_length));
@@ -193,10 +207,12 @@
     g.legs.forEach((leg) => {
       const hot = flagColor(leg.flags);
       if (scene.kind === 'rotary') {
-        line(leg.base, leg.tip, 7, hot || COLOR.leg);
-        line(leg.tip, leg.anchor, 3, COLOR.rod);
         dot3(leg.base, 5, hot || COLOR.leg);
-        dot3(leg.tip, 3.5, COLOR.rod);
+        if (leg.tip) {
+          line(leg.base, leg.tip, 7, hot || COLOR.leg);
+          line(leg.tip, leg.anchor, 3, COLOR.rod);
+          dot3(leg.tip, 3.5, COLOR.rod);
+        }
       } else {
         const axis = unit(sub(leg.anchor, leg.base));
         const end = add(leg.base, scale(axis, strokeLen));
@@ -274,10 +290,26 @@
     }
   }
 
+  // What the 3D view draws from, when not from the file's own positions and pose.
+  function drawnFrom() {
+    const parts = [];
+    if (channels.pose !== 'file') parts.push(`plate by forward kinematics of ${FROM[channels.pose]}`);
+    else if (channels.theta !== 'file') parts.push('plate at the recorded pose');
+    if (channels.theta === 'pose') {
+      if (scene && scene.kind === 'rotary') parts.push('cranks by inverse kinematics of the pose');
+    } else if (channels.theta !== 'file') {
+      parts.push(`${scene && scene.kind === 'rotary' ? 'cranks' : 'actuators'} at ${FROM[channels.theta]}`);
+    }
+    return parts.length ? 'drawn from the file: ' + parts.join('; ') : '';
+  }
   function legend() {
     // Classes, not inline styles: the page's Content-Security-Policy allows no inline style.
     const items = [['torque-saturated', 'torque'], ['speed-limited', 'speed'], ['at an end stop', 'stop']];
-    $('legend').innerHTML = 'actuators:' + items.map(([t, c]) => `<span class="swatch ${c}"></span>${t}`).join('');
+    const flags = channels.flags === 'file'
+      ? 'actuators:' + items.map(([t, c]) => `<span class="swatch ${c}"></span>${t}`).join('')
+      : `actuator flags (saturated, speed-limited, at a stop): ${NOT_IN_FILE}`;
+    const from = drawnFrom();
+    $('legend').innerHTML = flags + (from ? `<br>${esc(from)}` : '');
   }
 
   // ---------------------------------------------------------------- history (columns)
@@ -292,7 +324,6 @@
       }
       for (let a = 0; a < 6; a++) this.c['pose' + a] = [];
       for (let a = 0; a < 3; a++) { this.c['sf' + a] = []; this.c['av' + a] = []; }
-      this.hasImu = true;
     }
     push(f) {
       this.t.push(f.t);
@@ -360,11 +391,14 @@
       div.className = 'chart ' + (this.opts.large ? 'large wide' : 'small');
       this.canvas = document.createElement('canvas');
       div.appendChild(this.canvas);
-      if (this.opts.note) {
-        const note = document.createElement('div');
-        note.className = 'note';
-        note.textContent = this.opts.note;
-        div.appendChild(note);
+      // note: the chart has nothing to draw (the channel is not in the file); caption: what
+      // of it is missing or derived.
+      for (const k of ['note', 'caption']) {
+        if (!this.opts[k]) continue;
+        const el = document.createElement('div');
+        el.className = k;
+        el.textContent = this.opts[k];
+        div.appendChild(el);
       }
       $('charts').appendChild(div);
       this.ctx = this.canvas.getContext('2d');
@@ -377,7 +411,7 @@
       g.setTransform(1, 0, 0, 1, 0, 0);
       g.fillStyle = '#171c21';
       g.fillRect(0, 0, w, h);
-      const left = 46 * dpr, right = 6 * dpr, top = 15 * dpr, bottom = (this.opts.flags !== undefined ? 9 : 4) * dpr;
+      const left = 46 * dpr, right = 6 * dpr, top = 15 * dpr, bottom = ((this.opts.flags !== undefined ? 9 : 4) + (this.opts.caption ? 12 : 0)) * dpr;
       const pw = w - left - right, ph = h - top - bottom;
       g.font = `${10.5 * dpr}px system-ui, sans-serif`;
       g.fillStyle = '#b8c2cc';
@@ -473,27 +507,39 @@
     return a >= 1000 ? v.toFixed(0) : a >= 100 ? v.toFixed(1) : a >= 1 ? v.toFixed(2) : v.toFixed(3);
   }
 
-  function buildCharts(hasImu) {
+  function buildCharts() {
     chartKey = '';
     $('charts').textContent = '';
     charts.length = 0;
+    const ch = channels;
     const rot = scene.kind === 'rotary';
     const pk = rot ? 180 / Math.PI : 1000, pu = rot ? 'deg' : 'mm';
+    // The actuators: target against measured; a file without the measured positions but
+    // with the pose (a Moog shadow recording) shows the positions its pose puts them at,
+    // named so; never the targets as if measured.
+    const missing = [];
+    if (ch.measured !== 'file') missing.push(rot ? 'measured angle' : 'measured length');
+    if (ch.flags !== 'file') missing.push('flags');
+    const derived = ch.measured !== 'file' && ch.theta === 'pose';
+    const caption = missing.length ? `${NOT_IN_FILE}: ${missing.join(', ')}` : null;
     for (let i = 0; i < scene.legs.length; i++) {
-      charts.push(new Strip(`actuator ${i + 1}`, pu, [
-        { label: 'target', color: '#ffb74d', key: 'target' + i, k: pk, dash: true },
-        { label: 'measured', color: '#4fc3f7', key: 'measured' + i, k: pk },
-      ], { flags: i, minSpan: rot ? 0.5 : 1 }));
+      const series = [{ label: 'target', color: '#ffb74d', key: 'target' + i, k: pk, dash: true }];
+      if (ch.measured === 'file') series.push({ label: 'measured', color: '#4fc3f7', key: 'measured' + i, k: pk });
+      else if (derived) series.push({ label: 'from pose', color: '#81c784', key: 'theta' + i, k: pk });
+      charts.push(new Strip(`actuator ${i + 1}`, pu, series, {
+        flags: ch.flags === 'file' ? i : undefined, minSpan: rot ? 0.5 : 1, caption,
+      }));
     }
     const ek = 1, eu = rot ? 'N·m' : 'N';
     charts.push(new Strip('effort, with the limit', eu,
       scene.legs.map((_, i) => ({ label: `${i + 1}`, color: SERIES[i % 6], key: 'effort' + i, k: ek })),
-      { large: true, limits: [scene.effort_limit, -scene.effort_limit] }));
+      { large: true, limits: [scene.effort_limit, -scene.effort_limit], note: ch.effort === 'file' ? null : NOT_IN_FILE }));
+    const poseCaption = ch.pose === 'file' ? null : `by forward kinematics of ${FROM[ch.pose]}`;
     charts.push(new Strip('pose: translation', 'mm',
-      ['x', 'y', 'z'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'pose' + a, k: 1000 })), { minSpan: 1 }));
+      ['x', 'y', 'z'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'pose' + a, k: 1000 })), { minSpan: 1, caption: poseCaption }));
     charts.push(new Strip('pose: rotation', 'deg',
-      ['roll', 'pitch', 'yaw'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'pose' + (a + 3), k: 180 / Math.PI })), { minSpan: 0.5 }));
-    const note = hasImu ? null : 'not in this file (written before vmp run and --record kept the IMU)';
+      ['roll', 'pitch', 'yaw'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'pose' + (a + 3), k: 180 / Math.PI })), { minSpan: 0.5, caption: poseCaption }));
+    const note = ch.imu === 'file' ? null : NOT_IN_FILE;
     charts.push(new Strip('IMU specific force', 'm/s²',
       ['x', 'y', 'z'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'sf' + a, k: 1 })), { note, minSpan: 0.5 }));
     charts.push(new Strip('IMU angular rate', 'deg/s',
@@ -645,18 +691,24 @@
   const player = { playing: false, time: 0, t0: 0, t1: 0, speed: 1, last: 0, rec: null };
 
   function loadRecording(rec) {
+    channels = Object.assign({}, ALL_CHANNELS, rec.channels);
     hist = new History(rec.n);
-    hist.hasImu = Boolean(rec.specific_force && rec.angular_velocity);
     hist.t = rec.t;
+    // A channel the file lacks is null: its columns stay empty (nothing is drawn or shown).
+    // A position the kinematics could not derive is null in the JSON: NaN here, not 0.
+    const nan = (col) => col.map((v) => (v === null ? NaN : v));
     for (let i = 0; i < rec.n; i++) {
-      for (const k of ['theta', 'measured', 'target', 'effort', 'speed', 'flags']) hist.c[k + i] = rec[k][i];
+      hist.c['theta' + i] = nan(rec.theta[i]);
+      hist.c['target' + i] = rec.target[i];
+      for (const k of ['measured', 'effort', 'speed', 'flags']) hist.c[k + i] = rec[k] ? rec[k][i] : [];
     }
-    for (let a = 0; a < 6; a++) hist.c['pose' + a] = rec.pose[a];
+    for (let a = 0; a < 6; a++) hist.c['pose' + a] = nan(rec.pose[a]);
     for (let a = 0; a < 3; a++) {
-      hist.c['sf' + a] = hist.hasImu ? rec.specific_force[a] : [];
-      hist.c['av' + a] = hist.hasImu ? rec.angular_velocity[a] : [];
+      hist.c['sf' + a] = rec.specific_force ? rec.specific_force[a] : [];
+      hist.c['av' + a] = rec.angular_velocity ? rec.angular_velocity[a] : [];
     }
-    buildCharts(hist.hasImu);
+    buildCharts();
+    legend();
     player.rec = rec;
     player.t0 = rec.t[0];
     player.t1 = rec.t[rec.t.length - 1];
@@ -667,16 +719,34 @@
     const counters = {};
     counters.rows = rec.rows;
     counters.frames = rec.frames;
-    for (let i = 0; i < rec.n; i++) {
-      let sat = 0, spd = 0, stop = 0;
-      for (const f of rec.flags[i]) { if (f & 1) sat++; if (f & 2) spd++; if (f & 4) stop++; }
-      const pct = (x) => (100 * x / rec.frames).toFixed(1) + ' %';
-      counters[`actuator ${i + 1} saturated / speed-limited / at stop`] = `${pct(sat)} / ${pct(spd)} / ${pct(stop)}`;
+    const names = {
+      measured: scene.kind === 'rotary' ? 'measured angles' : 'measured lengths',
+      effort: 'efforts', speed: 'speeds', flags: 'actuator flags', imu: 'IMU', host: 'host commands',
+    };
+    // What the file lacks, and what is derived from what it has (the state panel).
+    const lacking = Object.keys(names).filter((k) => channels[k] === 'absent').map((k) => names[k]);
+    $('absent').textContent = lacking.length ? `${NOT_IN_FILE}: ${lacking.join(', ')}` : '';
+    $('absent-row').hidden = !lacking.length;
+    const derived = [];
+    if (channels.pose !== 'file') derived.push(`pose by forward kinematics of ${FROM[channels.pose]}`);
+    if (channels.theta === 'pose') derived.push(`actuator positions by inverse kinematics of the recorded pose ("from pose")`);
+    else if (channels.theta !== 'file') derived.push(`actuators drawn at ${FROM[channels.theta]}`);
+    $('derived').textContent = derived.join('; ');
+    $('derived-row').hidden = !derived.length;
+    if (rec.flags) {
+      for (let i = 0; i < rec.n; i++) {
+        let sat = 0, spd = 0, stop = 0;
+        for (const f of rec.flags[i]) { if (f & 1) sat++; if (f & 2) spd++; if (f & 4) stop++; }
+        const pct = (x) => (100 * x / rec.frames).toFixed(1) + ' %';
+        counters[`actuator ${i + 1} saturated / speed-limited / at stop`] = `${pct(sat)} / ${pct(spd)} / ${pct(stop)}`;
+      }
+    } else {
+      counters['actuators saturated / speed-limited / at stop'] = NOT_IN_FILE;
     }
     replayCounters = counters;
     setPill($('conn'), `replay · ${(player.t1 - player.t0).toFixed(1)} s`, 'ok');
     setPill($('state'), 'replay', '');
-    $('faults').textContent = 'not in this file';
+    $('faults').textContent = NOT_IN_FILE;
     // What only a live daemon knows.
     for (const id of ['refusals', 'violations', 'events', 'events-title']) $(id).hidden = true;
   }
@@ -692,7 +762,7 @@
       c['last host command code'] = rec.host_kind[j];
       $('host').textContent = n ? 'recorded' : 'none yet';
     } else {
-      $('host').textContent = 'not in this file';
+      $('host').textContent = NOT_IN_FILE;
     }
     table('counters', c, false);
   }
@@ -754,7 +824,7 @@
     legend();
     if (scene.mode === 'replay') {
       $('replay-controls').hidden = false;
-      buildCharts(false);
+      buildCharts();
       setPill($('conn'), 'loading the recording', 'warn');
       try {
         const r = await fetch('/api/recording', { cache: 'no-store' });
@@ -765,7 +835,7 @@
     } else {
       $('live-controls').hidden = false;
       hist = new History(scene.legs.length);
-      buildCharts(true);
+      buildCharts();
       streamLoop();
     }
     requestAnimationFrame(loop);

@@ -12,7 +12,8 @@
 //!   and live clients, timeouts. It only reads: nothing it serves can command the platform.
 //! - [`scene`]: the platform description the page draws ([`Scene`], `GET /api/describe`).
 //! - [`metrics`]: the Prometheus text format.
-//! - [`replay`]: a `vmp run` output or `vmp serve --record` file as frames ([`Recording`]).
+//! - [`replay`]: a `vmp run` output or a `vmp serve`/`vmp shadow` `--record` file as frames
+//!   ([`Recording`]), each channel the file's, derived (labelled) or absent.
 //! - [`page`]: the page itself (`web/`), embedded in the binary.
 //! - [`view`]: `vmp view`; [`probe`]: `vmp health`, the container's health check.
 //! - [`client`]: live pages without a browser, for `vmp bench-serve`.

@@ -1,5 +1,5 @@
-//! `vmp view`: a `vmp run` output or a `vmp serve --record` file, read into frames for the page
-//! (`GET /api/recording`).
+//! `vmp view`: a `vmp run` output, a `vmp serve --record` file or a `vmp shadow --record`
+//! recording, read into frames for the page (`GET /api/recording`).
 //!
 //! The file is read row by row and kept at most [`MAX_FRAME_RATE`] frames per second and
 //! [`MAX_FRAMES`] frames in all (a long session is thinned evenly): the page plays it at its
@@ -7,8 +7,14 @@
 //! OR-ed into the next kept row, so a saturation shorter than a frame still shows. A
 //! recording's host columns (`host_kind`, `host_count`) come along when present, and so does
 //! the virtual IMU (`accel_x..z`, `gyro_x..z`: the filtered specific force and angular rate,
-//! as the live view shows them); a file written before vmp had the IMU has none, and the page
-//! says so.
+//! as the live view shows them).
+//!
+//! A file has only `t` and the targets for certain: a shadow recording has what the real
+//! controller reports (vmp: measured positions, speeds, efforts and the pose; Moog: the pose;
+//! SMC3: measured positions), a file written before vmp had the IMU has no IMU. A channel the
+//! file lacks is absent (`null`), never zeros or the targets; what the 3-D view needs is
+//! derived by the platform's kinematics and [`Channels`] says from what (the positions drawn
+//! from the measured ones or from the pose, the pose from the positions).
 
 use std::path::Path;
 
@@ -32,7 +38,7 @@ pub enum ReplayError {
     },
     #[error("{file}: {source}")]
     Csv { file: String, source: csv::Error },
-    #[error("{file}: not a `vmp run` output or `vmp serve --record` file: no column `{column}`")]
+    #[error("{file}: not a `vmp run` output or a `--record` file: no column `{column}`")]
     Column { file: String, column: String },
     #[error("{file}: the file has {file_n} actuators, the platform {platform} ({origin}) {platform_n}: give its platform file with --config")]
     Actuators {
@@ -60,7 +66,79 @@ pub enum ReplayError {
     Empty { file: String },
 }
 
-/// A recording as the page plays it: one array per channel (columns, not rows).
+/// Where a channel of a replay comes from: the file's own columns, derived from others (by
+/// the platform's kinematics), or absent. The page shows an absent channel as "not in this
+/// file" and names what a derived one was derived from; it never shows a number for one that
+/// is absent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The file's own columns.
+    File,
+    /// Not in the file: its arrays are `null`.
+    Absent,
+    /// From the true positions (`theta*`): the pose by forward kinematics.
+    Theta,
+    /// From the measured positions (`thetam*`): the positions drawn are the measured ones (a
+    /// `vmp shadow` recording has no true positions), the pose by forward kinematics.
+    Measured,
+    /// From the file's pose by inverse kinematics (a Moog shadow recording: the pose only).
+    Pose,
+    /// From the targets: a file with neither positions nor a pose (nothing measured).
+    Targets,
+}
+
+/// What the replay has of each channel (`channels` in `GET /api/recording`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Channels {
+    /// The positions the 3-D view draws (`theta`): `file`, `measured`, `pose` or `targets`.
+    pub theta: Source,
+    /// The measured positions (`thetam*`): `file` or `absent`.
+    pub measured: Source,
+    /// Torques or forces (`tau*`), speeds (`omega*`), actuator flags (`flags*`): `file` or
+    /// `absent`.
+    pub effort: Source,
+    pub speed: Source,
+    pub flags: Source,
+    /// The plate's pose: `file`, or by forward kinematics of `theta`, `measured` or
+    /// `targets`.
+    pub pose: Source,
+    /// The virtual IMU (`accel_*`, `gyro_*`, all six): `file` or `absent`.
+    pub imu: Source,
+    /// The host columns (`host_kind`, `host_count`): `file` or `absent`.
+    pub host: Source,
+}
+
+impl Channels {
+    /// The channels the file lacks, by name (`vmp view` says so on stderr, the page in its
+    /// panel).
+    pub fn absent(&self) -> Vec<&'static str> {
+        [
+            ("measured positions", self.measured),
+            ("efforts", self.effort),
+            ("speeds", self.speed),
+            ("actuator flags", self.flags),
+            ("IMU", self.imu),
+            ("host commands", self.host),
+        ]
+        .into_iter()
+        .filter(|(_, s)| *s == Source::Absent)
+        .map(|(name, _)| name)
+        .collect()
+    }
+}
+
+fn present<T>(c: &Option<T>) -> Source {
+    if c.is_some() {
+        Source::File
+    } else {
+        Source::Absent
+    }
+}
+
+/// A recording as the page plays it: one array per channel (columns, not rows). A channel the
+/// file does not have is `None` (`null` in the JSON), never zeros or another channel's values;
+/// [`Channels`] says what each is.
 #[derive(Clone, Debug, Serialize)]
 pub struct Recording {
     #[serde(skip)]
@@ -70,36 +148,34 @@ pub struct Recording {
     pub rows: u64,
     pub frames: usize,
     pub n: usize,
+    pub channels: Channels,
     pub t: Vec<f64>,
+    /// The positions drawn ([`Channels::theta`] says which); NaN (`null`) in a frame whose
+    /// pose the inverse kinematics cannot reach.
     pub theta: Vec<Vec<f32>>,
-    pub measured: Vec<Vec<f32>>,
+    pub measured: Option<Vec<Vec<f32>>>,
     pub target: Vec<Vec<f32>>,
-    pub effort: Vec<Vec<f32>>,
-    pub speed: Vec<Vec<f32>>,
-    pub flags: Vec<Vec<u8>>,
-    /// x, y, z, roll, pitch, yaw.
+    pub effort: Option<Vec<Vec<f32>>>,
+    pub speed: Option<Vec<Vec<f32>>>,
+    pub flags: Option<Vec<Vec<u8>>>,
+    /// x, y, z, roll, pitch, yaw ([`Channels::pose`] says from what).
     pub pose: Vec<Vec<f32>>,
     /// A recording's host columns: the last command's code and the commands since the
     /// previous kept frame.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub host_kind: Option<Vec<f64>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub host_count: Option<Vec<u64>>,
     /// The virtual IMU, sensor frame, when the file has it: specific force (m/s²) and angular
     /// rate (rad/s), x, y, z each.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub specific_force: Option<Vec<Vec<f32>>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub angular_velocity: Option<Vec<Vec<f32>>>,
 }
 
-/// Where each channel is in the file. Only `t` and the targets are required: without
-/// `theta*` the drawing uses `thetam*` (or the targets), without a pose the forward kinematics
-/// of the angles, and missing efforts, speeds and flags read as 0.
+/// Where each channel is in the file. Only `t` and the targets are required; the rest is
+/// `None` when the file lacks it (all of a group or none).
 struct Columns {
     t: usize,
-    theta: Vec<usize>,
-    measured: Vec<usize>,
+    theta: Option<Vec<usize>>,
+    measured: Option<Vec<usize>>,
     effort: Option<Vec<usize>>,
     pose: Option<Vec<usize>>,
     target: Vec<usize>,
@@ -109,6 +185,35 @@ struct Columns {
     host_count: Option<usize>,
     /// `accel_x..z` then `gyro_x..z`, when the file has all six.
     imu: Option<Vec<usize>>,
+}
+
+impl Columns {
+    fn channels(&self) -> Channels {
+        let theta = if self.theta.is_some() {
+            Source::File
+        } else if self.measured.is_some() {
+            Source::Measured
+        } else if self.pose.is_some() {
+            Source::Pose
+        } else {
+            Source::Targets
+        };
+        let pose = match (&self.pose, theta) {
+            (Some(_), _) => Source::File,
+            (None, Source::File) => Source::Theta,
+            (None, other) => other,
+        };
+        Channels {
+            theta,
+            measured: present(&self.measured),
+            effort: present(&self.effort),
+            speed: present(&self.speed),
+            flags: present(&self.flags),
+            pose,
+            imu: present(&self.imu),
+            host: present(&self.host_kind.zip(self.host_count)),
+        }
+    }
 }
 
 impl Recording {
@@ -177,22 +282,16 @@ impl Recording {
         let maybe = |prefix: &str| -> Option<Vec<usize>> {
             (1..=n).map(|i| find(&format!("{prefix}{i}"))).collect()
         };
-        let target = per("target")?;
-        let measured = maybe("thetam");
-        let theta = maybe("theta")
-            .or_else(|| measured.clone())
-            .unwrap_or_else(|| target.clone());
-        let pose: Option<Vec<usize>> = ["x", "y", "z", "roll", "pitch", "yaw"]
-            .iter()
-            .map(|a| find(a))
-            .collect();
         let cols = Columns {
             t: need("t".into())?,
-            measured: measured.unwrap_or_else(|| theta.clone()),
-            theta,
+            theta: maybe("theta"),
+            measured: maybe("thetam"),
             effort: maybe("tau"),
-            pose,
-            target,
+            pose: ["x", "y", "z", "roll", "pitch", "yaw"]
+                .iter()
+                .map(|a| find(a))
+                .collect(),
+            target: per("target")?,
             speed: maybe("omega"),
             flags: maybe("flags"),
             host_kind: find("host_kind"),
@@ -203,24 +302,29 @@ impl Recording {
                 .map(|name| find(&name))
                 .collect(),
         };
+        let channels = cols.channels();
+        let per_actuator = |s: Source| (s == Source::File).then(|| vec![Vec::new(); n]);
+        let host = channels.host == Source::File;
+        let imu = channels.imu == Source::File;
         let mut rec = Recording {
             scene: Scene::new(platform, "replay", file),
             file: file.to_string(),
             rows: 0,
             frames: 0,
             n,
+            channels,
             t: Vec::new(),
             theta: vec![Vec::new(); n],
-            measured: vec![Vec::new(); n],
+            measured: per_actuator(channels.measured),
             target: vec![Vec::new(); n],
-            effort: vec![Vec::new(); n],
-            speed: vec![Vec::new(); n],
-            flags: vec![Vec::new(); n],
+            effort: per_actuator(channels.effort),
+            speed: per_actuator(channels.speed),
+            flags: (channels.flags == Source::File).then(|| vec![Vec::new(); n]),
             pose: vec![Vec::new(); 6],
-            host_kind: cols.host_kind.map(|_| Vec::new()),
-            host_count: cols.host_count.map(|_| Vec::new()),
-            specific_force: cols.imu.as_ref().map(|_| vec![Vec::new(); 3]),
-            angular_velocity: cols.imu.as_ref().map(|_| vec![Vec::new(); 3]),
+            host_kind: host.then(Vec::new),
+            host_count: host.then(Vec::new),
+            specific_force: imu.then(|| vec![Vec::new(); 3]),
+            angular_velocity: imu.then(|| vec![Vec::new(); 3]),
         };
 
         // First pass over the rows is the only one: the duration is not known before the end,
@@ -256,17 +360,30 @@ impl Recording {
             }
             previous = t;
             let mut row = Row::read(&cols, &num)?;
-            if cols.pose.is_none() {
-                // No pose in the file: where the angles put the plate (the last pose the
-                // guess; home where the kinematics do not converge).
-                let guess: [f64; 6] =
-                    std::array::from_fn(|a| last_pose.get(a).copied().unwrap_or(0.0));
-                let p = platform
-                    .kinematics
-                    .forward(&row.theta, &guess)
-                    .unwrap_or([0.0; 6]);
-                row.pose = p.to_vec();
-                last_pose = row.pose.clone();
+            match &cols.pose {
+                None => {
+                    // No pose in the file: where the positions put the plate (the last pose
+                    // the guess; home where the kinematics do not converge).
+                    let guess: [f64; 6] =
+                        std::array::from_fn(|a| last_pose.get(a).copied().unwrap_or(0.0));
+                    let p = platform
+                        .kinematics
+                        .forward(&row.theta, &guess)
+                        .unwrap_or([0.0; 6]);
+                    row.pose = p.to_vec();
+                    last_pose = row.pose.clone();
+                }
+                Some(_) if channels.theta == Source::Pose => {
+                    // The pose only (a Moog shadow recording): the positions that put the
+                    // plate there; none (NaN) where no position reaches it.
+                    let pose: [f64; 6] =
+                        std::array::from_fn(|a| row.pose.get(a).copied().unwrap_or(f64::NAN));
+                    row.theta = platform
+                        .kinematics
+                        .inverse_unchecked(&pose)
+                        .unwrap_or_else(|_| vec![f64::NAN; n]);
+                }
+                Some(_) => {}
             }
             for (acc, f) in flags_since.iter_mut().zip(&row.flags) {
                 *acc |= f;
@@ -300,17 +417,24 @@ impl Recording {
     }
 
     fn push(&mut self, row: &Row, flags: &[u8], host: u64) {
+        fn put<T: Copy>(to: &mut Option<Vec<Vec<T>>>, from: &[T]) {
+            for (col, v) in to.iter_mut().flatten().zip(from) {
+                col.push(*v);
+            }
+        }
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         self.t.push(row.t);
         for i in 0..self.n {
-            self.theta[i].push(row.theta[i] as f32);
-            self.measured[i].push(row.measured[i] as f32);
-            self.target[i].push(row.target[i] as f32);
-            self.effort[i].push(row.effort[i] as f32);
-            self.speed[i].push(row.speed[i] as f32);
-            self.flags[i].push(flags[i]);
+            let at = |v: &[f64]| v.get(i).map_or(f32::NAN, |&x| x as f32);
+            self.theta[i].push(at(&row.theta));
+            self.target[i].push(at(&row.target));
         }
-        for a in 0..6 {
-            self.pose[a].push(row.pose[a] as f32);
+        put(&mut self.measured, &f32s(&row.measured));
+        put(&mut self.effort, &f32s(&row.effort));
+        put(&mut self.speed, &f32s(&row.speed));
+        put(&mut self.flags, flags);
+        for (a, col) in self.pose.iter_mut().enumerate() {
+            col.push(row.pose.get(a).map_or(f32::NAN, |&x| x as f32));
         }
         if let Some(k) = &mut self.host_kind {
             k.push(row.host_kind);
@@ -318,14 +442,9 @@ impl Recording {
         if let Some(c) = &mut self.host_count {
             c.push(host);
         }
-        if let (Some(sf), Some(av)) = (&mut self.specific_force, &mut self.angular_velocity) {
-            let (force, rate) = row.imu.split_at(row.imu.len().min(3));
-            for (axes, values) in [(sf, force), (av, rate)] {
-                for (axis, v) in axes.iter_mut().zip(values) {
-                    axis.push(*v as f32);
-                }
-            }
-        }
+        let (force, rate) = row.imu.split_at(row.imu.len().min(3));
+        put(&mut self.specific_force, &f32s(force));
+        put(&mut self.angular_velocity, &f32s(rate));
         self.frames += 1;
     }
 
@@ -346,30 +465,35 @@ impl Recording {
         }
         let last = |_: f32, b: f32| b;
         keep(&mut self.t, |_, b| b);
-        for i in 0..self.n {
-            keep(&mut self.theta[i], last);
-            keep(&mut self.measured[i], last);
-            keep(&mut self.target[i], last);
-            keep(&mut self.effort[i], last);
-            keep(&mut self.speed[i], last);
-            keep(&mut self.flags[i], |a, b| a | b);
+        for col in self
+            .theta
+            .iter_mut()
+            .chain(&mut self.target)
+            .chain(&mut self.pose)
+        {
+            keep(col, last);
         }
-        for a in 0..6 {
-            keep(&mut self.pose[a], last);
+        for col in [
+            &mut self.measured,
+            &mut self.effort,
+            &mut self.speed,
+            &mut self.specific_force,
+            &mut self.angular_velocity,
+        ]
+        .into_iter()
+        .flatten()
+        .flatten()
+        {
+            keep(col, last);
+        }
+        for col in self.flags.iter_mut().flatten() {
+            keep(col, |a, b| a | b);
         }
         if let Some(k) = &mut self.host_kind {
             keep(k, |_, b| b);
         }
         if let Some(c) = &mut self.host_count {
             keep(c, |a, b| a + b);
-        }
-        for axes in [&mut self.specific_force, &mut self.angular_velocity]
-            .into_iter()
-            .flatten()
-        {
-            for axis in axes {
-                keep(axis, last);
-            }
         }
         self.frames = self.t.len();
     }
@@ -387,6 +511,8 @@ impl Recording {
     }
 }
 
+/// One row of the file; a channel the file lacks is empty (`theta` and `pose` are filled in
+/// by the kinematics where the file lacks them).
 struct Row {
     t: f64,
     theta: Vec<f64>,
@@ -408,24 +534,34 @@ impl Row {
         num: &dyn Fn(usize) -> Result<f64, ReplayError>,
     ) -> Result<Row, ReplayError> {
         let all = |idx: &[usize]| idx.iter().map(|&i| num(i)).collect::<Result<Vec<_>, _>>();
-        let n = c.target.len();
-        let or_zero = |idx: &Option<Vec<usize>>, k: usize| match idx {
+        let or_empty = |idx: &Option<Vec<usize>>| match idx {
             Some(idx) => all(idx),
-            None => Ok(vec![0.0; k]),
+            None => Ok(Vec::new()),
+        };
+        let target = all(&c.target)?;
+        let measured = or_empty(&c.measured)?;
+        let pose = or_empty(&c.pose)?;
+        // What is drawn: the true positions, else the measured ones, else (filled in from the
+        // pose by the caller) nothing yet, else the targets.
+        let theta = match (&c.theta, &c.measured, &c.pose) {
+            (Some(idx), _, _) => all(idx)?,
+            (None, Some(_), _) => measured.clone(),
+            (None, None, Some(_)) => Vec::new(),
+            (None, None, None) => target.clone(),
         };
         Ok(Row {
             t: num(c.t)?,
-            theta: all(&c.theta)?,
-            measured: all(&c.measured)?,
-            target: all(&c.target)?,
-            effort: or_zero(&c.effort, n)?,
-            speed: or_zero(&c.speed, n)?,
+            theta,
+            measured,
+            target,
+            effort: or_empty(&c.effort)?,
+            speed: or_empty(&c.speed)?,
             // Flags are small integers; anything else is cut to the three known bits.
-            flags: or_zero(&c.flags, n)?
+            flags: or_empty(&c.flags)?
                 .iter()
                 .map(|f| (f.clamp(0.0, 255.0) as u8) & 0x07)
                 .collect(),
-            pose: or_zero(&c.pose, 6)?,
+            pose,
             host_kind: c.host_kind.map(num).transpose()?.unwrap_or(0.0),
             host_count: c
                 .host_count
@@ -476,8 +612,9 @@ mod tests {
         assert_eq!(rec.t[1], 0.005);
         assert_eq!(rec.t.last().copied(), Some(2.0));
         // Row 3 (t = 3 ms) lies between the frames at 0 and 5 ms: it shows in the second.
-        assert_eq!(rec.flags[1][1], 1);
-        assert_eq!(rec.flags[1].iter().filter(|f| **f != 0).count(), 1);
+        let flags = rec.flags.as_ref().expect("a run output has the flags");
+        assert_eq!(flags[1][1], 1);
+        assert_eq!(flags[1].iter().filter(|f| **f != 0).count(), 1);
         assert_eq!(rec.pose[2][0], 0.02);
         assert!(rec.host_kind.is_none());
         // The IMU of the kept rows (filtered, not raw): accel z of frame 0, gyro x of frame 1.
@@ -489,7 +626,16 @@ mod tests {
         let json: serde_json::Value = serde_json::from_str(&rec.to_json()).expect("json");
         assert_eq!(json["t"].as_array().map(Vec::len), Some(401));
         assert_eq!(json["specific_force"].as_array().map(Vec::len), Some(3));
-        assert!(json.get("host_kind").is_none());
+        assert!(json["host_kind"].is_null());
+        // Everything else is the file's own.
+        let all = serde_json::json!({
+            "theta": "file", "measured": "file", "effort": "file", "speed": "file",
+            "flags": "file", "pose": "file", "imu": "file", "host": "absent"
+        });
+        assert_eq!(json["channels"], all);
+        for k in ["measured", "effort", "speed", "flags"] {
+            assert_eq!(json[k].as_array().map(Vec::len), Some(3), "{k}");
+        }
     }
 
     /// A file from before the IMU columns (or one that lost some) replays without the IMU.
@@ -503,7 +649,8 @@ mod tests {
         assert!(rec.specific_force.is_none() && rec.angular_velocity.is_none());
         assert_eq!(rec.frames, 5);
         let json: serde_json::Value = serde_json::from_str(&rec.to_json()).expect("json");
-        assert!(json.get("specific_force").is_none());
+        assert!(json["specific_force"].is_null() && json["angular_velocity"].is_null());
+        assert_eq!(json["channels"]["imu"], "absent");
         // Half of the IMU is none of it.
         let half: String = full.lines().map(|l| cut(l) + ",0,0,0\n").collect();
         let half = half.replacen(",rod_err,0,0,0", ",rod_err,accel_x,accel_y,accel_z", 1);
@@ -550,6 +697,260 @@ mod tests {
         assert!(missing
             .to_string()
             .contains("cannot read /nonexistent/r.csv"));
+    }
+
+    fn shipped(name: &str) -> Platform {
+        let p = format!("{}/config/{name}", env!("CARGO_MANIFEST_DIR"));
+        crate::config::load(Path::new(&p)).expect("shipped config")
+    }
+
+    /// A `vmp shadow --record` file of `kind`, written by the shadow's own recorder from
+    /// `obs(k)` (feedback k at 100 Hz, the model's demand in force `target(k)`); its text.
+    fn shadow_file(
+        kind: crate::server::DialectKind,
+        n: usize,
+        rows: usize,
+        obs: impl Fn(usize) -> crate::shadow::decode::Observation,
+        target: impl Fn(usize) -> Vec<f64>,
+    ) -> String {
+        use crate::shadow::record::{Layout, Recorder};
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("r.csv");
+        let mut r = Recorder::new(Layout::new(kind, n), Some(&path)).expect("recorder");
+        for k in 0..rows {
+            let snap = crate::sim::Snapshot::blank(k as u64, n, k as f64 / 100.0);
+            let demand = target(k);
+            let row = r.row(&obs(k), k as f64 / 100.0, Some((&snap, &demand[..], 2)));
+            assert!(row.is_some(), "row {k} recorded");
+        }
+        r.finish();
+        std::fs::read_to_string(&path).expect("the recording")
+    }
+
+    fn json_of(rec: &Recording) -> serde_json::Value {
+        serde_json::from_str(&rec.to_json()).expect("json")
+    }
+
+    /// The arrays of a channel the file lacks are null, not zeros.
+    fn assert_absent(json: &serde_json::Value, keys: &[&str], what: &str) {
+        for k in keys {
+            assert!(json[k].is_null(), "{what}: `{k}` is {}", json[k]);
+        }
+    }
+
+    /// A Moog shadow recording has the pose only: the measured lengths, efforts, speeds,
+    /// flags, IMU and host are absent (null), and the lengths drawn are the inverse kinematics
+    /// of the recorded pose, not the targets.
+    #[test]
+    fn a_moog_shadow_recording_has_the_pose_only_and_nothing_is_made_up() {
+        use crate::shadow::decode::Observation;
+        let p = shipped("moog-6dof2000e.toml");
+        let pose = |k: usize| -> [f64; 6] {
+            let t = k as f64 / 100.0;
+            [
+                0.0,
+                0.01 * t,
+                0.05 * (3.0 * t).sin(),
+                0.02 * t,
+                0.0,
+                -0.01 * t,
+            ]
+        };
+        let ik = |k: usize| p.kinematics.inverse_unchecked(&pose(k)).expect("reachable");
+        // The demand in force leads the pose by 10 mm on every actuator: a replay that shows
+        // the targets as the lengths is told apart from one that shows the pose's.
+        let text = shadow_file(
+            crate::server::DialectKind::Moog6dof2000e,
+            6,
+            50,
+            |k| Observation {
+                pose: Some(pose(k)),
+                state: Some(2),
+                ..Observation::default()
+            },
+            |k| ik(k).iter().map(|q| q + 0.01).collect(),
+        );
+        assert!(
+            text.starts_with(
+                "t,target1,target2,target3,target4,target5,target6,x,y,z,roll,pitch,yaw,state\n"
+            ),
+            "{text}"
+        );
+        let rec = Recording::from_reader(text.as_bytes(), "moog.csv", &p).expect("read");
+        let c = rec.channels;
+        assert_eq!((c.theta, c.pose), (Source::Pose, Source::File));
+        for (name, s) in [
+            ("measured", c.measured),
+            ("effort", c.effort),
+            ("speed", c.speed),
+            ("flags", c.flags),
+            ("imu", c.imu),
+            ("host", c.host),
+        ] {
+            assert_eq!(s, Source::Absent, "{name}");
+        }
+        let json = json_of(&rec);
+        assert_absent(
+            &json,
+            &[
+                "measured",
+                "effort",
+                "speed",
+                "flags",
+                "specific_force",
+                "angular_velocity",
+                "host_kind",
+                "host_count",
+            ],
+            "moog",
+        );
+        assert_eq!(json["channels"]["theta"], "pose");
+        assert_eq!(
+            c.absent(),
+            [
+                "measured positions",
+                "efforts",
+                "speeds",
+                "actuator flags",
+                "IMU",
+                "host commands"
+            ]
+        );
+        assert_eq!(json["channels"]["measured"], "absent");
+        assert_eq!(rec.frames, 50);
+        for k in [0, 17, 49] {
+            let q = ik(k);
+            for i in 0..6 {
+                let drawn = f64::from(rec.theta[i][k]);
+                assert!(
+                    (drawn - q[i]).abs() < 1e-5,
+                    "frame {k} leg {i}: {drawn} vs {}",
+                    q[i]
+                );
+                let target = f64::from(rec.target[i][k]);
+                assert!((target - q[i] - 0.01).abs() < 1e-5, "the file's targets");
+            }
+            for a in 0..6 {
+                assert!((f64::from(rec.pose[a][k]) - pose(k)[a]).abs() < 1e-6);
+            }
+        }
+    }
+
+    /// A vmp shadow recording has the measured positions, speeds, efforts and pose: those are
+    /// the file's, the positions drawn are the measured ones, and the flags, IMU and host are
+    /// absent.
+    #[test]
+    fn a_vmp_shadow_recording_keeps_what_it_has_and_lacks_the_rest() {
+        use crate::shadow::decode::Observation;
+        let p = shipped("t3r3.toml");
+        let text = shadow_file(
+            crate::server::DialectKind::Vmp,
+            6,
+            30,
+            |k| {
+                let t = k as f64 / 100.0;
+                Observation {
+                    sim_time: Some(t),
+                    targets: Some(vec![0.2; 6]),
+                    measured: Some((0..6).map(|i| 0.1 + 0.01 * i as f64 + t).collect()),
+                    speed: Some(vec![1.5; 6]),
+                    effort: Some((0..6).map(|i| 40.0 + i as f64).collect()),
+                    pose: Some([0.0, 0.0, 0.01 * t, 0.0, 0.0, 0.0]),
+                    state: Some(2),
+                    faults: 0,
+                }
+            },
+            |_| vec![0.0; 6],
+        );
+        let rec = Recording::from_reader(text.as_bytes(), "vmp.csv", &p).expect("read");
+        let c = rec.channels;
+        assert_eq!(
+            (c.theta, c.measured, c.effort, c.speed, c.pose),
+            (
+                Source::Measured,
+                Source::File,
+                Source::File,
+                Source::File,
+                Source::File
+            )
+        );
+        assert_eq!(
+            (c.flags, c.imu, c.host),
+            (Source::Absent, Source::Absent, Source::Absent)
+        );
+        assert_eq!(c.absent(), ["actuator flags", "IMU", "host commands"]);
+        let json = json_of(&rec);
+        assert_absent(
+            &json,
+            &[
+                "flags",
+                "specific_force",
+                "angular_velocity",
+                "host_kind",
+                "host_count",
+            ],
+            "vmp",
+        );
+        let measured = rec.measured.as_ref().expect("measured");
+        let effort = rec.effort.as_ref().expect("effort");
+        let speed = rec.speed.as_ref().expect("speed");
+        for k in [0, 29] {
+            let t = k as f32 / 100.0;
+            for i in 0..6 {
+                assert!((measured[i][k] - (0.1 + 0.01 * i as f32 + t)).abs() < 1e-6);
+                assert_eq!(rec.theta[i][k], measured[i][k], "drawn at the measured");
+                assert_eq!(effort[i][k], 40.0 + i as f32);
+                assert_eq!(speed[i][k], 1.5);
+                assert_eq!(rec.target[i][k], 0.2);
+            }
+        }
+    }
+
+    /// An SMC3 shadow recording has the measured positions only: the pose is theirs by
+    /// forward kinematics (and says so), the rest absent.
+    #[test]
+    fn an_smc3_shadow_recording_gets_its_pose_from_the_measured_positions() {
+        use crate::shadow::decode::Observation;
+        let p = shipped("t1r2-smc3.toml");
+        let n = p.actuator_count();
+        let home = p.kinematics.inverse(&[0.0; 6]).expect("home");
+        let text = shadow_file(
+            crate::server::DialectKind::Smc3,
+            n,
+            10,
+            |_| Observation {
+                measured: Some(home.clone()),
+                ..Observation::default()
+            },
+            |_| vec![0.3; n],
+        );
+        let rec = Recording::from_reader(text.as_bytes(), "smc3.csv", &p).expect("read");
+        let c = rec.channels;
+        assert_eq!(
+            (c.theta, c.measured, c.pose),
+            (Source::Measured, Source::File, Source::Measured)
+        );
+        assert_eq!(
+            (c.effort, c.speed, c.flags),
+            (Source::Absent, Source::Absent, Source::Absent)
+        );
+        assert!(rec.effort.is_none() && rec.speed.is_none() && rec.flags.is_none());
+        // At the home angles the plate is at home.
+        assert!(rec.pose.iter().all(|a| a[0].abs() < 1e-6), "{:?}", rec.pose);
+    }
+
+    /// Targets only: nothing measured; what is drawn is the demand, and says so.
+    #[test]
+    fn a_file_of_targets_only_is_drawn_from_the_targets_and_says_so() {
+        let text = "t,target1,target2,target3\n0,0.1,0.1,0.1\n0.01,0.2,0.2,0.2\n";
+        let rec = Recording::from_reader(text.as_bytes(), "d.csv", &t1r2()).expect("read");
+        let c = rec.channels;
+        assert_eq!(
+            (c.theta, c.pose, c.measured),
+            (Source::Targets, Source::Targets, Source::Absent)
+        );
+        assert!(rec.measured.is_none());
+        assert_eq!(rec.theta[0], [0.1, 0.2]);
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> anyhow::Result
         rec.duration(),
         platform.name()
     );
+    let absent = rec.channels.absent();
     let listener = http::bind(addr)?;
     let server = HttpServer::start(
         listener,
@@ -49,6 +50,13 @@ pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> anyhow::Result
         out.flush()?;
     }
     eprintln!("vmp: {what}: open {} (Ctrl-C stops)", url_of(bound));
+    if !absent.is_empty() {
+        eprintln!(
+            "vmp: not in {}: {} (the page says so)",
+            file.display(),
+            absent.join(", ")
+        );
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

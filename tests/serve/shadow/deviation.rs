@@ -77,7 +77,11 @@ fn session(
 }
 
 /// A Moog base (`real_cfg`) through the shadow on `model_cfg`: the report and the stdout.
-fn moog_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> (serde_json::Value, String) {
+pub(crate) fn moog_session(
+    dir: &Path,
+    real_cfg: &Path,
+    model_cfg: &Path,
+) -> (serde_json::Value, String) {
     session(dir, (real_cfg, model_cfg), "moog", &["udp"], drive_moog)
 }
 
@@ -183,6 +187,60 @@ pub(super) fn check_recording_reads(rec: &Path, config: &Path, channel: &str) {
     for f in [rec, model.as_path()] {
         let v = vmp::web::replay::Recording::read(f, &platform).expect("vmp view reads it");
         assert!(v.frames > 10, "{}", v.frames);
+        check_replay_channels(&v, &r.names);
+    }
+}
+
+/// What `vmp view` replays of a shadow recording with the columns `names`: a channel the file
+/// lacks is absent (null), never zeros or the targets; the positions drawn are the measured
+/// ones where the file has them, else (Moog: the pose only) the pose's inverse kinematics.
+fn check_replay_channels(v: &vmp::web::replay::Recording, names: &[String]) {
+    let has = |c: &str| names.iter().any(|n| n == c);
+    let json: serde_json::Value = serde_json::from_str(&v.to_json()).expect("json");
+    let ch = &json["channels"];
+    let (measured, pose) = (has("thetam1"), has("x"));
+    let file_or_absent = |b: bool| if b { "file" } else { "absent" };
+    assert!(!has("theta1"), "a shadow recording has no true positions");
+    let theta = if measured { "measured" } else { "pose" };
+    assert_eq!(ch["theta"], theta, "{ch}");
+    assert_eq!(ch["measured"], file_or_absent(measured), "{ch}");
+    assert_eq!(ch["effort"], file_or_absent(has("tau1")), "{ch}");
+    assert_eq!(ch["speed"], file_or_absent(has("omega1")), "{ch}");
+    assert_eq!(ch["pose"], if pose { "file" } else { "measured" }, "{ch}");
+    // No shadow recording has the flags, the IMU or the host columns.
+    for k in ["flags", "imu", "host"] {
+        assert_eq!(ch[k], "absent", "{k}: {ch}");
+    }
+    for (k, present) in [
+        ("measured", measured),
+        ("effort", has("tau1")),
+        ("speed", has("omega1")),
+        ("flags", false),
+        ("specific_force", false),
+        ("angular_velocity", false),
+        ("host_kind", false),
+        ("host_count", false),
+    ] {
+        assert_eq!(json[k].is_array(), present, "`{k}`: {}", json[k]);
+        assert_eq!(json[k].is_null(), !present, "`{k}`");
+    }
+    let n = v.n;
+    let frames = v.frames;
+    // What is drawn is never the targets: the measured positions, or the pose's lengths,
+    // which lag the demand while the platform moves.
+    let same_as_target = (0..frames)
+        .filter(|&k| (0..n).all(|i| (v.theta[i][k] - v.target[i][k]).abs() < 1e-7))
+        .count();
+    assert!(
+        same_as_target < frames / 2,
+        "{same_as_target} of {frames} frames drawn at the targets"
+    );
+    match &v.measured {
+        Some(m) => assert!((0..n).all(|i| m[i] == v.theta[i]), "drawn at the measured"),
+        None => assert!(
+            v.theta.iter().flatten().all(|q| q.is_finite()),
+            "the recorded poses are reachable: every length derived"
+        ),
     }
 }
 
@@ -198,7 +256,7 @@ fn drive_vmp(addr: std::net::SocketAddr) {
     }
 }
 
-fn vmp_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> serde_json::Value {
+pub(crate) fn vmp_session(dir: &Path, real_cfg: &Path, model_cfg: &Path) -> serde_json::Value {
     session(
         dir,
         (real_cfg, model_cfg),

@@ -2,7 +2,7 @@
 //! controller, a host talks to it through the shadow (and, for the byte checks, through a spy
 //! of the test's own between the shadow and the daemon, which logs what crosses it).
 
-mod deviation;
+pub(crate) mod deviation;
 mod errors;
 mod relay_bytes;
 mod serial;

@@ -1,12 +1,12 @@
-//! `vmp view`: a `vmp run` output replayed in the page (play, pause, scrub, speed), and the
-//! command's errors.
+//! `vmp view`: a `vmp run` output replayed in the page (play, pause, scrub, speed), the
+//! command's errors, and the page of a `vmp shadow` recording (which lacks most channels).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use super::browser::{num, shot, text, CHART_PIXELS, SCENE_PIXELS};
+use super::browser::{num, poll, shot, text, CHART_PIXELS, SCENE_PIXELS};
 use super::cdp::{browser_or_skip, Browser};
 use super::fake::get;
 
@@ -79,6 +79,41 @@ impl Drop for View {
         let _ = self.child.wait();
     }
 }
+
+/// JavaScript: what the page says besides its canvases: the charts' notes (a chart with
+/// nothing to draw) and captions (what of a chart is not in the file), the counters, the
+/// legend under the 3D view, the host and faults, the panel's `absent` and `derived` rows
+/// (null when hidden), and all the text.
+const PAGE_FACTS: &str = r#"(() => {
+  const all = (s) => Array.from(document.querySelectorAll(s)).map((e) => e.textContent);
+  const counters = {};
+  for (const tr of document.querySelectorAll('#counters tr')) {
+    const td = tr.querySelectorAll('td');
+    if (td.length === 2) counters[td[0].textContent] = td[1].textContent;
+  }
+  return {
+    notes: all('#charts .note'), captions: all('#charts .caption'), counters,
+    legend: document.getElementById('legend').textContent,
+    host: document.getElementById('host').textContent,
+    absent: document.getElementById('absent-row').hidden ? null : document.getElementById('absent').textContent,
+    derived: document.getElementById('derived-row').hidden ? null : document.getElementById('derived').textContent,
+    faults: document.getElementById('faults').textContent,
+    text: document.body.innerText,
+  };
+})()"#;
+
+/// JavaScript: per chart canvas, the pixels of the measured series' colour (#4fc3f7) and of the
+/// lengths from the pose (#81c784).
+const SERIES_PIXELS: &str = r#"(() => Array.from(document.querySelectorAll('#charts canvas')).map((c) => {
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  const near = (i, r, g, b) => Math.abs(d[i] - r) + Math.abs(d[i + 1] - g) + Math.abs(d[i + 2] - b) < 40;
+  let measured = 0, from_pose = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    if (near(i, 0x4f, 0xc3, 0xf7)) measured++;
+    if (near(i, 0x81, 0xc7, 0x84)) from_pose++;
+  }
+  return { measured, from_pose };
+}))()"#;
 
 #[test]
 fn a_run_output_is_served_for_replay() {
@@ -217,11 +252,31 @@ fn the_replay_plays_pauses_scrubs_and_changes_speed_in_the_browser() {
         "the charts follow the scrubbed time"
     );
 
-    // The run output has the IMU: its charts are drawn, not the "not in this file" note.
+    // The run output has every channel but the host's (a `vmp run` has no host): the IMU
+    // charts are drawn, not the "not in this file" note, nothing is derived, every actuator
+    // has its flags.
+    let facts = b.eval(PAGE_FACTS);
+    assert_eq!(facts["notes"], serde_json::json!([]), "{facts}");
+    assert_eq!(facts["captions"], serde_json::json!([]), "{facts}");
     assert_eq!(
-        b.eval("document.querySelectorAll('#charts .note').length"),
-        serde_json::json!(0),
-        "the IMU charts of a file that has the IMU"
+        facts["absent"], "not in this file: host commands",
+        "{facts}"
+    );
+    assert!(facts["derived"].is_null(), "{facts}");
+    for i in 1..=3 {
+        let k = format!("actuator {i} saturated / speed-limited / at stop");
+        assert!(
+            facts["counters"][&k]
+                .as_str()
+                .is_some_and(|v| v.ends_with('%')),
+            "{k}: {facts}"
+        );
+    }
+    assert!(
+        facts["legend"]
+            .as_str()
+            .is_some_and(|l| l.starts_with("actuators:") && !l.contains("drawn from")),
+        "{facts}"
     );
     let charts = charts_later.as_array().expect("charts");
     assert_eq!(
@@ -269,6 +324,170 @@ fn the_replay_plays_pauses_scrubs_and_changes_speed_in_the_browser() {
     assert_eq!(clock(&mut b), paused, "paused");
     scrub(&mut b, 3.3);
     b.screenshot(&shot("web-replay.png"));
+    drop(b);
+    assert!(view.stop().success());
+}
+
+/// Open `vmp view` of `file` and wait until the recording is loaded and the panel filled; scrub
+/// to the middle; what the page says, and the pixels of each chart's series.
+fn open_replay(
+    b: &mut Browser,
+    view: &View,
+) -> (serde_json::Value, serde_json::Value, serde_json::Value) {
+    let long = Duration::from_secs(20);
+    b.open(&format!("http://{}/", view.addr));
+    b.wait_for(
+        "document.getElementById('conn').textContent.startsWith('replay')",
+        long,
+        "the recording loads",
+    );
+    b.eval(
+        "(() => { const s = document.getElementById('scrub'); \
+         s.value = (Number(s.min) + Number(s.max)) / 2; s.dispatchEvent(new Event('input')); return true; })()",
+    );
+    poll(b, PAGE_FACTS, long, "the counters filled", |f| {
+        f["counters"].get("rows").is_some()
+    });
+    let scene = poll(
+        b,
+        SCENE_PIXELS,
+        long,
+        "the 3D view drawn, with the plate",
+        |s| num(s, "plate") > 500.0,
+    );
+    // The charts end at the scrubbed time: wait until they have lines.
+    poll(b, CHART_PIXELS, long, "the charts drawn", |c| {
+        c.as_array()
+            .is_some_and(|a| a.iter().any(|c| c["ink"].as_u64().unwrap_or(0) > 50))
+    });
+    (b.eval(PAGE_FACTS), b.eval(SERIES_PIXELS), scene)
+}
+
+/// `vmp view` of real `vmp shadow` recordings (a Moog base and a vmp daemon behind the shadow):
+/// every channel the file lacks says "not in this file" and shows no figure; nothing measured
+/// is drawn from the targets; what is derived says from what.
+#[test]
+fn the_page_of_a_shadow_recording_says_what_is_not_in_the_file() {
+    let Some(exe) = browser_or_skip("the_page_of_a_shadow_recording_says_what_is_not_in_the_file")
+    else {
+        return;
+    };
+    let dir = crate::serve_common::tmpdir("view-shadow");
+    let moog = crate::shadow::moog_config(&dir, "moog.toml", None);
+    crate::shadow::deviation::moog_session(&dir, &moog, &moog);
+    let t3r3 = crate::shadow::vmp_config(&dir, "t3r3.toml", None);
+    crate::shadow::deviation::vmp_session(&dir, &t3r3, &t3r3);
+    let mut b = Browser::launch(&exe, 1400, 860);
+    let text_of = |f: &serde_json::Value| f["text"].as_str().unwrap_or_default().to_string();
+    let strings = |v: &serde_json::Value| -> Vec<String> {
+        v.as_array()
+            .expect("an array")
+            .iter()
+            .map(|s| s.as_str().unwrap_or_default().to_string())
+            .collect()
+    };
+
+    // The Moog base reports the pose only.
+    let view = View::start(&dir.join("moog.csv"), moog.to_str().expect("utf-8"));
+    let (facts, series, _) = open_replay(&mut b, &view);
+    b.screenshot(&shot("web-view-moog-shadow.png"));
+    let text = text_of(&facts);
+    assert_eq!(
+        facts["absent"],
+        "not in this file: measured lengths, efforts, speeds, actuator flags, IMU, host commands",
+        "{facts}"
+    );
+    assert_eq!(
+        facts["derived"],
+        "actuator positions by inverse kinematics of the recorded pose (\"from pose\")",
+        "{facts}"
+    );
+    assert_eq!(
+        facts["counters"]["actuators saturated / speed-limited / at stop"], "not in this file",
+        "{facts}"
+    );
+    // No share of frames saturated (the file has no flags), no figure for what is absent.
+    assert!(!text.contains('%'), "{text}");
+    assert!(!text.contains("written before"), "{text}");
+    assert_eq!(
+        strings(&facts["notes"]),
+        ["not in this file"; 3],
+        "effort and the two IMU charts: {facts}"
+    );
+    assert_eq!(
+        strings(&facts["captions"]),
+        ["not in this file: measured length, flags"; 6],
+        "{facts}"
+    );
+    assert!(
+        facts["legend"].as_str().is_some_and(|l| l
+            .contains("actuator flags (saturated, speed-limited, at a stop): not in this file")),
+        "{facts}"
+    );
+    assert_eq!(facts["host"], "not in this file");
+    assert_eq!(facts["faults"], "not in this file");
+    let series = series.as_array().expect("charts").clone();
+    assert_eq!(series.len(), 6 + 5);
+    for (i, s) in series[..6].iter().enumerate() {
+        assert_eq!(
+            s["measured"],
+            0,
+            "actuator {}: a measured line drawn: {s}",
+            i + 1
+        );
+        assert!(
+            s["from_pose"].as_u64().unwrap_or(0) > 20,
+            "actuator {}: the lengths from the pose not drawn: {s}",
+            i + 1
+        );
+    }
+    assert!(view.stop().success());
+
+    // The vmp daemon reports positions, speeds, efforts and the pose.
+    let view = View::start(&dir.join("vmp.csv"), t3r3.to_str().expect("utf-8"));
+    let (facts, series, _) = open_replay(&mut b, &view);
+    b.screenshot(&shot("web-view-vmp-shadow.png"));
+    let text = text_of(&facts);
+    assert_eq!(
+        facts["absent"], "not in this file: actuator flags, IMU, host commands",
+        "{facts}"
+    );
+    assert_eq!(
+        facts["derived"], "actuators drawn at the measured positions",
+        "{facts}"
+    );
+    assert!(
+        facts["legend"].as_str().is_some_and(|l| l
+            .contains("actuator flags (saturated, speed-limited, at a stop): not in this file")
+            && l.contains("cranks at the measured positions")),
+        "{facts}"
+    );
+    assert!(!text.contains('%'), "{text}");
+    assert_eq!(
+        strings(&facts["notes"]),
+        ["not in this file"; 2],
+        "the two IMU charts: {facts}"
+    );
+    assert_eq!(
+        strings(&facts["captions"]),
+        ["not in this file: flags"; 6],
+        "{facts}"
+    );
+    let series = series.as_array().expect("charts").clone();
+    for (i, s) in series[..6].iter().enumerate() {
+        assert!(
+            s["measured"].as_u64().unwrap_or(0) > 20,
+            "actuator {}: the measured line not drawn: {s}",
+            i + 1
+        );
+        assert_eq!(s["from_pose"], 0, "actuator {}: {s}", i + 1);
+    }
+    // The efforts are the file's: drawn.
+    let charts = b.eval(CHART_PIXELS);
+    assert!(
+        charts[6]["ink"].as_u64().unwrap_or(0) > 50,
+        "the effort chart: {charts}"
+    );
     drop(b);
     assert!(view.stop().success());
 }
