@@ -967,5 +967,14 @@ mod tests {
             Some(10)
         );
         assert_eq!(rec.host_kind.as_ref().map(Vec::len), Some(rec.frames));
+        // A `vmp serve --record` file has every channel: nothing absent, nothing derived.
+        let c = rec.channels;
+        assert!(
+            [c.theta, c.measured, c.effort, c.speed, c.flags, c.pose, c.imu, c.host]
+                .iter()
+                .all(|s| *s == Source::File),
+            "{c:?}"
+        );
+        assert!(c.absent().is_empty());
     }
 }
