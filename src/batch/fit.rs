@@ -65,7 +65,7 @@ The recording: CSV, first column `t` (s, increasing, no gaps), then the commands
 cmd_pitch,cmd_yaw` (poses sent), and what was measured, any of `thetam1..N`, `theta1..N`,
 `tau1..N`, `omega1..N`, `x,y,z,roll,pitch,yaw`. The replay starts at home at t = 0, as every
 run does; a row's command takes effect at the first tick at or after its time plus the delay
-(--delay: 0 for a per-tick file, 1 tick for a vmp controller's replies, estimated with auto).
+(--delay: 0 for a per-tick file, 2 ticks for a vmp controller's replies, estimated with auto).
 A live session: --from S scores only the rows from S on (the start parked or engaging is
 replayed, not scored), --max-gap S accepts the network's pauses up to S s.
 
@@ -111,7 +111,7 @@ pub struct FitArgs {
     #[arg(long, default_value_t = 0.0, value_name = "S")]
     pub from: f64,
     /// When a row's command takes effect: at the first tick at or after its time plus this
-    /// many seconds, or `auto`: the best of 0, 1, 2 ticks (rows on the tick grid) or −1 … +2
+    /// many seconds, or `auto`: the best of 0 … 3 ticks (rows on the tick grid) or −1 … +3
     /// ticks in quarters (rows timed by their arrival).
     #[arg(long, default_value = "auto", value_name = "S|auto")]
     pub delay: Delay,
@@ -206,17 +206,17 @@ impl std::str::FromStr for Delay {
     }
 }
 
-/// The command delays `--delay auto` tries, s: 0, 1 and 2 ticks when every row is on the
+/// The command delays `--delay auto` tries, s: 0 … 3 whole ticks when every row is on the
 /// controller's tick grid (a per-tick file: 0; a vmp controller's replies, timed by its own
-/// clock: 1; a drive that takes a setpoint a tick late: 2), else −1 … +2 ticks in quarter
-/// ticks (rows timed by their arrival: the sample was taken before the row's time, and the
-/// command took effect at the controller's next tick).
+/// clock: 2, the drive's fixed latency after the tick a reply reports; a controller with a
+/// tick more), else −1 … +3 ticks in quarter ticks (rows timed by their arrival: the sample
+/// was taken before the row's time, and the command took effect a tick or two after it).
 pub fn delay_candidates(t: &[f64], rate: f64) -> Vec<f64> {
     let dt = 1.0 / rate;
     if on_tick_grid(t, rate) {
-        vec![0.0, dt]
+        (0..=3).map(|k| f64::from(k) * dt).collect()
     } else {
-        (-4..=8).map(|q| f64::from(q) * dt / 4.0).collect()
+        (-4..=12).map(|q| f64::from(q) * dt / 4.0).collect()
     }
 }
 

@@ -36,7 +36,7 @@ use super::tcp::{ConnTasks, TcpOut, TcpSend};
 use super::timer::Timer;
 use super::udp::{self, UdpOut};
 use super::udp_errors::{self, Unreachable};
-use super::worker::{DemandSlot, Record, WorkerShared};
+use super::worker::{DemandQueue, DemandSlot, Record, WorkerShared, DEMAND_DELAY_TICKS};
 use crate::sim::{Snapshot, MAX_ACTUATORS};
 use crate::web::LiveFeed;
 
@@ -89,7 +89,7 @@ pub struct DriverSetup {
     /// The worker's snapshots.
     pub snapshots: triple_buffer::Output<Option<Snapshot>>,
     /// The worker's demand.
-    pub demand: triple_buffer::Input<DemandSlot>,
+    pub demand: triple_buffer::Input<DemandQueue>,
     /// The platform's actuator count.
     pub actuators: usize,
     /// `[server] allow`: who may talk to the daemon at all.
@@ -172,7 +172,9 @@ pub struct Driver {
     epoch: std::time::Instant,
     snap: triple_buffer::Output<Option<Snapshot>>,
     last_plant_tick: Option<u64>,
-    demand: triple_buffer::Input<DemandSlot>,
+    demand: triple_buffer::Input<DemandQueue>,
+    /// The demands handed to the worker lately (the triple buffer carries them all).
+    demands: DemandQueue,
     demand_seq: u64,
     n: usize,
     /// The transports' sending halves.
@@ -228,6 +230,7 @@ impl Driver {
             snap: snapshots,
             last_plant_tick: None,
             demand,
+            demands: DemandQueue::default(),
             demand_seq: 0,
             n: actuators,
             udp: UdpOut::default(),
@@ -716,8 +719,9 @@ impl Driver {
         }
     }
 
-    /// Hand a demand to the worker (latest wins). A wrong count is passed on as it is: the
-    /// worker refuses it and counts it (`demand_errors`), keeping the last good targets.
+    /// Hand a demand to the worker, to take effect [`DEMAND_DELAY_TICKS`] after the tick of the
+    /// snapshot the dialect has (at once before the first). A wrong count is passed on as it
+    /// is: the worker refuses it and counts it (`demand_errors`), keeping the last good targets.
     fn publish_demand(&mut self, now: Instant, d: &vmp_protocol::Demand) {
         self.counters.demands += 1;
         if d.targets.len() != self.n {
@@ -729,6 +733,9 @@ impl Driver {
         self.demand_seq += 1;
         let mut slot = DemandSlot {
             seq: self.demand_seq,
+            apply_at: self
+                .last_plant_tick
+                .map_or(0, |k| k.saturating_add(DEMAND_DELAY_TICKS)),
             n: d.targets.len(),
             ..DemandSlot::default()
         };
@@ -739,7 +746,8 @@ impl Driver {
                 *s = *v;
             }
         }
-        self.demand.write(slot);
+        self.demands.push(slot);
+        self.demand.write(self.demands);
     }
 
     fn on_event(&mut self, e: Event) {

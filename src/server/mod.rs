@@ -56,7 +56,8 @@ use crate::sim::Sim;
 pub use counters::Counters;
 pub use settings::{DialectKind, ServerSettings};
 pub use stop::StopHandle;
-use worker::{DemandSlot, Worker, WorkerReport};
+pub use worker::DEMAND_DELAY_TICKS;
+use worker::{DemandQueue, Worker, WorkerReport};
 
 /// Options of one serve run (the command line's).
 #[derive(Clone, Debug, Default)]
@@ -202,16 +203,7 @@ pub fn serve(
     };
 
     let sim = Sim::new(platform);
-    let initial = DemandSlot {
-        n,
-        targets: {
-            let mut t = [0.0; crate::sim::MAX_ACTUATORS];
-            t[..n].copy_from_slice(sim.targets());
-            t
-        },
-        ..DemandSlot::default()
-    };
-    let (demand_in, demand_out) = triple_buffer::triple_buffer(&initial);
+    let (demand_in, demand_out) = triple_buffer::triple_buffer(&DemandQueue::default());
     let (snap_in, snap_out) = triple_buffer::triple_buffer(&None);
 
     // The network thread (this one), when asked for.
@@ -477,9 +469,10 @@ fn summary(r: &ServeReport, conformance: &report::Conformance) -> String {
         c.receive_drops, c.rate_limited, c.rate_excused, c.tcp_connections, c.tcp_evicted, c.tcp_refused, c.tcp_idle_closed
     );
     out += &format!(
-        "datagrams in {} out {}, stream chunks in {} writes out {}, decode errors {}, refused {}, ignored peers {}, denied {}, send errors {}, host commands {}, demands {}\n",
+        "datagrams in {} out {}, stream chunks in {} writes out {}, decode errors {}, refused {}, ignored peers {}, denied {}, send errors {}, host commands {}, demands {} ({} applied late)\n",
         c.datagrams_in, c.datagrams_out, c.stream_chunks_in, c.stream_writes_out, s.decode_errors,
-        s.refused_commands, s.ignored_peers, c.denied, c.send_errors, c.host_commands, c.demands
+        s.refused_commands, s.ignored_peers, c.denied, c.send_errors, c.host_commands, c.demands,
+        w.late_demands
     );
     if c.unreachable > 0 {
         out += &format!(

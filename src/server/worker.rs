@@ -9,6 +9,9 @@
 //!   driver logs them, rate-limited: the worker does no I/O).
 //! - Setpoints come in through a triple buffer (latest value wins, wait-free on both sides) and
 //!   snapshots go out through another one: nothing the network holds can stall the physics.
+//!   Each setpoint carries the tick it takes effect at, [`DEMAND_DELAY_TICKS`] after the
+//!   snapshot its dialect had ([`DemandQueue`]), so the latency from a feedback to the drive is
+//!   fixed rather than whatever the two threads' timing gives.
 //! - Every snapshot is offered to the recorder with `try_send` on a bounded channel; a full
 //!   channel drops the record and counts it.
 
@@ -20,11 +23,24 @@ use std::time::{Duration, Instant};
 
 use crate::sim::{Sim, Snapshot, MAX_ACTUATORS};
 
+/// The drive's command latency, in ticks: a demand the dialect made while the latest snapshot
+/// it had was that of tick k is applied by the physics at tick k + `DEMAND_DELAY_TICKS` (its
+/// target is in force from that tick on), however late in tick k's period the network thread
+/// got to it. The tick a feedback reports therefore fixes when the setpoint it accepted takes
+/// effect, which a host (and `vmp fit` on a recording) can rely on. One tick of slack over the
+/// shortest possible latency (the next tick): the network thread may take up to a whole period
+/// (less the physics step) between reading the snapshot and publishing the demand. A demand
+/// published later than that is applied at the first tick that sees it, and counted
+/// ([`WorkerShared::late_demands`]).
+pub const DEMAND_DELAY_TICKS: u64 = 2;
+
 /// A setpoint as the worker takes it: fixed size, no allocation on either side.
 #[derive(Copy, Clone, Debug, PartialEq)]
 pub struct DemandSlot {
-    /// Increases with every new demand (0: none yet).
+    /// Increases with every new demand (0: none, an empty slot).
     pub seq: u64,
+    /// The tick from which this demand is in force (0: the next tick the worker runs).
+    pub apply_at: u64,
     /// Number of targets the dialect gave (refused by the worker unless it is the platform's).
     pub n: usize,
     pub targets: [f64; MAX_ACTUATORS],
@@ -36,9 +52,73 @@ impl Default for DemandSlot {
     fn default() -> Self {
         DemandSlot {
             seq: 0,
+            apply_at: 0,
             n: 0,
             targets: [0.0; MAX_ACTUATORS],
             drive: [1.0; MAX_ACTUATORS],
+        }
+    }
+}
+
+/// Demands not yet known to be applied, at most [`DemandQueue::LEN`] ticks of them: what the
+/// network thread hands the worker through the triple buffer. The triple buffer keeps only
+/// the latest value, so each value carries the recent demands as well: a demand published
+/// while the worker was between two reads is not lost when the next one follows before the
+/// worker reads again. Per apply tick only the latest demand is kept (it supersedes the
+/// others at that tick).
+#[derive(Copy, Clone, Debug, Default, PartialEq)]
+pub struct DemandQueue {
+    slots: [DemandSlot; DemandQueue::LEN],
+}
+
+/// What the worker does with the queue at a tick.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub enum Due {
+    /// Nothing new is due at this tick.
+    Nothing,
+    /// Apply this demand from this tick on; `late` when it was due at an earlier tick (it was
+    /// published after that tick had started).
+    Apply { slot: DemandSlot, late: bool },
+}
+
+impl DemandQueue {
+    /// Distinct apply ticks kept: covers a worker up to this many ticks behind its reads.
+    pub const LEN: usize = 4;
+
+    /// Add `slot` (its `seq` above every earlier one): it replaces a demand for the same apply
+    /// tick, else the one with the lowest apply tick (the oldest, applied long since).
+    pub fn push(&mut self, slot: DemandSlot) {
+        let i = self
+            .slots
+            .iter()
+            .position(|s| s.seq != 0 && s.apply_at == slot.apply_at)
+            .or_else(|| self.slots.iter().position(|s| s.seq == 0))
+            .unwrap_or_else(|| {
+                let mut oldest = 0;
+                for (j, s) in self.slots.iter().enumerate() {
+                    if (s.apply_at, s.seq) < (self.slots[oldest].apply_at, self.slots[oldest].seq) {
+                        oldest = j;
+                    }
+                }
+                oldest
+            });
+        self.slots[i] = slot;
+    }
+
+    /// The demand to apply at tick `k`, given that every demand up to `applied` (a seq) was
+    /// applied already: the newest one due (apply tick ≤ k) above `applied`.
+    pub fn due(&self, k: u64, applied: u64) -> Due {
+        let best = self
+            .slots
+            .iter()
+            .filter(|s| s.seq > applied && s.apply_at <= k)
+            .max_by_key(|s| s.seq);
+        match best {
+            Some(s) => Due::Apply {
+                slot: *s,
+                late: s.apply_at != 0 && s.apply_at < k,
+            },
+            None => Due::Nothing,
         }
     }
 }
@@ -68,6 +148,8 @@ pub struct WorkerShared {
     pub step_ns_total: AtomicU64,
     pub demands: AtomicU64,
     pub demand_errors: AtomicU64,
+    /// Demands applied after their tick ([`DEMAND_DELAY_TICKS`]): published too late for it.
+    pub late_demands: AtomicU64,
     pub records_dropped: AtomicU64,
     /// Set when the physics stopped (diverged).
     pub failed: AtomicBool,
@@ -157,6 +239,8 @@ impl Overruns {
 #[derive(Clone, Debug, Default)]
 pub struct WorkerReport {
     pub ticks: u64,
+    /// Demands applied after their tick ([`DEMAND_DELAY_TICKS`]).
+    pub late_demands: u64,
     /// Overruns, and the stalls they came in (one stall of the thread makes every tick due
     /// during it late, then the worker catches up).
     pub overruns: Overruns,
@@ -193,7 +277,7 @@ impl Worker {
         sim: Sim,
         epoch: Instant,
         config: WorkerConfig,
-        demand: triple_buffer::Output<DemandSlot>,
+        demand: triple_buffer::Output<DemandQueue>,
         snapshots: triple_buffer::Input<Option<Snapshot>>,
         recorder: Option<SyncSender<Record>>,
     ) -> std::io::Result<Worker> {
@@ -434,7 +518,7 @@ fn run(
     mut sim: Sim,
     epoch: Instant,
     config: WorkerConfig,
-    mut demand: triple_buffer::Output<DemandSlot>,
+    mut demand: triple_buffer::Output<DemandQueue>,
     mut snapshots: triple_buffer::Input<Option<Snapshot>>,
     recorder: Option<SyncSender<Record>>,
     shared: &WorkerShared,
@@ -476,18 +560,19 @@ fn run(
             shared.overruns.fetch_add(1, Ordering::Relaxed);
         }
 
-        if demand.update() {
-            let d = *demand.peek_output_buffer();
-            if d.seq != seq {
-                seq = d.seq;
-                shared.demands.fetch_add(1, Ordering::Relaxed);
-                // A wrong count or a non-finite target is refused: the last targets stay.
-                let ok = d.n == n && sim.set_targets(&d.targets[..n]).is_ok();
-                if ok {
-                    sim.set_drive(&d.drive[..n]);
-                } else {
-                    shared.demand_errors.fetch_add(1, Ordering::Relaxed);
-                }
+        demand.update();
+        if let Due::Apply { slot: d, late } = demand.peek_output_buffer().due(k, seq) {
+            seq = d.seq;
+            shared.demands.fetch_add(1, Ordering::Relaxed);
+            if late {
+                shared.late_demands.fetch_add(1, Ordering::Relaxed);
+            }
+            // A wrong count or a non-finite target is refused: the last targets stay.
+            let ok = d.n == n && sim.set_targets(&d.targets[..n]).is_ok();
+            if ok {
+                sim.set_drive(&d.drive[..n]);
+            } else {
+                shared.demand_errors.fetch_add(1, Ordering::Relaxed);
             }
         }
 
@@ -519,6 +604,7 @@ fn run(
         report.ticks += 1;
         shared.ticks.fetch_add(1, Ordering::Relaxed);
     }
+    report.late_demands = shared.late_demands.load(Ordering::Relaxed);
     report
 }
 
@@ -537,7 +623,7 @@ mod tests {
     ) -> (Worker, std::sync::mpsc::Receiver<Record>, Instant) {
         let p = config::parse(builtin::T3R3, "t3r3").unwrap();
         let sim = Sim::new(&p);
-        let (_din, dout) = triple_buffer::triple_buffer(&DemandSlot::default());
+        let (_din, dout) = triple_buffer::triple_buffer(&DemandQueue::default());
         let (sin, _sout) = triple_buffer::triple_buffer(&None);
         let (tx, rx) = std::sync::mpsc::sync_channel(queue);
         let epoch = Instant::now();
@@ -621,6 +707,96 @@ mod tests {
             "{:?}",
             r.notes
         );
+    }
+
+    fn slot(seq: u64, apply_at: u64, target: f64) -> DemandSlot {
+        let mut s = DemandSlot {
+            seq,
+            apply_at,
+            n: 1,
+            ..DemandSlot::default()
+        };
+        s.targets[0] = target;
+        s
+    }
+
+    /// A demand takes effect at its tick, not before (the latency from a feedback to the drive
+    /// is fixed), and a late one at the first tick that sees it, flagged.
+    #[test]
+    fn a_demand_waits_for_its_tick_and_a_late_one_is_flagged() {
+        let mut q = DemandQueue::default();
+        q.push(slot(1, 12, 0.1));
+        assert_eq!(q.due(10, 0), Due::Nothing);
+        assert_eq!(q.due(11, 0), Due::Nothing);
+        assert_eq!(
+            q.due(12, 0),
+            Due::Apply {
+                slot: slot(1, 12, 0.1),
+                late: false
+            }
+        );
+        assert_eq!(q.due(13, 1), Due::Nothing, "applied once");
+        assert_eq!(
+            q.due(14, 0),
+            Due::Apply {
+                slot: slot(1, 12, 0.1),
+                late: true
+            }
+        );
+        // Before the first snapshot a demand is due at once, never late.
+        let mut q = DemandQueue::default();
+        q.push(slot(1, 0, 0.2));
+        assert!(matches!(q.due(7, 0), Due::Apply { late: false, .. }));
+    }
+
+    /// Regression: the triple buffer keeps only the latest value, so a demand published while
+    /// the worker was between two reads was lost when the next one (for a later tick) followed
+    /// before the worker read again; the drive skipped a setpoint a feedback had reported.
+    #[test]
+    fn regression_a_demand_overwritten_before_the_worker_read_it_was_lost() {
+        let mut q = DemandQueue::default();
+        q.push(slot(1, 12, 0.1));
+        q.push(slot(2, 13, 0.2));
+        // The worker reads once, after both were published: each still comes at its tick.
+        let d12 = q.due(12, 0);
+        assert_eq!(
+            d12,
+            Due::Apply {
+                slot: slot(1, 12, 0.1),
+                late: false
+            }
+        );
+        assert_eq!(
+            q.due(13, 1),
+            Due::Apply {
+                slot: slot(2, 13, 0.2),
+                late: false
+            }
+        );
+        // Two for one tick: the later supersedes the earlier.
+        q.push(slot(3, 14, 0.3));
+        q.push(slot(4, 14, 0.4));
+        assert_eq!(
+            q.due(14, 2),
+            Due::Apply {
+                slot: slot(4, 14, 0.4),
+                late: false
+            }
+        );
+        // More ticks than the queue holds: the oldest goes, the newest stay.
+        for (i, k) in (20..20 + DemandQueue::LEN as u64 + 2).enumerate() {
+            q.push(slot(5 + i as u64, k, 0.0));
+        }
+        let last = 5 + DemandQueue::LEN as u64 + 1;
+        let newest = 20 + DemandQueue::LEN as u64 + 1;
+        assert_eq!(
+            q.due(newest, 4),
+            Due::Apply {
+                slot: slot(last, newest, 0.0),
+                late: false
+            }
+        );
+        assert_eq!(q.due(19, 4), Due::Nothing);
     }
 
     #[test]

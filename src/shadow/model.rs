@@ -3,7 +3,8 @@
 //! [`Sim`], run in *simulated* time driven by the relay's timestamps (never paced).
 //!
 //! Before an event at time t the model is ticked up to t: every controller tick k with
-//! k·Δt ≤ t runs (the latest demand applied first, as the worker applies it), its snapshot is
+//! k·Δt ≤ t runs (the latest demand due at k applied first, as the worker applies it: a demand
+//! the dialect made with the snapshot of tick j is due at j + `DEMAND_DELAY_TICKS`), its snapshot is
 //! handed to the dialect, and the dialect's timeouts due before the next tick are handled. Then
 //! the host's bytes are fed to the dialect; what it would transmit is discarded (the host gets
 //! the real controller's replies, never the model's).
@@ -20,7 +21,7 @@ use vmp_protocol::vmp::VmpDialect;
 use vmp_protocol::{AddressTokens, Demand, Dialect, Event, Instant, Peer, PlantState};
 
 use crate::config::Platform;
-use crate::server::{platform, DialectKind, ServerSettings};
+use crate::server::{platform, DialectKind, ServerSettings, DEMAND_DELAY_TICKS};
 use crate::sim::{Sim, Snapshot};
 
 /// The model's secret for vmp address-validation tokens (known to the shadow only: its
@@ -116,7 +117,8 @@ pub struct Model {
     /// The latest snapshot (none before the first tick).
     snap: Option<Snapshot>,
     plant: PlantState,
-    pending: Option<Demand>,
+    /// The dialect's demands with the tick each takes effect at, oldest first.
+    pending: std::collections::VecDeque<(u64, Demand)>,
     tokens: Option<AddressTokens>,
     /// The physics failed (non-finite state): the model stops, the relay goes on.
     pub failed: Option<String>,
@@ -130,9 +132,13 @@ pub struct Model {
     /// The latest snapshots with the shadow time of their tick, newest last.
     history: std::collections::VecDeque<(u64, Snapshot)>,
     /// The targets of the latest demand the dialect made (the setpoint in force for the
-    /// dialect, applied by the physics from its next tick).
+    /// dialect, applied by the physics `DEMAND_DELAY_TICKS` after the tick it was made at).
     demand_targets: Vec<f64>,
 }
+
+/// Demands waiting for their tick at most (more come only from a host sending faster than the
+/// ticks, where the latest per tick is all that counts).
+const MAX_PENDING: usize = 64;
 
 /// Snapshots kept for [`Model::snapshot_at`].
 const HISTORY: usize = 256;
@@ -160,7 +166,7 @@ impl Model {
             ticks: 0,
             snap: None,
             plant: PlantState::default(),
-            pending: None,
+            pending: std::collections::VecDeque::new(),
             tokens,
             failed: None,
             demand_errors: 0,
@@ -239,7 +245,12 @@ impl Model {
             if tick_at > t_ns {
                 break;
             }
-            if let Some(dem) = self.pending.take() {
+            let k = self.ticks;
+            let mut due = None;
+            while self.pending.front().is_some_and(|(at, _)| *at <= k) {
+                due = self.pending.pop_front().map(|(_, d)| d);
+            }
+            if let Some(dem) = due {
                 if dem.targets.len() == self.n && self.sim.set_targets(&dem.targets).is_ok() {
                     let full = vec![1.0; self.n];
                     self.sim.set_drive(dem.drive.as_deref().unwrap_or(&full));
@@ -317,11 +328,24 @@ impl Model {
     fn drain(&mut self) {
         let d = self.dialect.as_dyn();
         while d.poll_transmit().is_some() {}
-        if let Some(dem) = d.poll_demand() {
+        // In force from the tick the daemon's worker would apply it at: a fixed delay after
+        // the tick of the snapshot the dialect has (at once before the first).
+        let apply_at = self
+            .snap
+            .as_ref()
+            .map_or(0, |s| s.tick.saturating_add(DEMAND_DELAY_TICKS));
+        while let Some(dem) = d.poll_demand() {
             if dem.targets.len() == self.n {
                 self.demand_targets.clone_from(&dem.targets);
             }
-            self.pending = Some(dem);
+            // Per apply tick the latest demand counts (as the worker's queue keeps it).
+            if self.pending.back().is_some_and(|(at, _)| *at == apply_at) {
+                self.pending.pop_back();
+            }
+            if self.pending.len() >= MAX_PENDING {
+                self.pending.pop_front();
+            }
+            self.pending.push_back((apply_at, dem));
         }
         while let Some(ev) = d.poll_event() {
             if matches!(ev, Event::State { .. } | Event::Fault { .. }) && self.events.len() < 4096 {

@@ -177,7 +177,7 @@ impl LiveHub {
         ])
     }
 
-    fn worker_counters(&self) -> [(&'static str, &'static str, u64); 5] {
+    fn worker_counters(&self) -> [(&'static str, &'static str, u64); 6] {
         let w = &self.worker;
         let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
         [
@@ -191,6 +191,11 @@ impl LiveHub {
                 "demand_errors",
                 "Setpoints the physics refused (wrong count or not finite).",
                 get(&w.demand_errors),
+            ),
+            (
+                "late_demands",
+                "Setpoints the physics took after their tick (published too late for it).",
+                get(&w.late_demands),
             ),
             (
                 "records_dropped",

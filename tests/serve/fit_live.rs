@@ -376,8 +376,8 @@ fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
     let (st, _, err) = sh.stop();
     assert!(st.success(), "{err}");
     d.signal(libc::SIGTERM);
-    let (status, err) = d.wait(Duration::from_secs(30));
-    assert!(status.success(), "{err}");
+    let (status, daemon_err) = d.wait(Duration::from_secs(30));
+    assert!(status.success(), "{daemon_err}");
     assert!(live.errors.is_empty(), "refused: {:?}", live.errors);
     let host_log = dir.join("host.csv");
     live.rec.write(&host_log);
@@ -394,18 +394,35 @@ fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
         common * 10 > live.rec.rows.len() * 9,
         "{common} rows in common"
     );
-    report_target_lag(&rec, &truth);
+    // Every setpoint a reply reported took effect two ticks after that reply's tick, but those
+    // the daemon counted as applied late (published after their tick had started).
+    let late = late_demands(&daemon_err);
+    let lags = target_lags(&rec, &truth);
+    let (on_time, total) = (
+        lags.get(&2).copied().unwrap_or(0),
+        lags.values().sum::<usize>(),
+    );
+    eprintln!(
+        "new target in force this many ticks after the first row reporting it: {lags:?}; \
+         the daemon applied {late} demand(s) late"
+    );
+    assert!(total > 300, "{lags:?}");
+    assert!(
+        lags.range(..2).next().is_none() && total - on_time <= late as usize,
+        "{lags:?}, {late} late"
+    );
     (shipped, real, rec, truth)
 }
 
 #[test]
-fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_one_tick_late() {
+fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ticks_late() {
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-vmp-truth");
     let (_, real, rec, _) = vmp_live_session(&dir);
-    // The off-by-one check: a reply reports the setpoint it has just taken, which the drive gets
-    // from the next tick on; with the real machine's own file the recording is reproduced best
-    // one tick after its rows (nothing fitted: the figures "before").
+    // The latency check: a reply reports the tick k of its snapshot and the setpoint it has just
+    // taken, which the drive applies from tick k + 2 on (DEMAND_DELAY_TICKS); with the real
+    // machine's own file the recording is reproduced best two ticks after its rows (nothing
+    // fitted: the figures "before"), and better than one tick or three after.
     let (code, out, err) = vmp_fit(&[
         "--config",
         real.to_str().unwrap(),
@@ -421,7 +438,7 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_one_ti
     eprintln!("with the real parameters:\n{out}");
     assert_eq!(code, Some(1), "nothing fitted: {out}\n{err}");
     assert!(
-        out.contains("commands take effect 1.0000 ms (1.000 ticks) after their rows"),
+        out.contains("commands take effect 2.0000 ms (2.000 ticks) after their rows"),
         "{out}\n{err}"
     );
     let scan = out
@@ -436,9 +453,15 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_one_ti
             .and_then(|x| x.parse().ok())
             .unwrap_or_else(|| panic!("{scan}"))
     };
-    let (at0, at1) = (misfit("0.0000 ms "), misfit("1.0000 ms "));
-    eprintln!("√ΣNRMSE² with the real file: {at0} % on the rows' ticks, {at1} % one tick later; test {:.1} s", t_test.elapsed().as_secs_f64());
-    assert!(at1 < 0.8 * at0, "{scan}");
+    let at: Vec<f64> = ["0.0000 ms ", "1.0000 ms ", "2.0000 ms ", "3.0000 ms "]
+        .iter()
+        .map(|d| misfit(d))
+        .collect();
+    eprintln!(
+        "√ΣNRMSE² with the real file, 0 1 2 3 ticks after the rows: {at:?} %; test {:.1} s",
+        t_test.elapsed().as_secs_f64()
+    );
+    assert!(at[2] < 0.8 * at[1] && at[2] < 0.8 * at[3], "{scan}");
 }
 
 #[test]
@@ -492,16 +515,17 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     assert!(after < 0.1 * before, "{stdout}");
 }
 
-/// How many ticks after its row each new target took effect in the real daemon (its own
-/// `--record` file, the truth), printed: the delay `vmp fit` assumes is the common one.
-fn report_target_lag(rec: &Path, truth: &Path) {
+/// How many ticks after its row each new target the host sent (rows engaged: the engaging
+/// ramp's setpoints come from the controller's own timer, not with a reply) took effect in the
+/// real daemon (its own `--record` file, the truth): lag in ticks → how many targets.
+fn target_lags(rec: &Path, truth: &Path) -> std::collections::BTreeMap<i64, usize> {
     let live = Table::read(rec);
     let replay = Table::read(&truth.with_file_name("truth.replay.csv"));
-    let (lt, l1) = (live.col("t"), live.col("target1"));
+    let (lt, l1, state) = (live.col("t"), live.col("target1"), live.col("state"));
     let (rt, r1) = (replay.col("t"), replay.col("m1"));
     let mut lags = std::collections::BTreeMap::<i64, usize>::new();
     for k in 1..lt.len() {
-        if l1[k] == l1[k - 1] {
+        if l1[k] == l1[k - 1] || state[k] != 2.0 || state[k - 1] != 2.0 {
             continue;
         }
         // The first tick of the truth at or after the row with that target value.
@@ -510,7 +534,18 @@ fn report_target_lag(rec: &Path, truth: &Path) {
             *lags.entry(lag).or_default() += 1;
         }
     }
-    eprintln!("new target in force this many ticks after the first row reporting it: {lags:?}");
+    lags
+}
+
+/// The demands a daemon applied late, from its exit summary (`demands N (L applied late)`).
+fn late_demands(stderr: &str) -> u64 {
+    let at = stderr
+        .find(" applied late)")
+        .unwrap_or_else(|| panic!("no late demands in the summary:\n{stderr}"));
+    let head = &stderr[..at];
+    head[head.rfind('(').unwrap_or_else(|| panic!("{stderr}")) + 1..]
+        .parse()
+        .unwrap_or_else(|e| panic!("{e}: {stderr}"))
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use vmp::config::{self, builtin};
-use vmp::server::worker::{self, DemandSlot, Worker, WorkerConfig};
+use vmp::server::worker::{self, DemandQueue, Worker, WorkerConfig};
 use vmp::sim::Sim;
 
 /// Scheduling policy of this process's thread named `name` (field 41 of /proc/.../stat).
@@ -33,7 +33,7 @@ fn busy_worker_started_from_a_fifo_thread_runs_under_normal_scheduling() {
             return None;
         }
         let p = config::parse(builtin::T3R3, "t3r3").expect("built-in config");
-        let (_din, dout) = triple_buffer::triple_buffer(&DemandSlot::default());
+        let (_din, dout) = triple_buffer::triple_buffer(&DemandQueue::default());
         let (sin, _sout) = triple_buffer::triple_buffer(&None);
         let cfg = WorkerConfig {
             spin: Duration::from_micros(200),

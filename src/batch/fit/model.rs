@@ -5,8 +5,9 @@
 //! from t = 0), each recorded row's command holds from the first tick at or after its time plus
 //! the command delay ([`Problem::delay`]), and the run lasts until the last row. The delay is 0
 //! for a per-tick file (`vmp run`, `vmp serve --record`: a row's target is the one its tick
-//! used) and one tick for the replies of a vmp controller (a reply reports the setpoint it has
-//! just taken, which the drive gets from the next tick on); a recording timed by its arrival
+//! used) and two ticks for the replies of a vmp controller (a reply reports the tick k of its
+//! snapshot and the setpoint it has just taken, which the drive applies from tick k + 2 on:
+//! `DEMAND_DELAY_TICKS`); a recording timed by its arrival
 //! (Moog, SMC3) has its own, estimated by [`super::fit`]. Rows before [`Problem::first`] are
 //! replayed but not scored (the start of a live session: parked, engaging). The model's channels are taken at every tick and
 //! interpolated linearly onto the recording's times (exact when a row is on a tick). Effort
