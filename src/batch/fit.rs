@@ -255,7 +255,7 @@ fn misfits(
 /// every delay tried with its √ΣNRMSE² (%).
 fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f64)>), EvalError> {
     let rate = problem.rate_hz();
-    let candidates = delay_candidates(&problem.rec.t, rate);
+    let candidates = delay_candidates(problem.times(), rate);
     let mut tried = misfits(problem, values, &candidates)?;
     let best_of = |tried: &[(f64, f64)]| {
         tried
@@ -269,7 +269,7 @@ fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f
         .map(|w| w[1] - w[0])
         .fold(f64::INFINITY, f64::min);
     // Rows on the tick grid took effect at whole ticks: no refinement.
-    let on_grid = on_tick_grid(&problem.rec.t, rate);
+    let on_grid = on_tick_grid(problem.times(), rate);
     let mut h = 0.5 * step;
     while !on_grid && step.is_finite() && h >= step / 8.0 - 1e-15 {
         let (b, _) = best_of(&tried);
@@ -284,6 +284,40 @@ fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f
     }
     tried.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok((best_of(&tried).0, tried))
+}
+
+/// Delays tried, each with its √ΣNRMSE² (%).
+type Scan = Vec<(f64, f64)>;
+
+/// Phases [`best_phase`] tries, over one tick.
+pub const PHASES: usize = 16;
+
+/// The rows put on the controller's ticks at each of [`PHASES`] phases over one tick, each
+/// with its best whole-tick delay at `values`: (the best phase, its delay, its delay scan).
+/// Leaves the problem on the best phase.
+fn best_phase(problem: &mut Problem<'_>, values: &[f64]) -> Result<(f64, f64, Scan), EvalError> {
+    let dt = 1.0 / problem.rate_hz();
+    // (phase, delay, misfit, scan)
+    let mut best: Option<(f64, f64, f64, Scan)> = None;
+    for q in 0..PHASES {
+        let ph = q as f64 * dt / PHASES as f64;
+        problem.set_phase(Some(ph));
+        let (d, scan) = best_delay(problem, values)?;
+        let m = scan
+            .iter()
+            .find(|x| x.0 == d)
+            .map_or(f64::INFINITY, |x| x.1);
+        if best.as_ref().is_none_or(|b| m < b.2) {
+            best = Some((ph, d, m, scan));
+        }
+    }
+    match best {
+        Some((ph, d, _, scan)) => {
+            problem.set_phase(Some(ph));
+            Ok((ph, d, scan))
+        }
+        None => Err(EvalError::Run("no phase to try".into())),
+    }
 }
 
 /// A delay in ms, with its ticks.
@@ -304,7 +338,13 @@ fn fmt_scan(scan: &[(f64, f64)]) -> String {
 /// Fit with the command delay `delay`: with [`Delay::Auto`] the best delay at the start values
 /// is taken, the search run, and the delay estimated again at the fitted values; while it
 /// moves by more than 1/16 tick, the search runs on from where it was with the new one (at
-/// most three times). Runs on the current rayon pool.
+/// most three times). Rows off the tick grid are fitted with a fractional delay first; then,
+/// at the fitted values, put on the controller's ticks at the best of [`PHASES`] phases
+/// ([`Problem::set_phase`]): when that reproduces the recording better, the search goes on
+/// with the rows there (a row timed by the command it answers, as a Moog shadow recording's,
+/// shows the controller's latest tick before it, and the command acts whole ticks later; the
+/// phase is chosen at the fitted values because at the start values the parameters' error
+/// hides it). Runs on the current rayon pool.
 pub fn fit(
     problem: &mut Problem<'_>,
     max_iterations: usize,
@@ -335,46 +375,99 @@ pub fn fit(
         fmt_delay(d, rate),
         fmt_scan(&scan)
     )];
-    if !on_tick_grid(&problem.rec.t, rate) {
+    let mut on_ticks = false;
+    let mut report = if on_tick_grid(problem.times(), rate) {
+        search(problem, max_iterations, &vec![0.0; p], false)?
+    } else {
         // Off the grid the misfit is a continuous function of the delay: searched for with
         // the parameters (a delay and a friction or an inertia can stand in for each other).
         let mut report = search(problem, max_iterations, &vec![0.0; p], true)?;
         problem.delay = report.delay;
-        notes.append(&mut report.notes);
-        report.notes = notes;
-        return Ok(report);
-    }
-    let mut report = search(problem, max_iterations, &vec![0.0; p], false)?;
+        let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
+        let at_times = misfits(problem, &fitted, &[problem.delay])?
+            .first()
+            .map_or(f64::INFINITY, |x| x.1);
+        let (ph, d2, scan2) = best_phase(problem, &fitted)?;
+        let m_ticks = scan2
+            .iter()
+            .find(|x| x.0 == d2)
+            .map_or(f64::INFINITY, |x| x.1);
+        on_ticks = m_ticks < at_times;
+        notes.push(format!(
+            "--delay auto: at the fitted values, on the ticks (each row at the latest tick {:.4} ms or more before it, the best of {PHASES} phases) {} (√ΣNRMSE² {m_ticks:.4} %), against {at_times:.4} % at their own times: {}",
+            1e3 * ph,
+            fmt_delay(d2, rate),
+            if on_ticks { "the search goes on with the rows on the ticks" } else { "rows kept at their times" }
+        ));
+        if !on_ticks {
+            problem.set_phase(None);
+            notes.append(&mut report.notes);
+            report.notes = notes;
+            return Ok(report);
+        }
+        problem.delay = d2;
+        let init = coordinates(problem, &fitted);
+        let evaluations = report.evaluations;
+        let mut r = search(problem, max_iterations, &init, false)?;
+        r.evaluations += evaluations;
+        r
+    };
     for _ in 0..3 {
         let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
-        let (d2, scan2) = best_delay(problem, &fitted)?;
-        if (d2 - problem.delay).abs() * rate <= 1.0 / 16.0 + 1e-9 {
+        let (ph2, d2, scan2) = if on_ticks {
+            best_phase(problem, &fitted)?
+        } else {
+            let (d2, scan2) = best_delay(problem, &fitted)?;
+            (0.0, d2, scan2)
+        };
+        let phase_moved = on_ticks && problem.phase() != Some(ph2);
+        if (d2 - problem.delay).abs() * rate <= 1.0 / 16.0 + 1e-9 && !phase_moved {
             break;
         }
         notes.push(format!(
-            "--delay auto: {} at the fitted values (√ΣNRMSE²: {}): the search goes on with it",
+            "--delay auto: {}{} at the fitted values (√ΣNRMSE²: {}): the search goes on with it",
             fmt_delay(d2, rate),
+            if on_ticks {
+                format!(", rows on the ticks at phase {:.4} ms", 1e3 * ph2)
+            } else {
+                String::new()
+            },
             fmt_scan(&scan2)
         ));
+        if on_ticks {
+            problem.set_phase(Some(ph2));
+        }
         problem.delay = d2;
-        let init: Vec<f64> = problem
-            .free
-            .iter()
-            .zip(&fitted)
-            .map(|(f, v)| (v - f.start) / f.scale)
-            .collect();
+        let init = coordinates(problem, &fitted);
         let evaluations = report.evaluations;
         report = search(problem, max_iterations, &init, false)?;
         report.evaluations += evaluations;
     }
     report.delay = problem.delay;
-    notes.push(format!(
-        "commands take effect {} after their rows (--delay auto)",
-        fmt_delay(problem.delay, rate)
-    ));
+    notes.push(match problem.phase() {
+        Some(ph) => format!(
+            "rows put on the controller's ticks (each at the latest tick {:.4} ms or more before its time); commands take effect {} after them (--delay auto)",
+            1e3 * ph,
+            fmt_delay(problem.delay, rate)
+        ),
+        None => format!(
+            "commands take effect {} after their rows (--delay auto)",
+            fmt_delay(problem.delay, rate)
+        ),
+    });
     notes.append(&mut report.notes);
     report.notes = notes;
     Ok(report)
+}
+
+/// Solver coordinates of parameter values (0: the start values).
+fn coordinates(problem: &Problem<'_>, values: &[f64]) -> Vec<f64> {
+    problem
+        .free
+        .iter()
+        .zip(values)
+        .map(|(f, v)| (v - f.start) / f.scale)
+        .collect()
 }
 
 /// Screen the parameters, search, estimate the uncertainty, score before and after, at the

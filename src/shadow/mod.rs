@@ -422,6 +422,8 @@ struct ModelSide {
     counts: DecodeCounts,
     /// The last host bytes per peer not answered yet (for the reply delay).
     last_host: HashMap<Peer, u64>,
+    /// Per host: when its latest command was relayed (ns; the time of a Moog row).
+    latest_host: HashMap<Peer, u64>,
     /// SMC3: the host asked for something that is answered (a read, monitoring on).
     smc3_expects: bool,
     quiet: bool,
@@ -519,6 +521,7 @@ impl ModelSide {
             delays: Delays::default(),
             counts: DecodeCounts::default(),
             last_host: HashMap::new(),
+            latest_host: HashMap::new(),
             smc3_expects: false,
             quiet: args.quiet,
             measured,
@@ -599,6 +602,7 @@ impl ModelSide {
                     if self.last_host.len() < MAX_DELAY_PEERS || self.last_host.contains_key(&peer)
                     {
                         self.last_host.entry(peer).or_insert(t_ns);
+                        self.latest_host.insert(peer, t_ns);
                     }
                 }
             }
@@ -613,18 +617,26 @@ impl ModelSide {
                 if let Some(h) = self.last_host.remove(&peer) {
                     self.delays.push(t_ns.saturating_sub(h) as f64 * 1e-3);
                 }
+                // Moog: one feedback per command, so the row is timed by the command it
+                // answers (relayed once, where the arrival adds the reply's own jitter).
+                let answered = self.latest_host.remove(&peer);
                 obs.clear();
                 self.decoder
                     .real_bytes(t_ns, peer, &bytes, &mut self.counts, obs);
                 let t = t_ns as f64 * 1e-9;
+                let t_row = match (self.kind, answered) {
+                    (DialectKind::Moog6dof2000e, Some(h)) => h as f64 * 1e-9,
+                    _ => t,
+                };
                 for o in obs.iter() {
-                    self.observe(t, o);
+                    self.observe(t, t_row, o);
                 }
             }
             TapEvent::Closed { t_ns, peer } => {
                 self.model.host_closed(t_ns + boot, peer);
                 self.decoder.closed(&peer);
                 self.last_host.remove(&peer);
+                self.latest_host.remove(&peer);
             }
         }
     }
@@ -644,7 +656,8 @@ impl ModelSide {
         self.smc3_expects || has(b"[rd") || has(b"[ver]")
     }
 
-    fn observe(&mut self, t_arrival: f64, o: &decode::Observation) {
+    /// A decoded feedback that arrived at `t_arrival`, recorded at `t_row` (s).
+    fn observe(&mut self, t_arrival: f64, t_row: f64, o: &decode::Observation) {
         let model_state = self.model.dialect.state_code();
         let model_faults = self.model.dialect.faults();
         if let Some(rs) = o.state {
@@ -677,7 +690,7 @@ impl ModelSide {
         let target = self.model.demand_targets().to_vec();
         if let Some((t, real, model)) = self.recorder.row(
             o,
-            t_arrival,
+            t_row,
             snap.as_ref().map(|s| (s, target.as_slice(), model_state)),
         ) {
             let pick = |row: &[f64]| self.measured.iter().map(|&i| row[i]).collect::<Vec<_>>();

@@ -208,19 +208,19 @@ impl Recorder {
         })
     }
 
-    /// One decoded feedback at shadow time `t_arrival` (s), with the model's snapshot, its
+    /// One decoded feedback, recorded at shadow time `t_relay` (s) unless it has a time of its own, with the model's snapshot, its
     /// dialect's demand in force and its state code. Returns the rows written, if any.
     pub fn row(
         &mut self,
         obs: &Observation,
-        t_arrival: f64,
+        t_relay: f64,
         model: Option<(&Snapshot, &[f64], u32)>,
     ) -> Option<(f64, Vec<f64>, Vec<f64>)> {
         let Some((snap, target, state)) = model else {
             self.skipped.no_model += 1;
             return None;
         };
-        let t = obs.sim_time.unwrap_or(t_arrival);
+        let t = obs.sim_time.unwrap_or(t_relay);
         let Some(real) = self.layout.real_row(obs, target) else {
             self.skipped.non_finite += 1;
             return None;

@@ -366,6 +366,7 @@ fn same_rows(host: &Path, shadow: &Path, channels: &[&str]) -> usize {
 /// A vmp session through the shadow against the "real" T3R3 daemon: (shipped config, real
 /// config, the shadow's recording, the daemon's own `--record`).
 fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+    let _one = LIVE_SESSION.lock().unwrap_or_else(|e| e.into_inner());
     let t_test = Instant::now();
     let (shipped, real) = t3r3_configs(dir);
     let truth = dir.join("truth.csv");
@@ -465,12 +466,24 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ti
 }
 
 #[test]
-#[ignore = "fails more often than it passes, even on a quiet machine: the daemon's drive takes some setpoints two or more ticks after the \
-            reply that reports them (docs/fit.md, \"What limits a live fit\"); run it with --ignored"]
 fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within_5_pct() {
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-vmp");
-    let (shipped, _, rec, _) = vmp_live_session(&dir);
+    let (shipped, real, rec, _) = vmp_live_session(&dir);
+    // The floor: the real machine's own file on this recording.
+    let (_, out_true, _) = vmp_fit(&[
+        "--config",
+        real.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        "plate.mass",
+        "--max-iterations",
+        "0",
+        "--max-gap",
+        "0.25",
+    ]);
+    let (_, at_truth) = fit_worst_channel(&out_true);
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
     let (code, stdout, stderr) = vmp_fit(&[
@@ -508,11 +521,14 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     );
     let (before, after) = fit_worst_channel(&stdout);
     eprintln!(
-        "worst channel: {before} % with the shipped values, {after} % fitted; fit {:.1} s, test {:.1} s",
+        "worst channel: {before} % with the shipped values, {after} % fitted, {at_truth} % with the real ones; fit {:.1} s, test {:.1} s",
         t_fit.elapsed().as_secs_f64(),
         t_test.elapsed().as_secs_f64()
     );
     assert!(after < 0.1 * before, "{stdout}");
+    // As close as the real machine's own file comes (the encoder's counts, the engaging ramp
+    // whose setpoints no reply times).
+    assert!(after <= 1.5 * at_truth.max(0.0104), "{stdout}");
 }
 
 /// How many ticks after its row each new target the host sent (rows engaged: the engaging
@@ -658,35 +674,83 @@ fn moog_session(
     (rec, start)
 }
 
-#[test]
-#[ignore = "fails more often than it passes, even on a quiet machine: rows timed by their arrival carry the network's and the daemon's \
-            jitter, which the friction trades against (docs/fit.md, \"What limits a live fit\"); \
-            run it with --ignored"]
-fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_pose_within_5_pct() {
-    let t_test = Instant::now();
-    let dir = tmpdir("fit-live-moog");
-    let (shipped, real) = moog_configs(&dir);
-    let d = Daemon::start(&real, &[]);
+/// Live sessions one at a time: a "real" daemon keeps real time better without another
+/// session's daemon, shadow and host beside it.
+static LIVE_SESSION: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// One Moog session through the shadow against the "real" daemon on `real`, recorded to `rec`:
+/// (the excitation's start on the shadow's clock, s; the daemon's physics overruns; its ticks).
+fn moog_live_session(
+    dir: &Path,
+    shipped: &Path,
+    real: &Path,
+    rec: &Path,
+    t_test: Instant,
+) -> (f64, u64, u64) {
+    let _one = LIVE_SESSION.lock().unwrap_or_else(|e| e.into_inner());
+    let d = Daemon::start(real, &[]);
     // The base powers up and settles parked; the shadow's model does the same first.
     std::thread::sleep(Duration::from_secs(2));
-    let rec = dir.join("shadow.csv");
-    let sh = shadow(&shipped, d.udp, &rec, &["--model-boot", "2"]);
+    let sh = shadow(shipped, d.udp, rec, &["--model-boot", "2"]);
     let t_shadow = Instant::now();
     // The host's rows on (about) the shadow's clock: from the moment it announced itself.
-    let (live, start) = moog_session(sh.udp.expect("the shadow's udp"), &shipped, 7.0, t_shadow);
+    let (live, start) = moog_session(sh.udp.expect("the shadow's udp"), shipped, 7.0, t_shadow);
     let (st, _, err) = sh.stop();
     assert!(st.success(), "{err}");
     d.signal(libc::SIGTERM);
     let (status, err) = d.wait(Duration::from_secs(30));
     assert!(status.success(), "{err}");
     live.write(&dir.join("host.csv"));
-    let rows = Table::read(&rec).rows.len();
+    let rows = Table::read(rec).rows.len();
+    let (overruns, ticks) = overruns(&err);
     eprintln!(
-        "session: {} rows in the host's log, {rows} in the shadow's, excitation from {start:.3} s, {:.1} s",
+        "session: {} rows in the host's log, {rows} in the shadow's, excitation from {start:.3} s, the base overran {overruns} of {ticks} ticks, {:.1} s",
         live.rows.len(),
         t_test.elapsed().as_secs_f64()
     );
     assert!(rows * 10 > live.rows.len() * 9, "{rows} rows recorded");
+    (start, overruns, ticks)
+}
+
+/// (physics overruns, ticks) from a daemon's exit summary (`served S s: T ticks, O overruns`).
+fn overruns(stderr: &str) -> (u64, u64) {
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("served ") && l.contains(" overruns"))
+        .unwrap_or_else(|| panic!("no summary in:\n{stderr}"));
+    let num_before = |word: &str| -> u64 {
+        let head = &line[..line
+            .find(word)
+            .unwrap_or_else(|| panic!("{word} in {line}"))];
+        head.rsplit(' ')
+            .next()
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("{line}"))
+    };
+    (num_before(" overruns"), num_before(" ticks,"))
+}
+
+#[test]
+fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_pose_within_5_pct() {
+    let t_test = Instant::now();
+    let dir = tmpdir("fit-live-moog");
+    let (shipped, real) = moog_configs(&dir);
+    let rec = dir.join("shadow.csv");
+    // A Moog feedback says nothing of the controller's tick: the rows are timed by the shadow's
+    // clock, which matches the real base's ticks only while it keeps real time, as a real
+    // base does. A stand-in the loaded test machine stalled (physics overruns) is recorded
+    // again, at most three times.
+    let mut start = 0.0;
+    for attempt in 1..=3 {
+        let (s, overruns, ticks) = moog_live_session(&dir, &shipped, &real, &rec, t_test);
+        start = s;
+        if overruns * 100 <= ticks {
+            break;
+        }
+        eprintln!(
+            "session {attempt}: the stand-in base overran {overruns} of {ticks} ticks (the machine is loaded): recorded again"
+        );
+    }
     let from = format!("{}", start + 0.5);
     let (_, out_true, _) = vmp_fit(&[
         "--config",

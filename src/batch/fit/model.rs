@@ -101,6 +101,11 @@ pub struct Problem<'a> {
     pub first: usize,
     /// The base platform's controller rate, Hz.
     rate: f64,
+    /// The rows put on the controller's ticks ([`Problem::set_phase`]): each row at the latest
+    /// tick at least this long before its time (s, within one tick). `None`: at their times.
+    phase: Option<f64>,
+    /// The times the rows are replayed and sampled at: the recording's, or on the ticks.
+    times: Vec<f64>,
 }
 
 impl<'a> Problem<'a> {
@@ -134,6 +139,8 @@ impl<'a> Problem<'a> {
                 delay: 0.0,
                 first,
                 rate,
+                phase: None,
+                times: rec.t.clone(),
             },
             notes,
         ))
@@ -146,7 +153,35 @@ impl<'a> Problem<'a> {
 
     /// The scored rows' times.
     pub fn scored_times(&self) -> &[f64] {
-        &self.rec.t[self.first.min(self.rec.t.len())..]
+        &self.times[self.first.min(self.times.len())..]
+    }
+
+    /// The times the rows are replayed and sampled at.
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// The phase the rows are put on the ticks with, if they are.
+    pub fn phase(&self) -> Option<f64> {
+        self.phase
+    }
+
+    /// Put each row on the controller's latest tick at least `phase` (s, in [0, one tick))
+    /// before its time, or (`None`) back at its own time. A row timed by the command it
+    /// answers (a Moog shadow recording) was sampled at the controller's latest tick before it
+    /// took the command: with the right phase that tick, and the command in force a whole
+    /// number of ticks later, with none of the network's jitter left in either.
+    pub fn set_phase(&mut self, phase: Option<f64>) {
+        self.phase = phase;
+        self.times = match phase {
+            None => self.rec.t.clone(),
+            Some(ph) => self
+                .rec
+                .t
+                .iter()
+                .map(|&t| ((t - ph) * self.rate + 1e-9).floor().max(0.0) / self.rate)
+                .collect(),
+        };
     }
 
     /// The platform with the free parameters at `values`.
@@ -176,7 +211,7 @@ impl<'a> Problem<'a> {
             .map_err(|e| EvalError::Config(e.to_string()))?;
         let rate = platform.file.controller.rate_hz;
         let commands = match &self.rec.commands {
-            Commands::Targets(rows) => replay(&self.rec.t, rows, rate, delay),
+            Commands::Targets(rows) => replay(&self.times, rows, rate, delay),
             Commands::Poses(_) => self.pose_replay(&platform, delay)?,
         };
         let opts = RunOptions {
@@ -187,7 +222,7 @@ impl<'a> Problem<'a> {
         let mut times = Vec::new();
         let mut series: Vec<Vec<f64>> = vec![Vec::new(); self.scored.len()];
         let at = self.scored_times();
-        let first = self.first.min(self.rec.t.len());
+        let first = self.first.min(self.times.len());
         run::simulate(&platform, &commands, &opts, |s, _| {
             times.push(s.tick as f64 / rate);
             for (out, sc) in series.iter_mut().zip(&self.scored) {
@@ -209,8 +244,8 @@ impl<'a> Problem<'a> {
             .zip(&self.scored)
             .map(|(v, sc)| {
                 if sc.smoothing_s > 0.0 {
-                    let sampled = interpolate(&times, v, &self.rec.t);
-                    let mut smooth = moving_average(&self.rec.t, &sampled, sc.smoothing_s);
+                    let sampled = interpolate(&times, v, &self.times);
+                    let mut smooth = moving_average(&self.times, &sampled, sc.smoothing_s);
                     smooth.drain(..first);
                     smooth
                 } else {
@@ -282,7 +317,7 @@ impl<'a> Problem<'a> {
             targets.push(q);
         }
         Ok(replay(
-            &self.rec.t,
+            &self.times,
             &targets,
             platform.file.controller.rate_hz,
             delay,
