@@ -470,6 +470,15 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-vmp");
     let (shipped, real, rec, _) = vmp_live_session(&dir);
+    // Scored from 0.2 s after the engaging ramp (its setpoints come from the controller's own
+    // timer: a reply reports each only after it took effect, so the replay has them late).
+    let table = Table::read(&rec);
+    let (t, state) = (table.col("t"), table.col("state"));
+    let engaged = (0..t.len())
+        .find(|&k| state[k] == 2.0)
+        .map(|k| t[k])
+        .expect("engaged in the recording");
+    let from = format!("{}", engaged + 0.2);
     // The floor: the real machine's own file on this recording.
     let (_, out_true, _) = vmp_fit(&[
         "--config",
@@ -482,6 +491,8 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
         "0",
         "--max-gap",
         "0.25",
+        "--from",
+        &from,
     ]);
     let (_, at_truth) = fit_worst_channel(&out_true);
     let fitted = dir.join("fitted.toml");
@@ -497,6 +508,8 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
         "0.25",
         "--max-iterations",
         "60",
+        "--from",
+        &from,
         "--output",
         fitted.to_str().unwrap(),
     ]);
