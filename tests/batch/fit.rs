@@ -266,3 +266,68 @@ fn recordings_that_do_not_fit_the_platform_are_refused_with_the_file_and_line() 
         "{e}"
     );
 }
+
+/// A recording as the shadow makes of a Moog base: each row timed by the command its feedback
+/// answers, some way after the base's tick whose sample the feedback carries (a different way
+/// each time: the network's jitter), and that command acting two ticks after that tick. Put
+/// back on the ticks, the real base's own file reproduces it exactly; at their own times, with
+/// the best fractional delay, it does not.
+#[test]
+fn rows_timed_by_the_command_they_answer_are_put_back_on_the_ticks() {
+    let truth = Table::read(&moog_recording());
+    let (t, dt) = (truth.col("t"), 1e-3);
+    let pose = ["x", "y", "z", "roll", "pitch", "yaw"];
+    let targets: Vec<Vec<f64>> = (1..=6).map(|i| truth.col(&format!("target{i}"))).collect();
+    let poses: Vec<Vec<f64>> = pose.iter().map(|c| truth.col(c)).collect();
+    let mut s =
+        String::from("t,target1,target2,target3,target4,target5,target6,x,y,z,roll,pitch,yaw\n");
+    // The input's commands change every 10 ticks: the feedback of tick 10j − 2 answers the
+    // command in force from tick 10j.
+    for j in 1..400usize {
+        let k = 10 * j - 2;
+        // 0.15 … 0.64 ms after the tick, deterministic.
+        let jitter = (0.15 + ((j * 7919) % 50) as f64 / 100.0) * dt;
+        assert!((t[k] - k as f64 * dt).abs() < 1e-9);
+        s.push_str(&format!("{}", k as f64 * dt + jitter));
+        for q in &targets {
+            s.push_str(&format!(",{}", q[k + 2]));
+        }
+        for p in &poses {
+            s.push_str(&format!(",{}", p[k]));
+        }
+        s.push('\n');
+    }
+    let rec = tmp("fit_moog_on_ticks.csv");
+    std::fs::write(&rec, s).unwrap();
+    let real = real_moog();
+    let fit = |delay: &str| {
+        let (code, stdout, stderr) = vmp_fit(&[
+            "--config",
+            real.to_str().unwrap(),
+            "--recording",
+            rec.to_str().unwrap(),
+            "--free",
+            "plate.mass",
+            "--max-iterations",
+            "0",
+            "--delay",
+            delay,
+        ]);
+        assert_eq!(code, Some(1), "nothing to fit: {stdout}\n{stderr}");
+        stdout
+    };
+    let auto = fit("auto");
+    assert!(
+        auto.contains("rows put on the controller's ticks")
+            && auto.contains("commands take effect 2.0000 ms (2.000 ticks) after them"),
+        "{auto}"
+    );
+    let on_ticks = fit_worst_channel(&auto).1;
+    // At their own times, two ticks after them (what the jitter averages to, near enough).
+    let at_times = fit_worst_channel(&fit("0.0016")).1;
+    eprintln!("worst channel with the real file: {on_ticks} % on the ticks, {at_times} % at the rows' times");
+    assert!(
+        on_ticks < 1e-4 && at_times > 100.0 * on_ticks.max(1e-6),
+        "on the ticks {on_ticks} %, at the rows' times {at_times} %\n{auto}"
+    );
+}

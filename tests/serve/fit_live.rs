@@ -480,41 +480,16 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
         .expect("engaged in the recording");
     let from = format!("{}", engaged + 0.2);
     // The floor: the real machine's own file on this recording.
-    let (_, out_true, _) = vmp_fit(&[
-        "--config",
-        real.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
-        "plate.mass",
-        "--max-iterations",
-        "0",
-        "--max-gap",
-        "0.25",
-        "--from",
-        &from,
-    ]);
-    let (_, at_truth) = fit_worst_channel(&out_true);
+    let at_truth = real_file_floor(&real, &rec, &from);
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
-    let (code, stdout, stderr) = vmp_fit(&[
-        "--config",
-        shipped.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let stdout = fit_from_shipped(
+        &shipped,
+        &rec,
         "plate.mass,actuators.reflected_inertia,actuators.viscous_friction",
-        "--max-gap",
-        "0.25",
-        "--max-iterations",
-        "60",
-        "--from",
         &from,
-        "--output",
-        fitted.to_str().unwrap(),
-    ]);
-    eprintln!("{stdout}");
-    assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+        &fitted,
+    );
     let p = vmp::config::load(&fitted).expect("the fitted file loads");
     let vmp::config::Machine::Rotary(m) = &p.file.machine else {
         panic!("a rotary machine");
@@ -542,6 +517,56 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     // As close as the real machine's own file comes (the encoder's counts, the engaging ramp
     // whose setpoints no reply times).
     assert!(after <= 1.5 * at_truth.max(0.0104), "{stdout}");
+}
+
+/// The worst channel's NRMSE (%) of the real machine's own file on `rec`, scored from `from`:
+/// the floor a fit can reach (printed).
+fn real_file_floor(real: &Path, rec: &Path, from: &str) -> f64 {
+    let (_, out, _) = vmp_fit(&[
+        "--config",
+        real.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        "plate.mass",
+        "--max-iterations",
+        "0",
+        "--max-gap",
+        "0.25",
+        "--from",
+        from,
+        "--jobs",
+        "1",
+    ]);
+    eprintln!("with the real parameters:\n{out}");
+    fit_worst_channel(&out).1
+}
+
+/// Fit `free` from the shipped file to `rec` (scored from `from`), written to `fitted`; it
+/// must converge. Returns the report.
+fn fit_from_shipped(shipped: &Path, rec: &Path, free: &str, from: &str, fitted: &Path) -> String {
+    let (code, stdout, stderr) = vmp_fit(&[
+        "--config",
+        shipped.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--free",
+        free,
+        "--max-gap",
+        "0.25",
+        "--max-iterations",
+        "60",
+        "--from",
+        from,
+        "--output",
+        fitted.to_str().unwrap(),
+        // One core: the other test thread's test (a daemon keeping real time) has the other.
+        "--jobs",
+        "1",
+    ]);
+    eprintln!("{stdout}");
+    assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+    stdout
 }
 
 /// How many ticks after its row each new target the host sent (rows engaged: the engaging
@@ -765,43 +790,17 @@ fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_po
         );
     }
     let from = format!("{}", start + 0.5);
-    let (_, out_true, _) = vmp_fit(&[
-        "--config",
-        real.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
-        "plate.mass",
-        "--max-iterations",
-        "0",
-        "--max-gap",
-        "0.25",
-        "--from",
-        &from,
-    ]);
-    eprintln!("with the real parameters:\n{out_true}");
-    let (_, at_truth) = fit_worst_channel(&out_true);
+    let at_truth = real_file_floor(&real, &rec, &from);
 
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
-    let (code, stdout, stderr) = vmp_fit(&[
-        "--config",
-        shipped.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let stdout = fit_from_shipped(
+        &shipped,
+        &rec,
         "plate.mass,actuators.rotor_inertia,actuators.viscous_friction",
-        "--max-gap",
-        "0.25",
-        "--max-iterations",
-        "60",
-        "--from",
         &from,
-        "--output",
-        fitted.to_str().unwrap(),
-    ]);
-    eprintln!("{stdout}");
-    assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+        &fitted,
+    );
     let p = vmp::config::load(&fitted).expect("the fitted file loads");
     let vmp::config::Machine::Linear(m) = &p.file.machine else {
         panic!("a linear machine");
