@@ -120,6 +120,26 @@ pub struct BenchArgs {
     /// the relay measured without the model's work).
     #[arg(long, default_value_t = 65_536)]
     pub shadow_queue: usize,
+    /// With --through-shadow: the shadow's `--rt-priority` (its relay threads under
+    /// SCHED_FIFO).
+    #[arg(long, default_value_t = 0, value_name = "N",
+          value_parser = clap::value_parser!(u8).range(0..=99))]
+    pub shadow_rt_priority: u8,
+    /// With --through-shadow: the shadow's `--cpu` (its relay threads pinned there, its model
+    /// kept off it).
+    #[arg(long, value_name = "N")]
+    pub shadow_cpu: Option<usize>,
+    /// With --through-shadow: the shadow's `--busy-poll`.
+    #[arg(long)]
+    pub shadow_busy_poll: bool,
+    /// With --through-shadow: the settings of a low-latency shadow, for every thread on the
+    /// path: the shadow's relay under SCHED_FIFO 50 on one CPU (`--shadow-cpu`, default 0),
+    /// each daemon's network thread under SCHED_FIFO 40 on that CPU and its physics thread
+    /// under SCHED_FIFO 50 on another, the benchmark's host thread under SCHED_FIFO 60 on the
+    /// first (non-zero options given explicitly win). With --shadow-busy-poll the relay polls
+    /// at normal priority on the other CPU instead.
+    #[arg(long)]
+    pub low_latency: bool,
 }
 
 /// The dialect `vmp bench-serve` measures.
@@ -184,12 +204,26 @@ struct Running {
 }
 
 fn start(platform: &Platform, settings: ServerSettings) -> anyhow::Result<Running> {
+    start_on(platform, settings, None)
+}
+
+/// [`start`], the daemon's network thread (the one that calls `serve`) pinned to `net_cpu`.
+fn start_on(
+    platform: &Platform,
+    settings: ServerSettings,
+    net_cpu: Option<usize>,
+) -> anyhow::Result<Running> {
     let stop = StopHandle::new();
     let (tx, rx) = mpsc::channel();
     let p = platform.clone();
     let s2 = stop.clone();
     let live = settings.http.is_some();
     let thread = std::thread::spawn(move || {
+        if let Some(cpu) = net_cpu {
+            if let Err(e) = worker::pin_to_cpu(cpu) {
+                tracing::warn!("bench: the daemon's network thread not pinned to CPU {cpu} ({e})");
+            }
+        }
         let on_listen: OnListen = Box::new(move |kind, a| {
             let _ = tx.send((kind, a));
         });
@@ -784,6 +818,10 @@ mod tests {
             through_shadow: false,
             shadow_spin_us: 0,
             shadow_queue: 65_536,
+            shadow_rt_priority: 0,
+            shadow_cpu: None,
+            shadow_busy_poll: false,
+            low_latency: false,
         }
     }
 

@@ -9,15 +9,133 @@
 //! quantiles of the per-command difference (through − direct, the two back to back), the
 //! copies the shadow's model did not get (queue drops), its worst channel, and the load
 //! average before and after.
+//!
+//! The setup line says where every thread on the path ran and at which priority: by default
+//! everything at normal scheduling, unpinned; `--shadow-rt-priority`, `--shadow-cpu`,
+//! `--shadow-busy-poll` set the shadow's relay as `vmp shadow --rt-priority/--cpu/--busy-poll`
+//! do, `--rt-priority`, `--net-rt-priority`, `--physics-cpu` the daemons'; `--low-latency`
+//! puts every thread on the path under SCHED_FIFO on one CPU ([`Setup`]).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 
-use super::{bench_settings, loadavg, start, BenchArgs, Client, Samples};
+use super::{bench_settings, loadavg, start_on, BenchArgs, Client, Samples};
 use crate::config::Platform;
+use crate::server::settings::ServerSettings;
+use crate::server::worker;
+use crate::shadow::relay::{self, Tuning};
 use crate::shadow::{Session, ShadowArgs};
+
+/// Where the threads on the path run and at which priority.
+struct Setup {
+    shadow: Tuning,
+    /// The daemons' network threads pinned here.
+    net_cpu: Option<usize>,
+    /// The benchmark's host thread: SCHED_FIFO priority (0: normal), CPU.
+    host_rt: u8,
+    host_cpu: Option<usize>,
+}
+
+/// The host thread's priority under `--low-latency`: above the relay (50), which is above the
+/// daemons' network threads (40), so that along the path each thread blocks before the next
+/// one runs, and on the way back each reply preempts its sender.
+const HOST_RT: u8 = 60;
+const RELAY_RT: u8 = 50;
+const NET_RT: u8 = 40;
+const PHYSICS_RT: u8 = 50;
+
+impl Setup {
+    /// The setup asked for; `settings` (the daemons') completed under `--low-latency`.
+    fn new(args: &BenchArgs, settings: &mut ServerSettings) -> Setup {
+        let ll = args.low_latency;
+        let busy = args.shadow_busy_poll;
+        let allowed = relay::allowed_cpus().unwrap_or_default();
+        let first = allowed.first().copied().unwrap_or(0);
+        // The CPU of the path (the host, the daemons' network threads, the relay): the
+        // relay's own unless it busy-polls.
+        let path_cpu = ll.then_some(match args.shadow_cpu {
+            Some(c) if !busy => c,
+            _ => first,
+        });
+        let other_cpu = allowed
+            .iter()
+            .copied()
+            .find(|&c| Some(c) != path_cpu)
+            .or(path_cpu);
+        if ll {
+            if settings.rt_priority == 0 {
+                settings.rt_priority = PHYSICS_RT;
+            }
+            if settings.net_rt_priority == 0 {
+                settings.net_rt_priority = NET_RT;
+            }
+            if settings.physics_cpu.is_none() {
+                settings.physics_cpu = other_cpu;
+            }
+        }
+        // A busy-polling relay under SCHED_FIFO would keep the daemons' network threads
+        // from their CPU: under --low-latency it polls at normal priority on the other CPU
+        // (the "core to spare"), unless told otherwise.
+        let shadow_rt = match args.shadow_rt_priority {
+            0 if ll && !busy => RELAY_RT,
+            p => p,
+        };
+        let shadow_cpu = match args.shadow_cpu {
+            None if ll && busy => other_cpu,
+            None => path_cpu,
+            c => c,
+        };
+        Setup {
+            shadow: Tuning {
+                rt_priority: shadow_rt,
+                cpu: shadow_cpu,
+                busy_poll: busy,
+            },
+            net_cpu: if ll { path_cpu } else { None },
+            host_rt: if ll { HOST_RT } else { 0 },
+            host_cpu: if ll { path_cpu } else { None },
+        }
+    }
+
+    /// The daemons' and the host's part in words (the relay's is the shadow's own).
+    fn describe(&self, s: &ServerSettings) -> String {
+        let sched = |p: u8, cpu: Option<usize>| {
+            let p = match p {
+                0 => "normal scheduling".to_string(),
+                p => format!("SCHED_FIFO {p}"),
+            };
+            match cpu {
+                Some(c) => format!("{p} on CPU {c}"),
+                None => format!("{p}, unpinned"),
+            }
+        };
+        format!(
+            "daemons: physics {} ({:?} pacing), network {}; host {}",
+            sched(s.rt_priority, s.physics_cpu),
+            s.pacing,
+            sched(s.net_rt_priority, self.net_cpu),
+            sched(self.host_rt, self.host_cpu)
+        )
+    }
+
+    /// Put the calling (host) thread where it belongs; the refusals.
+    fn enter_host(&self) -> Vec<String> {
+        let mut notes = Vec::new();
+        if let Some(cpu) = self.host_cpu {
+            if let Err(e) = worker::pin_to_cpu(cpu) {
+                notes.push(format!("host not pinned to CPU {cpu} ({e})"));
+            }
+        }
+        if self.host_rt > 0 {
+            if let Err(e) = worker::realtime(self.host_rt) {
+                notes.push(format!("SCHED_FIFO refused for the host ({e})"));
+            }
+        }
+        notes
+    }
+}
 
 pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     let duration = if args.long { 60.0 } else { args.duration };
@@ -29,7 +147,10 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     // One host engages while the other waits: the watchdogs must outlast that.
     settings.vmp.watchdog_ms = 10_000;
     settings.moog.watchdog_s = 10.0;
+    let setup = Setup::new(args, &mut settings);
     settings.validate().context("bench-serve options")?;
+    // Every CPU the process may use, for the host thread to get back at the end.
+    let allowed = relay::allowed_cpus().unwrap_or_default();
     let n = platform.actuator_count();
     println!(
         "bench-serve --through-shadow: dialect {}, {} ({n} actuators), load average before {}",
@@ -37,8 +158,8 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         platform.name(),
         loadavg()
     );
-    let direct = start(platform, settings.clone())?;
-    let behind = start(platform, settings.clone())?;
+    let direct = start_on(platform, settings.clone(), setup.net_cpu)?;
+    let behind = start_on(platform, settings.clone(), setup.net_cpu)?;
     let mut p = platform.clone();
     p.server = settings;
     let sargs = ShadowArgs {
@@ -52,8 +173,21 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         quiet: true,
         model_boot: None,
         spin_us: args.shadow_spin_us,
+        rt_priority: setup.shadow.rt_priority,
+        cpu: setup.shadow.cpu,
+        busy_poll: setup.shadow.busy_poll,
     };
     let shadow = Session::start(&p, &sargs)?;
+    println!(
+        "setup: {}; shadow relay: {}; shadow model: nice 10{}",
+        setup.describe(&p.server),
+        shadow.relay_settings(),
+        setup
+            .shadow
+            .cpu
+            .map(|c| format!(", off CPU {c}"))
+            .unwrap_or_default()
+    );
     let Some(&shadow_addr) = shadow.udp.first() else {
         bail!("the shadow listens on no UDP address");
     };
@@ -61,6 +195,8 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     let mut h_shadow = Client::connect(args.dialect, shadow_addr, n, rate)?;
     h_direct.engage().context("engaging directly")?;
     h_shadow.engage().context("engaging through the shadow")?;
+    // Last: every thread started so far inherited the main thread's normal scheduling.
+    let host_notes = setup.enter_host();
 
     println!("latency phase: 100 commands/s to each host for {duration} s …");
     let (mut d, mut s) = (Samples::default(), Samples::default());
@@ -95,7 +231,15 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
             std::thread::sleep(due - now);
         }
     }
+    if setup.host_rt > 0 {
+        let _ = worker::realtime(0);
+    }
+    if setup.host_cpu.is_some() && !allowed.is_empty() {
+        let _ = relay::restrict_to(&allowed);
+    }
     let drops = shadow.queue_drops();
+    let mut refused = shadow.relay_refusals();
+    refused.extend(host_notes);
     let report = shadow.finish(false)?;
     direct.finish()?;
     behind.finish()?;
@@ -122,6 +266,9 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         h_direct.notes(),
         h_shadow.notes()
     );
+    if !refused.is_empty() {
+        println!("REFUSED by the kernel: {}", refused.join("; "));
+    }
     println!("load average after {}", loadavg());
     Ok(())
 }

@@ -110,6 +110,30 @@ pub struct ShadowArgs {
     /// host's datagram, µs, instead of sleeping until woken (0: sleep at once).
     #[arg(long, default_value_t = relay::udp::DEFAULT_SPIN.as_micros() as u64)]
     pub spin_us: u64,
+    /// Run every relay thread under SCHED_FIFO at this priority, 1..=99 (needs CAP_SYS_NICE;
+    /// refused: a warning, normal priority). 0: normal scheduling.
+    #[arg(long, default_value_t = 0, value_name = "N",
+          value_parser = clap::value_parser!(u8).range(0..=i64::from(relay::MAX_RT_PRIORITY)))]
+    pub rt_priority: u8,
+    /// Pin every relay thread to this CPU (the one the traffic arrives on: the NIC's
+    /// interrupts; on loopback the host's) and keep the model thread off it.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// UDP: poll the sockets in a loop, never sleeping (a CPU at 100 %: with --cpu, for a
+    /// machine with a core to spare).
+    #[arg(long)]
+    pub busy_poll: bool,
+}
+
+impl ShadowArgs {
+    /// The relay threads' scheduling.
+    pub fn tuning(&self) -> relay::Tuning {
+        relay::Tuning {
+            rt_priority: self.rt_priority,
+            cpu: self.cpu,
+            busy_poll: self.busy_poll,
+        }
+    }
 }
 
 /// Why a shadow cannot start.
@@ -125,6 +149,36 @@ pub enum ShadowError {
     BadListen(String),
     #[error("nothing to listen on: the [server] table of {0} lists no {1} (or give --listen)")]
     NothingToListen(String, &'static str),
+    #[error("--rt-priority {0}: expected 0..=99")]
+    RtPriority(u8),
+    #[error("--cpu {cpu}: this process may run on CPUs {allowed} only")]
+    Cpu { cpu: usize, allowed: String },
+}
+
+/// Check the relay's tuning before anything starts; the CPUs the model thread may use (every
+/// CPU the process may run on but the relay's), when the relay is pinned.
+fn check_tuning(t: &relay::Tuning) -> Result<Option<Vec<usize>>, ShadowError> {
+    if t.rt_priority > relay::MAX_RT_PRIORITY {
+        return Err(ShadowError::RtPriority(t.rt_priority));
+    }
+    let Some(cpu) = t.cpu else {
+        return Ok(None);
+    };
+    let allowed = relay::allowed_cpus().unwrap_or_default();
+    if !allowed.contains(&cpu) {
+        let list: Vec<String> = allowed.iter().map(|c| c.to_string()).collect();
+        return Err(ShadowError::Cpu {
+            cpu,
+            allowed: if list.is_empty() {
+                "(unknown)".into()
+            } else {
+                list.join(",")
+            },
+        });
+    }
+    let others: Vec<usize> = allowed.into_iter().filter(|&c| c != cpu).collect();
+    // One CPU only: the model shares it (it is niced).
+    Ok((!others.is_empty()).then_some(others))
 }
 
 /// The real controller.
@@ -265,6 +319,8 @@ impl Session {
         let settings = platform.server.clone();
         let real = Real::parse(&args.real)?;
         let listen = listen_for(&real, &settings, args, &platform.origin)?;
+        let tuning = args.tuning();
+        let model_cpus = check_tuning(&tuning)?;
         // The model first: a dialect whose settings do not fit is an error before any bind.
         let model = Model::new(&settings, platform)?;
 
@@ -282,14 +338,20 @@ impl Session {
                     listening.push(format!("udp:{a}"));
                     udp.push(a);
                     let spin = Duration::from_micros(args.spin_us);
-                    threads.push(relay::udp::spawn(s, *addr, spin, tap.clone())?);
+                    threads.push(relay::udp::spawn(
+                        s,
+                        *addr,
+                        spin,
+                        tuning.clone(),
+                        tap.clone(),
+                    )?);
                 }
                 for l in relay::tcp::bind_all(&listen.tcp)? {
                     let a = l.local_addr()?;
                     lines.push(format!("listening tcp {a}"));
                     listening.push(format!("tcp:{a}"));
                     tcp.push(a);
-                    threads.push(relay::tcp::spawn(l, *addr, tap.clone())?);
+                    threads.push(relay::tcp::spawn(l, *addr, tuning.clone(), tap.clone())?);
                 }
             }
             Real::Device(path) => {
@@ -302,17 +364,24 @@ impl Session {
                         pty.slave_path().display()
                     ));
                     listening.push(format!("serial:{}", link.display()));
-                    threads.extend(relay::serial::spawn(pty, device, i as u32, tap.clone())?);
+                    threads.extend(relay::serial::spawn(
+                        pty,
+                        device,
+                        i as u32,
+                        &tuning,
+                        tap.clone(),
+                    )?);
                 }
             }
         }
         tracing::info!(
-            "shadowing {} at {} with the {} dialect; the model: {} ({})",
+            "shadowing {} at {} with the {} dialect; the model: {} ({}); relay: {}",
             args.real,
             listening.join(", "),
             settings.dialect.name(),
             platform.name(),
-            platform.origin
+            platform.origin,
+            tuning.describe(args.spin_us)
         );
 
         let counters = tap.counters.clone();
@@ -323,7 +392,7 @@ impl Session {
             let counters = counters.clone();
             std::thread::Builder::new()
                 .name("shadow-model".into())
-                .spawn(move || side.run(rx, &stop, &counters, epoch))
+                .spawn(move || side.run(rx, &stop, &counters, epoch, model_cpus))
                 .context("cannot start the model thread")?
         };
         Ok(Session {
@@ -348,6 +417,16 @@ impl Session {
     /// Queue copies the model side did not get so far.
     pub fn queue_drops(&self) -> u64 {
         RelayCounters::get(&self.counters.tap_drops)
+    }
+
+    /// The relay's scheduling in words.
+    pub fn relay_settings(&self) -> String {
+        self.args.tuning().describe(self.args.spin_us)
+    }
+
+    /// What the kernel refused of it so far (`--rt-priority`, `--cpu`).
+    pub fn relay_refusals(&self) -> Vec<String> {
+        self.counters.refusals()
     }
 
     /// Stop, let the model handle what was queued, write the recording and the report (and
@@ -536,13 +615,22 @@ impl ModelSide {
         stop: &AtomicBool,
         counters: &RelayCounters,
         epoch: std::time::Instant,
+        cpus: Option<Vec<usize>>,
     ) -> ModelSide {
         // The relay's threads come first for the CPU: the model catches up (its queue holds
-        // the copies), the traffic must not wait.
+        // the copies), the traffic must not wait: normal scheduling whatever its parent had,
+        // niced.
+        let _ = crate::server::worker::realtime(0);
         // SAFETY: setpriority on this thread's own id.
         unsafe {
             let tid = libc::gettid();
             let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, MODEL_NICE);
+        }
+        // Off the relay's CPU (`--cpu`).
+        if let Some(cpus) = cpus {
+            if let Err(e) = relay::restrict_to(&cpus) {
+                tracing::warn!("shadow: the model thread not kept off the relay's CPU ({e})");
+            }
         }
         let mut next_line = Duration::from_secs(1);
         let mut obs = Vec::new();
@@ -793,6 +881,13 @@ impl ModelSide {
             "real": args.real,
             "listening": listening,
             "duration_s": duration_s,
+            "relay_settings": {
+                "rt_priority": args.rt_priority,
+                "cpu": args.cpu,
+                "busy_poll": args.busy_poll,
+                "spin_us": args.spin_us,
+                "refused": counters.refusals(),
+            },
             "relay": {
                 "host_chunks": g(&counters.host_chunks),
                 "host_bytes": g(&counters.host_bytes),

@@ -11,6 +11,10 @@
 //!
 //! Every thread polls its stop flag at least every [`POLL`]; a blocking read that times out
 //! costs the relayed traffic nothing (a datagram wakes the read at once).
+//!
+//! [`Tuning`] is how the relay threads are scheduled (`vmp shadow --rt-priority`, `--cpu`,
+//! `--busy-poll`): each thread applies it first thing, and a refusal of the kernel is a
+//! warning (the thread runs on at normal priority, unpinned), as for the daemon's threads.
 
 pub mod serial;
 pub mod tcp;
@@ -18,7 +22,7 @@ pub mod udp;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use vmp_protocol::Peer;
@@ -71,11 +75,159 @@ pub struct RelayCounters {
     /// TCP connections accepted, and those closed because the real side could not be reached.
     pub tcp_connections: AtomicU64,
     pub tcp_upstream_failures: AtomicU64,
+    /// What the kernel refused of the [`Tuning`] (each text once).
+    pub refused: Mutex<Vec<String>>,
 }
 
 impl RelayCounters {
     pub fn get(c: &AtomicU64) -> u64 {
         c.load(Ordering::Relaxed)
+    }
+
+    /// The refusals so far.
+    pub fn refusals(&self) -> Vec<String> {
+        self.refused.lock().map(|v| v.clone()).unwrap_or_default()
+    }
+}
+
+/// How the relay threads are scheduled.
+///
+/// On the 2-vCPU development machine one hop through a thread that sleeps costs a context
+/// switch (~5–15 µs) when the thread it wakes runs on the same CPU, ~50 µs when it must be
+/// woken on the other one (an inter-processor interrupt through the hypervisor); and a thread
+/// under normal scheduling can wait milliseconds behind other jobs for its CPU. `rt_priority`
+/// removes the waiting (the relay preempts every normal thread), `cpu` keeps the hops on one
+/// CPU: the one the traffic arrives on (the NIC's interrupts; on loopback, the host's).
+/// `docs/shadow.md` ("Latency") has the figures.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Tuning {
+    /// 1..=99: every relay thread under SCHED_FIFO at this priority; 0: normal scheduling.
+    pub rt_priority: u8,
+    /// Pin every relay thread to this CPU (and keep the model thread off it).
+    pub cpu: Option<usize>,
+    /// UDP: never sleep, poll the sockets in a loop (a CPU at 100 %: for a machine with a
+    /// core to spare, with `cpu`).
+    pub busy_poll: bool,
+}
+
+/// The highest SCHED_FIFO priority (Linux).
+pub const MAX_RT_PRIORITY: u8 = 99;
+
+impl Tuning {
+    /// Set the calling thread up (`what` names it in the warnings): pin, then the policy.
+    /// Each refusal is logged once and kept in `counters` for the report.
+    pub fn apply(&self, what: &str, busy: bool, counters: &RelayCounters) {
+        use crate::server::worker::{pin_to_cpu, realtime};
+        let mut notes = Vec::new();
+        if let Some(cpu) = self.cpu {
+            if let Err(e) = pin_to_cpu(cpu) {
+                notes.push(format!("{what} not pinned to CPU {cpu} ({e})"));
+            }
+        }
+        if self.rt_priority > 0 {
+            match realtime(self.rt_priority) {
+                Err(e) => notes.push(format!(
+                    "SCHED_FIFO refused ({e}): {what} at normal priority"
+                )),
+                Ok(()) if busy && rt_throttled() => notes.push(format!(
+                    "{what}: busy polling under SCHED_FIFO with kernel.sched_rt_runtime_us \
+                     != -1: the kernel will stop it for 50 ms every second (use --rt-priority 0 \
+                     with --busy-poll, or set the sysctl to -1)"
+                )),
+                Ok(()) => {}
+            }
+        }
+        if notes.is_empty() {
+            return;
+        }
+        let Ok(mut seen) = counters.refused.lock() else {
+            return;
+        };
+        for n in notes {
+            if !seen.contains(&n) {
+                tracing::warn!("shadow: {n}");
+                seen.push(n);
+            }
+        }
+    }
+
+    /// The settings in words, for the benchmark and the log.
+    pub fn describe(&self, spin_us: u64) -> String {
+        let policy = match self.rt_priority {
+            0 => "normal scheduling".to_string(),
+            p => format!("SCHED_FIFO {p}"),
+        };
+        let cpu = self
+            .cpu
+            .map(|c| format!(" on CPU {c}"))
+            .unwrap_or_else(|| ", unpinned".into());
+        let wait = if self.busy_poll {
+            "busy polling".to_string()
+        } else if spin_us > 0 {
+            format!("poll(2), spinning {spin_us} µs after a host datagram")
+        } else {
+            "poll(2)".to_string()
+        };
+        format!("{policy}{cpu}, {wait}")
+    }
+}
+
+/// Whether the kernel throttles real-time threads that never sleep (the
+/// `sched_rt_runtime_us` sysctl is not -1; unknown counts as throttled).
+fn rt_throttled() -> bool {
+    std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
+        .map(|s| s.trim() != "-1")
+        .unwrap_or(true)
+}
+
+/// The CPUs this process may run on (Linux), None if that cannot be read.
+pub fn allowed_cpus() -> Option<Vec<usize>> {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: a zeroed cpu_set_t is the empty set; sched_getaffinity writes at most
+        // size_of::<cpu_set_t>() bytes into it; CPU_ISSET reads inside it (i < CPU_SETSIZE).
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+                return None;
+            }
+            Some(
+                (0..libc::CPU_SETSIZE as usize)
+                    .filter(|&i| libc::CPU_ISSET(i, &set))
+                    .collect(),
+            )
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
+/// Let the calling thread run on `cpus` only (Linux); the error text if the kernel refuses.
+pub fn restrict_to(cpus: &[usize]) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: as in `allowed_cpus`; CPU_SET writes inside the set (checked bound).
+        let rc = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            for &c in cpus {
+                if c < libc::CPU_SETSIZE as usize {
+                    libc::CPU_SET(c, &mut set);
+                }
+            }
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = cpus;
+        Err("CPU affinity is only supported on Linux".into())
     }
 }
 

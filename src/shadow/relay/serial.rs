@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use vmp_protocol::Peer;
 
-use super::{Dir, Tap, POLL};
+use super::{Dir, Tap, Tuning, POLL};
 use crate::server::serial::{Pty, ReadOutcome, CLOSED_POLL};
 
 /// How long a write waits for a destination that does not take bytes.
@@ -77,17 +77,32 @@ pub fn open_pty(link: &Path) -> Result<Pty, SerialError> {
     })
 }
 
-/// Relay line `index` (`Peer::Serial(index)`) between `pty` and `device`.
-pub fn spawn(pty: Pty, device: File, index: u32, tap: Tap) -> io::Result<Vec<JoinHandle<()>>> {
+/// Relay line `index` (`Peer::Serial(index)`) between `pty` and `device`, both threads
+/// scheduled by `tuning` (`--rt-priority`, `--cpu`; they wait in `poll(2)`, `--busy-poll` is
+/// UDP's).
+pub fn spawn(
+    pty: Pty,
+    device: File,
+    index: u32,
+    tuning: &Tuning,
+    tap: Tap,
+) -> io::Result<Vec<JoinHandle<()>>> {
     let pty = Arc::new(pty);
     let device = Arc::new(device);
-    let (p1, d1, t1) = (pty.clone(), device.clone(), tap.clone());
+    let (p1, d1, t1, g1) = (pty.clone(), device.clone(), tap.clone(), tuning.clone());
+    let g2 = tuning.clone();
     let up = std::thread::Builder::new()
         .name("shadow-serial-up".into())
-        .spawn(move || host_to_real(&p1, &d1, index, &t1))?;
+        .spawn(move || {
+            g1.apply("a serial relay thread", false, &t1.counters);
+            host_to_real(&p1, &d1, index, &t1)
+        })?;
     let down = std::thread::Builder::new()
         .name("shadow-serial-down".into())
-        .spawn(move || real_to_host(&pty, &device, index, &tap))?;
+        .spawn(move || {
+            g2.apply("a serial relay thread", false, &tap.counters);
+            real_to_host(&pty, &device, index, &tap)
+        })?;
     Ok(vec![up, down])
 }
 

@@ -1,7 +1,9 @@
 //! The TCP relay: every accepted host connection gets its own connection to the real
 //! controller and two pump threads (host → real, real → host) that write what they read at
 //! once (`TCP_NODELAY` on both sides) and then hand the copy on. A side that closes is
-//! half-closed on the other (`shutdown(Write)`); an error closes both.
+//! half-closed on the other (`shutdown(Write)`); an error closes both. The accepting thread
+//! and every pump thread are scheduled by the [`Tuning`] (`--rt-priority`, `--cpu`; the pumps
+//! block in `read`, `--busy-poll` is UDP's).
 
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -12,7 +14,7 @@ use std::time::Duration;
 use vmp_protocol::Peer;
 
 use super::udp::is_timeout;
-use super::{Dir, Tap, POLL};
+use super::{Dir, Tap, Tuning, POLL};
 
 /// How long a new host connection waits for the real controller to accept.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
@@ -29,14 +31,22 @@ pub fn bind_all(addrs: &[SocketAddr]) -> anyhow::Result<Vec<TcpListener>> {
 }
 
 /// Accept host connections on `listener` and relay each to `real`.
-pub fn spawn(listener: TcpListener, real: SocketAddr, tap: Tap) -> io::Result<JoinHandle<()>> {
+pub fn spawn(
+    listener: TcpListener,
+    real: SocketAddr,
+    tuning: Tuning,
+    tap: Tap,
+) -> io::Result<JoinHandle<()>> {
     listener.set_nonblocking(true)?;
     std::thread::Builder::new()
         .name("shadow-tcp".into())
-        .spawn(move || accept_loop(listener, real, tap))
+        .spawn(move || {
+            tuning.apply("the TCP accepting thread", false, &tap.counters);
+            accept_loop(listener, real, &tuning, tap)
+        })
 }
 
-fn accept_loop(listener: TcpListener, real: SocketAddr, tap: Tap) {
+fn accept_loop(listener: TcpListener, real: SocketAddr, tuning: &Tuning, tap: Tap) {
     let mut threads: Vec<JoinHandle<()>> = Vec::new();
     while !tap.stopped() {
         let (host, addr) = match listener.accept() {
@@ -53,7 +63,7 @@ fn accept_loop(listener: TcpListener, real: SocketAddr, tap: Tap) {
             }
         };
         tap.counters.tcp_connections.fetch_add(1, Ordering::Relaxed);
-        match connect(host, addr, real, &tap) {
+        match connect(host, addr, real, tuning, &tap) {
             Ok(hs) => {
                 threads.retain(|h| !h.is_finished());
                 threads.extend(hs);
@@ -76,6 +86,7 @@ fn connect(
     host: TcpStream,
     addr: SocketAddr,
     real: SocketAddr,
+    tuning: &Tuning,
     tap: &Tap,
 ) -> io::Result<Vec<JoinHandle<()>>> {
     host.set_nonblocking(false)?;
@@ -94,15 +105,21 @@ fn connect(
     let peer = Peer::Tcp(addr);
     let (h_read, h_write) = (host.try_clone()?, host);
     let (u_read, u_write) = (up.try_clone()?, up);
-    let t1 = tap.clone();
-    let t2 = tap.clone();
+    let (t1, g1) = (tap.clone(), tuning.clone());
+    let (t2, g2) = (tap.clone(), tuning.clone());
     Ok(vec![
         std::thread::Builder::new()
             .name("shadow-tcp-up".into())
-            .spawn(move || pump(h_read, u_write, Dir::HostToReal, peer, t1))?,
+            .spawn(move || {
+                g1.apply("a TCP pump thread", false, &t1.counters);
+                pump(h_read, u_write, Dir::HostToReal, peer, t1)
+            })?,
         std::thread::Builder::new()
             .name("shadow-tcp-down".into())
-            .spawn(move || pump(u_read, h_write, Dir::RealToHost, peer, t2))?,
+            .spawn(move || {
+                g2.apply("a TCP pump thread", false, &t2.counters);
+                pump(u_read, h_write, Dir::RealToHost, peer, t2)
+            })?,
     ])
 }
 

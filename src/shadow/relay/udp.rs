@@ -4,13 +4,11 @@
 //! to that host from the listening socket (so the host sees replies from the address it sent
 //! to). Forward first, then the copy to the model side.
 //!
-//! The thread waits in `poll(2)` on the listening socket and every upstream socket. After it
-//! forwards a host's datagram it does not go back to sleep at once: it polls its sockets
-//! without blocking, for at most `spin` (or until the next datagram from the controller), so
-//! that the reply, which follows within a fraction of a millisecond, finds it running rather
-//! than asleep (a thread woken from `poll` costs tens of µs on a loaded machine, more than the
-//! whole relay). `spin` 0 turns that off.
-
+//! The thread waits in `poll(2)` on the listening socket and every upstream socket, and reads
+//! only the sockets `poll` found readable. After it forwards a host's datagram it can keep
+//! polling its sockets without blocking, for at most `spin` (or until the next datagram from
+//! the controller), so that the reply finds it running rather than asleep; with
+//! [`Tuning::busy_poll`] it never blocks at all. Both cost a CPU while they poll.
 use std::collections::HashMap;
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
@@ -21,7 +19,7 @@ use std::time::{Duration, Instant};
 
 use vmp_protocol::Peer;
 
-use super::{Dir, Tap, POLL};
+use super::{Dir, Tap, Tuning, POLL};
 
 /// Host sources given an upstream socket at most; datagrams from further new sources are not
 /// relayed (counted in [`super::RelayCounters::sources_refused`]).
@@ -30,7 +28,9 @@ pub const MAX_UPSTREAMS: usize = 256;
 /// The default of `spin`: none. On the loaded 2-vCPU development machine a 500 µs spin made
 /// the added round trip worse (p50 +396 µs against +136 µs without, `vmp bench-serve
 /// --through-shadow --shadow-spin-us 500|0`): the spinning thread took the CPU the daemon
-/// needed to answer. A machine with a core to spare may differ.
+/// needed to answer. What removes the wake-up's cost there is not spinning but keeping the
+/// hops on one CPU under SCHED_FIFO ([`Tuning`]: `--rt-priority`, `--cpu`): a wake-up on the
+/// same CPU is a context switch, ~5–15 µs (`docs/shadow.md`, "Latency").
 pub const DEFAULT_SPIN: Duration = Duration::from_micros(0);
 
 /// The largest datagram relayed (bigger ones are truncated by the kernel, as for any reader
@@ -51,12 +51,16 @@ pub fn spawn(
     listen: UdpSocket,
     real: SocketAddr,
     spin: Duration,
+    tuning: Tuning,
     tap: Tap,
 ) -> io::Result<JoinHandle<()>> {
     listen.set_nonblocking(true)?;
     std::thread::Builder::new()
         .name("shadow-udp".into())
-        .spawn(move || Relay::new(listen, real, spin, tap).run())
+        .spawn(move || {
+            tuning.apply("the UDP relay thread", tuning.busy_poll, &tap.counters);
+            Relay::new(listen, real, spin, tuning.busy_poll, tap).run()
+        })
 }
 
 fn upstream_socket(real: SocketAddr) -> io::Result<UdpSocket> {
@@ -75,6 +79,8 @@ struct Relay {
     listen: UdpSocket,
     real: SocketAddr,
     spin: Duration,
+    /// Never block: poll every socket in a loop.
+    busy: bool,
     tap: Tap,
     /// Per host source, the index of its upstream in `ups`.
     by_host: HashMap<SocketAddr, usize>,
@@ -84,7 +90,7 @@ struct Relay {
 }
 
 impl Relay {
-    fn new(listen: UdpSocket, real: SocketAddr, spin: Duration, tap: Tap) -> Relay {
+    fn new(listen: UdpSocket, real: SocketAddr, spin: Duration, busy: bool, tap: Tap) -> Relay {
         let fds = vec![libc::pollfd {
             fd: listen.as_raw_fd(),
             events: libc::POLLIN,
@@ -94,6 +100,7 @@ impl Relay {
             listen,
             real,
             spin,
+            busy,
             tap,
             by_host: HashMap::new(),
             ups: Vec::new(),
@@ -106,30 +113,42 @@ impl Relay {
         // Until when to keep polling without blocking (a reply is due).
         let mut spin_until: Option<Instant> = None;
         while !self.tap.stopped() {
-            let spinning = spin_until.is_some_and(|t| Instant::now() < t);
-            if !spinning {
+            // Awake (busy polling, or a reply due): try every socket, no poll(2).
+            let awake = self.busy || spin_until.is_some_and(|t| Instant::now() < t);
+            if awake {
+                std::hint::spin_loop();
+            } else {
                 spin_until = None;
-                self.wait(POLL);
+                if !self.wait(POLL) {
+                    continue;
+                }
             }
-            if self.relay_hosts() && !self.spin.is_zero() {
+            // Only the sockets poll(2) found readable (every one when awake).
+            let hosts = awake || self.fds[0].revents != 0;
+            if hosts && self.relay_hosts() && !self.spin.is_zero() {
                 spin_until = Some(Instant::now() + self.spin);
             }
-            if self.relay_real() {
+            if self.relay_real(!awake) {
                 spin_until = None;
             }
         }
     }
 
-    /// Block in `poll` on every socket, at most `timeout`.
-    fn wait(&mut self, timeout: Duration) {
+    /// Block in `poll` on every socket, at most `timeout`; true if one is readable (or has
+    /// an error to read).
+    fn wait(&mut self, timeout: Duration) -> bool {
+        for f in &mut self.fds {
+            f.revents = 0;
+        }
         // SAFETY: poll on pollfds we own, of their number; the sockets outlive the call.
-        unsafe {
+        let rc = unsafe {
             libc::poll(
                 self.fds.as_mut_ptr(),
                 self.fds.len() as libc::nfds_t,
                 timeout.as_millis() as libc::c_int,
-            );
-        }
+            )
+        };
+        rc > 0
     }
 
     /// Forward every datagram waiting from the hosts; true if there was one.
@@ -156,10 +175,15 @@ impl Relay {
     }
 
     /// Send every datagram waiting from the controller back to its host; true if there was
-    /// one.
-    fn relay_real(&mut self) -> bool {
+    /// one. With `ready_only`, only the upstreams the last poll(2) found readable.
+    fn relay_real(&mut self, ready_only: bool) -> bool {
         let mut any = false;
         for i in 0..self.ups.len() {
+            // fds[0] is the listening socket; upstream i is fds[i + 1]. One made since the
+            // poll has revents 0: its first datagram wakes the next poll.
+            if ready_only && self.fds[i + 1].revents == 0 {
+                continue;
+            }
             // Until WouldBlock, or ECONNREFUSED (the controller's port is closed: ICMP).
             while let Ok(n) = self.ups[i].1.recv(&mut self.buf) {
                 let t = self.tap.now_ns();

@@ -6,6 +6,7 @@ pub(crate) mod deviation;
 mod errors;
 mod relay_bytes;
 mod serial;
+mod tuning;
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
@@ -72,8 +73,18 @@ impl Proc {
     /// `vmp ARGS…`, waiting for the `listening` lines of the kinds in `want` ("udp", "tcp",
     /// "serial").
     pub fn start(args: &[&str], want: &[&str], stderr_path: PathBuf) -> Proc {
+        Proc::start_cmd(vmp(), args, want, stderr_path)
+    }
+
+    /// [`Proc::start`] with `cmd` as the program (vmp itself, or a wrapper that runs it).
+    pub fn start_cmd(
+        mut cmd: std::process::Command,
+        args: &[&str],
+        want: &[&str],
+        stderr_path: PathBuf,
+    ) -> Proc {
         let stderr = std::fs::File::create(&stderr_path).expect("stderr file");
-        let mut child = vmp()
+        let mut child = cmd
             .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::from(stderr))
@@ -146,6 +157,11 @@ impl Proc {
 
     pub fn stderr(&self) -> String {
         std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+
+    /// The child's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map(|c| c.id()).expect("running")
     }
 
     /// SIGTERM, then the exit status, stdout (after the `listening` lines) and stderr.

@@ -11,14 +11,14 @@ use super::{moog_config, vmp_config, Proc, Spy};
 use crate::serve_common::{command, tmpdir, NEUTRAL, NEW_POSITION};
 
 /// Until `done` says so or `secs` pass (the spy logs a moment after it forwards).
-fn settle(secs: f64, done: impl Fn() -> bool) {
+pub(super) fn settle(secs: f64, done: impl Fn() -> bool) {
     let t0 = std::time::Instant::now();
     while !done() && t0.elapsed().as_secs_f64() < secs {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
 
-fn udp_host(server: std::net::SocketAddr) -> UdpSocket {
+pub(super) fn udp_host(server: std::net::SocketAddr) -> UdpSocket {
     let s = UdpSocket::bind("127.0.0.1:0").expect("bind");
     s.connect(server).expect("connect");
     s.set_read_timeout(Some(Duration::from_millis(500)))
@@ -26,23 +26,31 @@ fn udp_host(server: std::net::SocketAddr) -> UdpSocket {
     s
 }
 
-fn recv(s: &UdpSocket) -> Option<Vec<u8>> {
+pub(super) fn recv(s: &UdpSocket) -> Option<Vec<u8>> {
     let mut buf = [0u8; 9000];
     s.recv(&mut buf).ok().map(|n| buf[..n].to_vec())
 }
 
 #[test]
 fn moog_udp_bytes_pass_unchanged_both_ways() {
-    let dir = tmpdir("shadow-moog-bytes");
+    moog_udp_bytes("shadow-moog-bytes", &[]);
+}
+
+/// The same with the relay polling its sockets in a loop on one CPU.
+#[test]
+fn moog_udp_bytes_pass_unchanged_with_busy_polling() {
+    let cpu = super::tuning::a_cpu().to_string();
+    moog_udp_bytes("shadow-moog-bytes-busy", &["--busy-poll", "--cpu", &cpu]);
+}
+
+fn moog_udp_bytes(name: &str, extra: &[&str]) {
+    let dir = tmpdir(name);
     let cfg = moog_config(&dir, "moog.toml", None);
     let daemon = Proc::serve(&cfg, &["udp"]);
     let spy = Spy::udp(daemon.udp.expect("udp"));
-    let shadow = Proc::shadow(
-        &cfg,
-        &spy.addr.to_string(),
-        &["--listen", "127.0.0.1:0", "--quiet"],
-        &["udp"],
-    );
+    let mut args = vec!["--listen", "127.0.0.1:0", "--quiet"];
+    args.extend_from_slice(extra);
+    let shadow = Proc::shadow(&cfg, &spy.addr.to_string(), &args, &["udp"]);
     let host = udp_host(shadow.udp.expect("udp"));
     let (mut sent, mut got) = (Vec::new(), Vec::new());
     for k in 0..12 {
@@ -75,7 +83,7 @@ fn moog_udp_bytes_pass_unchanged_both_ways() {
 
 /// A vmp host's exchange on raw bytes: the message, and after a challenge its validate and
 /// the message again; every datagram sent and received.
-fn vmp_exchange(
+pub(super) fn vmp_exchange(
     host: &UdpSocket,
     seq: &mut u32,
     msg: Message,
@@ -104,16 +112,23 @@ fn vmp_exchange(
 
 #[test]
 fn vmp_udp_bytes_pass_unchanged_both_ways() {
-    let dir = tmpdir("shadow-vmp-udp-bytes");
+    vmp_udp_bytes("shadow-vmp-udp-bytes", &[]);
+}
+
+/// The same with the relay polling its sockets in a loop (unpinned).
+#[test]
+fn vmp_udp_bytes_pass_unchanged_with_busy_polling() {
+    vmp_udp_bytes("shadow-vmp-udp-bytes-busy", &["--busy-poll"]);
+}
+
+fn vmp_udp_bytes(name: &str, extra: &[&str]) {
+    let dir = tmpdir(name);
     let cfg = vmp_config(&dir, "t3r3.toml", None);
     let daemon = Proc::serve(&cfg, &["udp", "tcp"]);
     let spy = Spy::udp(daemon.udp.expect("udp"));
-    let shadow = Proc::shadow(
-        &cfg,
-        &spy.addr.to_string(),
-        &["--listen", "127.0.0.1:0", "--quiet"],
-        &["udp", "tcp"],
-    );
+    let mut args = vec!["--listen", "127.0.0.1:0", "--quiet"];
+    args.extend_from_slice(extra);
+    let shadow = Proc::shadow(&cfg, &spy.addr.to_string(), &args, &["udp", "tcp"]);
     let host = udp_host(shadow.udp.expect("udp"));
     let (mut sent, mut got, mut seq) = (Vec::new(), Vec::new(), 0u32);
     let d = vmp_exchange(&host, &mut seq, Message::Describe, &mut sent, &mut got);
