@@ -52,7 +52,9 @@ fn accept_loop(listener: TcpListener, real: SocketAddr, tuning: &Tuning, tap: Ta
         let (host, addr) = match listener.accept() {
             Ok(x) => x,
             Err(e) if is_timeout(&e) => {
-                std::thread::sleep(Duration::from_millis(5));
+                // Asleep until a host connects (or the stop flag's next look): no wake-ups
+                // on the relay's CPU while nobody does.
+                wait_readable(&listener, POLL);
                 continue;
             }
             Err(e) => {
@@ -78,6 +80,20 @@ fn accept_loop(listener: TcpListener, real: SocketAddr, tuning: &Tuning, tap: Ta
     }
     for h in threads {
         let _ = h.join();
+    }
+}
+
+/// Block until `l` has a connection to accept, at most `timeout`.
+fn wait_readable(l: &TcpListener, timeout: Duration) {
+    use std::os::fd::AsRawFd;
+    let mut p = libc::pollfd {
+        fd: l.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: poll on one pollfd we own; the listener outlives the call.
+    unsafe {
+        libc::poll(&mut p, 1, timeout.as_millis() as libc::c_int);
     }
 }
 
