@@ -35,7 +35,7 @@ use super::{read_report, Proc};
 use crate::serve_common::tmpdir;
 
 /// Open a pseudo-terminal's path as a host opens its serial port (non-blocking reads).
-fn open_port(path: &Path) -> File {
+pub(super) fn open_port(path: &Path) -> File {
     std::fs::OpenOptions::new()
         .read(true)
         .write(true)
@@ -45,7 +45,7 @@ fn open_port(path: &Path) -> File {
 }
 
 /// `n` bytes from `port` within 5 s.
-fn read_n(port: &mut File, n: usize) -> Vec<u8> {
+pub(super) fn read_n(port: &mut File, n: usize) -> Vec<u8> {
     let t0 = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 256];
@@ -63,7 +63,7 @@ fn read_n(port: &mut File, n: usize) -> Vec<u8> {
     out
 }
 
-fn ask(port: &mut File, frame: &[u8]) -> Vec<u8> {
+pub(super) fn ask(port: &mut File, frame: &[u8]) -> Vec<u8> {
     port.write_all(frame).expect("write");
     read_n(port, 5)
 }

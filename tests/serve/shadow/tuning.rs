@@ -301,3 +301,56 @@ fn a_refused_priority_is_a_warning_and_the_relay_runs_on() {
         "{r:#}"
     );
 }
+
+/// The serial relay's two threads (SMC3 through the pseudo-terminal) take the same settings.
+#[test]
+fn the_serial_relay_threads_run_under_sched_fifo_on_the_cpu_asked() {
+    let dir = tmpdir("shadow-tuning-serial");
+    let cfg = super::serial::smc3_config(&dir, "smc3.toml", "real-tty");
+    let daemon = Proc::serve(&cfg, &["tcp", "serial"]);
+    let (real_link, _) = daemon.serial.clone().expect("the daemon's pty");
+    let link = dir.join("shadow-tty");
+    let cpu = a_cpu();
+    let cpu_s = cpu.to_string();
+    let shadow = Proc::shadow(
+        &cfg,
+        real_link.to_str().expect("utf-8"),
+        &[
+            "--listen",
+            link.to_str().expect("utf-8"),
+            "--quiet",
+            "--rt-priority",
+            "7",
+            "--cpu",
+            &cpu_s,
+        ],
+        &["serial"],
+    );
+    let pid = shadow.pid();
+    let mut port = super::serial::open_port(&link);
+    // Both threads relayed (the question one way, the answer the other): each had set itself
+    // up first. Thread names are cut to 15 bytes.
+    assert_eq!(super::serial::ask(&mut port, b"[ver]"), b"[v\x00\x46]");
+    if is_root() {
+        assert!(
+            fifo_on(pid, "shadow-serial-u", 7, cpu),
+            "{}",
+            shadow.stderr()
+        );
+        assert!(
+            fifo_on(pid, "shadow-serial-d", 7, cpu),
+            "{}",
+            shadow.stderr()
+        );
+    } else {
+        assert!(
+            shadow.stderr().contains("SCHED_FIFO refused"),
+            "{}",
+            shadow.stderr()
+        );
+    }
+    drop(port);
+    let (status, _, err) = shadow.stop();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
