@@ -292,32 +292,41 @@ type Scan = Vec<(f64, f64)>;
 /// Phases [`best_phase`] tries, over one tick.
 pub const PHASES: usize = 16;
 
+/// The best of [`best_phase`]'s phases.
+struct Phase {
+    phase: f64,
+    delay: f64,
+    /// √ΣNRMSE² (%) at that phase and delay.
+    misfit: f64,
+    /// Its whole-tick delays, each with its √ΣNRMSE² (%).
+    scan: Scan,
+}
+
 /// The rows put on the controller's ticks at each of [`PHASES`] phases over one tick, each
-/// with its best whole-tick delay at `values`: (the best phase, its delay, its delay scan).
-/// Leaves the problem on the best phase.
-fn best_phase(problem: &mut Problem<'_>, values: &[f64]) -> Result<(f64, f64, Scan), EvalError> {
+/// with its best whole-tick delay at `values`: the best phase. Leaves the problem on it.
+fn best_phase(problem: &mut Problem<'_>, values: &[f64]) -> Result<Phase, EvalError> {
     let dt = 1.0 / problem.rate_hz();
-    // (phase, delay, misfit, scan)
-    let mut best: Option<(f64, f64, f64, Scan)> = None;
+    let mut best: Option<Phase> = None;
     for q in 0..PHASES {
-        let ph = q as f64 * dt / PHASES as f64;
-        problem.set_phase(Some(ph));
-        let (d, scan) = best_delay(problem, values)?;
-        let m = scan
+        let phase = q as f64 * dt / PHASES as f64;
+        problem.set_phase(Some(phase));
+        let (delay, scan) = best_delay(problem, values)?;
+        let misfit = scan
             .iter()
-            .find(|x| x.0 == d)
+            .find(|x| x.0 == delay)
             .map_or(f64::INFINITY, |x| x.1);
-        if best.as_ref().is_none_or(|b| m < b.2) {
-            best = Some((ph, d, m, scan));
+        if best.as_ref().is_none_or(|b| misfit < b.misfit) {
+            best = Some(Phase {
+                phase,
+                delay,
+                misfit,
+                scan,
+            });
         }
     }
-    match best {
-        Some((ph, d, _, scan)) => {
-            problem.set_phase(Some(ph));
-            Ok((ph, d, scan))
-        }
-        None => Err(EvalError::Run("no phase to try".into())),
-    }
+    let best = best.ok_or_else(|| EvalError::Run("no phase to try".into()))?;
+    problem.set_phase(Some(best.phase));
+    Ok(best)
 }
 
 /// A delay in ms, with its ticks.
@@ -387,16 +396,13 @@ pub fn fit(
         let at_times = misfits(problem, &fitted, &[problem.delay])?
             .first()
             .map_or(f64::INFINITY, |x| x.1);
-        let (ph, d2, scan2) = best_phase(problem, &fitted)?;
-        let m_ticks = scan2
-            .iter()
-            .find(|x| x.0 == d2)
-            .map_or(f64::INFINITY, |x| x.1);
-        on_ticks = m_ticks < at_times;
+        let best = best_phase(problem, &fitted)?;
+        on_ticks = best.misfit < at_times;
         notes.push(format!(
-            "--delay auto: at the fitted values, on the ticks (each row at the latest tick {:.4} ms or more before it, the best of {PHASES} phases) {} (√ΣNRMSE² {m_ticks:.4} %), against {at_times:.4} % at their own times: {}",
-            1e3 * ph,
-            fmt_delay(d2, rate),
+            "--delay auto: at the fitted values, on the ticks (each row at the latest tick {:.4} ms or more before it, the best of {PHASES} phases) {} (√ΣNRMSE² {:.4} %), against {at_times:.4} % at their own times: {}",
+            1e3 * best.phase,
+            fmt_delay(best.delay, rate),
+            best.misfit,
             if on_ticks { "the search goes on with the rows on the ticks" } else { "rows kept at their times" }
         ));
         if !on_ticks {
@@ -405,17 +411,14 @@ pub fn fit(
             report.notes = notes;
             return Ok(report);
         }
-        problem.delay = d2;
-        let init = coordinates(problem, &fitted);
-        let evaluations = report.evaluations;
-        let mut r = search(problem, max_iterations, &init, false)?;
-        r.evaluations += evaluations;
-        r
+        problem.delay = best.delay;
+        resume(problem, report, max_iterations)?
     };
     for _ in 0..3 {
         let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
         let (ph2, d2, scan2) = if on_ticks {
-            best_phase(problem, &fitted)?
+            let b = best_phase(problem, &fitted)?;
+            (b.phase, b.delay, b.scan)
         } else {
             let (d2, scan2) = best_delay(problem, &fitted)?;
             (0.0, d2, scan2)
@@ -438,10 +441,7 @@ pub fn fit(
             problem.set_phase(Some(ph2));
         }
         problem.delay = d2;
-        let init = coordinates(problem, &fitted);
-        let evaluations = report.evaluations;
-        report = search(problem, max_iterations, &init, false)?;
-        report.evaluations += evaluations;
+        report = resume(problem, report, max_iterations)?;
     }
     report.delay = problem.delay;
     notes.push(match problem.phase() {
@@ -460,14 +460,22 @@ pub fn fit(
     Ok(report)
 }
 
-/// Solver coordinates of parameter values (0: the start values).
-fn coordinates(problem: &Problem<'_>, values: &[f64]) -> Vec<f64> {
-    problem
+/// The search again, from where `report`'s stopped (with the problem's delay and phase as
+/// they are now); the model runs of both counted.
+fn resume(
+    problem: &Problem<'_>,
+    report: FitReport,
+    max_iterations: usize,
+) -> Result<FitReport, EvalError> {
+    let init: Vec<f64> = problem
         .free
         .iter()
-        .zip(values)
-        .map(|(f, v)| (v - f.start) / f.scale)
-        .collect()
+        .zip(&report.estimates)
+        .map(|(f, e)| (e.fitted - f.start) / f.scale)
+        .collect();
+    let mut next = search(problem, max_iterations, &init, false)?;
+    next.evaluations += report.evaluations;
+    Ok(next)
 }
 
 /// Screen the parameters, search, estimate the uncertainty, score before and after, at the

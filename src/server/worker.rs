@@ -93,15 +93,10 @@ impl DemandQueue {
             .iter()
             .position(|s| s.seq != 0 && s.apply_at == slot.apply_at)
             .or_else(|| self.slots.iter().position(|s| s.seq == 0))
-            .unwrap_or_else(|| {
-                let mut oldest = 0;
-                for (j, s) in self.slots.iter().enumerate() {
-                    if (s.apply_at, s.seq) < (self.slots[oldest].apply_at, self.slots[oldest].seq) {
-                        oldest = j;
-                    }
-                }
-                oldest
-            });
+            .or_else(|| {
+                (0..self.slots.len()).min_by_key(|&j| (self.slots[j].apply_at, self.slots[j].seq))
+            })
+            .unwrap_or(0);
         self.slots[i] = slot;
     }
 

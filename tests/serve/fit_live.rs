@@ -424,19 +424,7 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ti
     // taken, which the drive applies from tick k + 2 on (DEMAND_DELAY_TICKS); with the real
     // machine's own file the recording is reproduced best two ticks after its rows (nothing
     // fitted: the figures "before"), and better than one tick or three after.
-    let (code, out, err) = vmp_fit(&[
-        "--config",
-        real.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
-        "plate.mass",
-        "--max-iterations",
-        "0",
-        "--max-gap",
-        "0.25",
-    ]);
-    eprintln!("with the real parameters:\n{out}");
+    let (code, out, err) = fit_real_file(&real, &rec, &[]);
     assert_eq!(code, Some(1), "nothing fitted: {out}\n{err}");
     assert!(
         out.contains("commands take effect 2.0000 ms (2.000 ticks) after their rows"),
@@ -519,10 +507,10 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
     assert!(after <= 1.5 * at_truth.max(0.0104), "{stdout}");
 }
 
-/// The worst channel's NRMSE (%) of the real machine's own file on `rec`, scored from `from`:
-/// the floor a fit can reach (printed).
-fn real_file_floor(real: &Path, rec: &Path, from: &str) -> f64 {
-    let (_, out, _) = vmp_fit(&[
+/// `vmp fit` of the real machine's own file on `rec`, nothing fitted (the figures "before"),
+/// with `extra` arguments; printed.
+fn fit_real_file(real: &Path, rec: &Path, extra: &[&str]) -> (Option<i32>, String, String) {
+    let mut args = vec![
         "--config",
         real.to_str().unwrap(),
         "--recording",
@@ -533,12 +521,17 @@ fn real_file_floor(real: &Path, rec: &Path, from: &str) -> f64 {
         "0",
         "--max-gap",
         "0.25",
-        "--from",
-        from,
-        "--jobs",
-        "1",
-    ]);
-    eprintln!("with the real parameters:\n{out}");
+    ];
+    args.extend_from_slice(extra);
+    let out = vmp_fit(&args);
+    eprintln!("with the real parameters:\n{}", out.1);
+    out
+}
+
+/// The worst channel's NRMSE (%) of the real machine's own file on `rec`, scored from `from`:
+/// the floor a fit can reach.
+fn real_file_floor(real: &Path, rec: &Path, from: &str) -> f64 {
+    let (_, out, _) = fit_real_file(real, rec, &["--from", from, "--jobs", "1"]);
     fit_worst_channel(&out).1
 }
 
@@ -593,13 +586,21 @@ fn target_lags(rec: &Path, truth: &Path) -> std::collections::BTreeMap<i64, usiz
 
 /// The demands a daemon applied late, from its exit summary (`demands N (L applied late)`).
 fn late_demands(stderr: &str) -> u64 {
-    let at = stderr
-        .find(" applied late)")
-        .unwrap_or_else(|| panic!("no late demands in the summary:\n{stderr}"));
-    let head = &stderr[..at];
-    head[head.rfind('(').unwrap_or_else(|| panic!("{stderr}")) + 1..]
-        .parse()
-        .unwrap_or_else(|e| panic!("{e}: {stderr}"))
+    summary_number(stderr, " applied late)")
+}
+
+/// The number just before `word` on the first line of a daemon's exit summary that has it
+/// (after a space or an opening parenthesis).
+fn summary_number(stderr: &str, word: &str) -> u64 {
+    let line = stderr
+        .lines()
+        .find(|l| l.contains(word))
+        .unwrap_or_else(|| panic!("no `{word}` in the summary:\n{stderr}"));
+    let head = &line[..line.find(word).unwrap_or(0)];
+    head.rsplit([' ', '('])
+        .next()
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("no number before `{word}` in {line}"))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -752,20 +753,10 @@ fn moog_live_session(
 
 /// (physics overruns, ticks) from a daemon's exit summary (`served S s: T ticks, O overruns`).
 fn overruns(stderr: &str) -> (u64, u64) {
-    let line = stderr
-        .lines()
-        .find(|l| l.contains("served ") && l.contains(" overruns"))
-        .unwrap_or_else(|| panic!("no summary in:\n{stderr}"));
-    let num_before = |word: &str| -> u64 {
-        let head = &line[..line
-            .find(word)
-            .unwrap_or_else(|| panic!("{word} in {line}"))];
-        head.rsplit(' ')
-            .next()
-            .and_then(|x| x.parse().ok())
-            .unwrap_or_else(|| panic!("{line}"))
-    };
-    (num_before(" overruns"), num_before(" ticks,"))
+    (
+        summary_number(stderr, " overruns in "),
+        summary_number(stderr, " ticks, "),
+    )
 }
 
 #[test]
