@@ -545,10 +545,14 @@ fn search(
             (j0.select_columns(&active), 0)
         };
         let runs = runs + extra;
+        let floor = problem
+            .rounding_floor(&problem.values(init))
+            .map_err(|e| EvalError::Config(e.to_string()))?;
         let out = solve::minimise(
             &f,
             (r0.clone(), j_active),
             max_iterations,
+            floor,
             |k, cost, step| {
                 eprintln!(
                     "iteration {k}: misfit √ΣNRMSE² {:.5} %, largest step {step:.2e} of the start values",

@@ -454,9 +454,6 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ti
 }
 
 #[test]
-#[ignore = "the fitted values come back within 1.4 % in every run, but in 2 of the last 5 the search stopped at the encoder's \
-            floor without meeting the convergence test (\"no step lowers the misfit, yet the local model predicts … to gain\": \
-            exit 1, nothing written); docs/fit.md, \"What limits a live fit\"; run it with --ignored"]
 fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within_5_pct() {
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-vmp");

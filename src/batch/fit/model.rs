@@ -184,6 +184,32 @@ impl<'a> Problem<'a> {
         };
     }
 
+    /// What the encoder's rounding alone puts into the misfit (‖r‖², Σ_c NRMSE_c²) with the
+    /// parameters at `values`: Σ over the scored, unsmoothed encoder channels of
+    /// (q/R_c)²/12, q the encoder's quantum (rad or m) and R_c the channel's range. A recorded
+    /// count is the position rounded to q, off it by an error spread evenly over ±q/2 (variance
+    /// q²/12); a change of the misfit smaller than that is one the recording's resolution cannot
+    /// show ([`super::solve::minimise`] stops there). 0 without an encoder channel.
+    pub fn rounding_floor(&self, values: &[f64]) -> Result<f64, ConfigError> {
+        let encoders: Vec<&Scored> = self
+            .scored
+            .iter()
+            .filter(|sc| {
+                self.rec.channels[sc.channel].signal == Signal::Encoder && sc.smoothing_s == 0.0
+            })
+            .collect();
+        if encoders.is_empty() {
+            return Ok(0.0);
+        }
+        let q = crate::sim::Sim::new(&self.platform(values)?)
+            .params()
+            .quantum;
+        Ok(encoders
+            .iter()
+            .map(|sc| (q / sc.range).powi(2) / 12.0)
+            .sum())
+    }
+
     /// The platform with the free parameters at `values`.
     pub fn platform(&self, values: &[f64]) -> Result<Platform, ConfigError> {
         config::from_value(self.tree(values), &self.origin)
@@ -515,5 +541,41 @@ mod tests {
         // A negative delay never goes before the start.
         let c = replay(&t[..3], &rows[..3], 1000.0, -0.002);
         assert_eq!(c.ticks, [0, 1, 2]);
+    }
+
+    #[test]
+    fn the_rounding_floor_is_each_scored_encoder_channels_count_over_its_range() {
+        // Three encoder channels with ranges 0.1, 0.2 and 0.3 rad, three effort channels
+        // (smoothed, so not counted), and targets.
+        let mut text =
+            String::from("t,thetam1,thetam2,thetam3,tau1,tau2,tau3,target1,target2,target3\n");
+        for k in 0..50 {
+            let s = (k % 2) as f64;
+            text.push_str(&format!(
+                "{},{},{},{},{s},{s},{s},0,0,0\n",
+                k as f64 / 100.0,
+                0.1 * s,
+                0.2 * s,
+                0.3 * s
+            ));
+        }
+        let rec = FitRecording::parse(&text, "r.csv", 3).unwrap();
+        let platform = config::load(std::path::Path::new("config/t1r2.toml")).unwrap();
+        let q = crate::sim::Sim::new(&platform).params().quantum;
+        let want: f64 = [0.1_f64, 0.2, 0.3]
+            .iter()
+            .map(|r| (q / r).powi(2) / 12.0)
+            .sum();
+        let all: Vec<String> = vec!["thetam*".into(), "tau*".into()];
+        let (p, _) =
+            Problem::new(&platform, &["plate.mass".into()], &rec, Some(&all), 0.0).unwrap();
+        assert_eq!(p.scored.len(), 6);
+        let got = p.rounding_floor(&p.values(&[0.0])).unwrap();
+        assert!((got - want).abs() <= 1e-12 * want, "{got} against {want}");
+        // Without an encoder channel there is none.
+        let efforts: Vec<String> = vec!["tau*".into()];
+        let (p, _) =
+            Problem::new(&platform, &["plate.mass".into()], &rec, Some(&efforts), 0.0).unwrap();
+        assert_eq!(p.rounding_floor(&p.values(&[0.0])).unwrap(), 0.0);
     }
 }

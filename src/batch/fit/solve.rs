@@ -16,7 +16,11 @@
 //!    (below), when ‖r‖² is 0
 //!    to rounding (the model reproduces the recording), or when no step lowers it and either the
 //!    Gauss–Newton model predicts less than [`PREDICTED_GAIN`] of it to gain (the misfit is
-//!    at its floor: encoder quantisation, chatter, jitter) or the Gauss–Newton step is within every
+//!    at its floor: encoder quantisation, chatter, jitter), or less than the recording's
+//!    rounding floor (the `floor` argument: what the encoder's counts alone put into ‖r‖²,
+//!    [`super::model::Problem::rounding_floor`]; a gain below it is a change the recording's
+//!    resolution cannot show, and at that level the misfit is a staircase in the parameters
+//!    that no smooth local model follows), or the Gauss–Newton step is within every
 //!    parameter's 1-σ uncertainty (a live recording's jitter: the data cannot tell the
 //!    remaining step from where the search is). Not converged: the iteration limit, or no step
 //!    lowers ‖r‖² while the local model points beyond the uncertainty. "Converged" thus means:
@@ -146,11 +150,13 @@ fn step(a: &DMatrix<f64>, g: &DVector<f64>, lambda: f64) -> Option<DVector<f64>>
 }
 
 /// Levenberg–Marquardt from u = 0, where the residuals and the Jacobian are `start`, at most
-/// `max_iterations` Jacobians.
+/// `max_iterations` Jacobians; `floor` is the part of ‖r‖² the recording's rounding puts there
+/// (0: none known).
 pub fn minimise<R: Residuals>(
     f: &R,
     start: (Vec<f64>, DMatrix<f64>),
     max_iterations: usize,
+    floor: f64,
     mut progress: impl FnMut(usize, f64, f64),
 ) -> Result<Outcome, String> {
     let (mut r, j0) = start;
@@ -248,6 +254,11 @@ pub fn minimise<R: Residuals>(
                     "no step lowers the misfit, and the local model predicts less than 0.1 % of it to gain".into(),
                 );
             }
+            if predicted <= floor {
+                break Status::Converged(format!(
+                    "no step lowers the misfit, and the gain the local model predicts ({predicted:.3e}) is below what the encoder's rounding alone puts into it ({floor:.3e})"
+                ));
+            }
             if let Some(gn) = gauss_newton.as_ref() {
                 if within(gn, &sigma, 1.0) {
                     break Status::Converged(
@@ -339,7 +350,7 @@ mod tests {
         let u = vec![0.0; p];
         let r = f.residuals(&u).unwrap();
         let (j, _) = jacobian(f, &u, &r);
-        minimise(f, (r, j), max_iterations, |_, _, _| {}).unwrap()
+        minimise(f, (r, j), max_iterations, 0.0, |_, _, _| {}).unwrap()
     }
 
     #[test]
@@ -389,5 +400,69 @@ mod tests {
         assert!(out.status.converged(), "{:?}", out.status);
         assert_eq!(out.jacobian_start.column(1).norm(), 0.0);
         assert!((out.u[0] - 1.0).abs() < 1e-9);
+    }
+
+    /// Why this rule exists: a live vmp fit stopped short of "converged" at the encoder's
+    /// floor in 2 of 5 runs ("no step lowers the misfit, yet the local model predicts … to
+    /// gain"), with every value within 1.4 % and the misfit below the counts' own rounding.
+    /// The misfit of a rounded signal is a staircase in the parameters: no smooth local model
+    /// follows it there, and the gain it predicts is smaller than the rounding can show.
+    #[test]
+    fn a_staircase_misfit_at_the_encoders_floor_is_convergence_not_failure() {
+        // Three parameters of a signal recorded in counts of q, fitted by a model that rounds
+        // the same way (as a simulated encoder does); u in units of the start (1, 1, 0.25).
+        let (n, q) = (500, 2e-3);
+        let xs: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1) as f64).collect();
+        let counts = |v: f64| (v / q).round() * q;
+        let signal =
+            |a: f64, b: f64, c: f64, x: f64| a * (3.0 * x).sin() + b * x * x + c * (7.0 * x).cos();
+        let recorded: Vec<f64> = xs
+            .iter()
+            .map(|&x| counts(signal(1.3, 0.8, 0.2, x)))
+            .collect();
+        let (lo, hi) = recorded
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
+        let w = 1.0 / ((hi - lo) * (n as f64).sqrt());
+        let f = |u: &[f64]| -> Option<Vec<f64>> {
+            Some(
+                xs.iter()
+                    .zip(&recorded)
+                    .map(|(&x, r)| {
+                        (counts(signal(1.0 + u[0], 1.0 + u[1], 0.25 * (1.0 + u[2]), x)) - r) * w
+                    })
+                    .collect(),
+            )
+        };
+        let floor = (q / (hi - lo)).powi(2) / 12.0;
+        let search = |floor: f64| {
+            let u = vec![0.0; 3];
+            let r = f.residuals(&u).unwrap();
+            let (j, _) = jacobian(&f, &u, &r);
+            minimise(&f, (r, j), 100, floor, |_, _, _| {}).unwrap()
+        };
+        let truth = [0.3, -0.2, -0.2];
+        // Without the floor: stopped at the staircase, not converged, though at the truth.
+        let blind = search(0.0);
+        let Status::NotConverged(why) = &blind.status else {
+            panic!("{:?}", blind.status);
+        };
+        assert!(why.starts_with("no step lowers the misfit"), "{why}");
+        // With it: the same point, converged, and said why.
+        let out = search(floor);
+        let Status::Converged(why) = &out.status else {
+            panic!("{:?}", out.status);
+        };
+        assert!(
+            why.contains("below what the encoder's rounding alone puts into it"),
+            "{why}"
+        );
+        assert_eq!(out.u, blind.u);
+        assert!(out.cost < floor, "{} against {floor}", out.cost);
+        for (u, t) in out.u.iter().zip(truth) {
+            assert!((u - t).abs() < 1e-3, "{:?}", out.u);
+        }
     }
 }
