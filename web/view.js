@@ -375,6 +375,8 @@
         flags: Array.from({ length: this.n }, (_, m) => this.c['flags' + m][j]),
         pose: [0, 1, 2, 3, 4, 5].map((a) => lerp('pose' + a)),
         index: j,
+        // The frame in force at this time (the last at or before it): what a state shows.
+        before: w >= 1 ? j : i,
       };
     }
   }
@@ -722,6 +724,7 @@
     const names = {
       measured: scene.kind === 'rotary' ? 'measured angles' : 'measured lengths',
       effort: 'efforts', speed: 'speeds', flags: 'actuator flags', imu: 'IMU', host: 'host commands',
+      state: 'controller state',
     };
     // What the file lacks, and what is derived from what it has (the state panel).
     const lacking = Object.keys(names).filter((k) => channels[k] === 'absent').map((k) => names[k]);
@@ -752,9 +755,18 @@
   }
   let replayCounters = {};
 
-  function replayStatus(j) {
+  function replayStatus(j, before) {
     const c = Object.assign({}, replayCounters);
     const rec = player.rec;
+    // The real controller's state as recorded (a shadow recording), named in its dialect;
+    // a file without it says "replay", never a state it does not have.
+    if (rec.state && before < rec.state.length) {
+      const code = rec.state[before];
+      const name = (rec.state_names && rec.state_names[String(code)]) || `state ${code}`;
+      setPill($('state'), `${name} (recorded)`, stateClass(name));
+    } else {
+      setPill($('state'), 'replay', '');
+    }
     if (rec.host_count) {
       let n = 0;
       for (let i = 0; i <= j && i < rec.host_count.length; i++) n += rec.host_count[i];
@@ -796,7 +808,7 @@
       }
       frame = hist.at(player.time);
       $('clock').textContent = `${player.time.toFixed(3)} / ${player.t1.toFixed(3)} s`;
-      if (frame && frame.index !== lastStatusIndex) { replayStatus(frame.index); lastStatusIndex = frame.index; }
+      if (frame && frame.index !== lastStatusIndex) { replayStatus(frame.index, frame.before); lastStatusIndex = frame.index; }
       drawCharts(hist, player.time);
     } else if (scene && hist) {
       frame = liveFrame();

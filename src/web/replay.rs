@@ -5,7 +5,9 @@
 //! [`MAX_FRAMES`] frames in all (a long session is thinned evenly): the page plays it at its
 //! own frame rate and nothing finer is drawn. The actuator flags of the rows left out are
 //! OR-ed into the next kept row, so a saturation shorter than a frame still shows. A
-//! recording's host columns (`host_kind`, `host_count`) come along when present, and so does
+//! recording's host columns (`host_kind`, `host_count`) and a shadow recording's `state` (the
+//! real controller's state code, named in the dialect of the platform's `[server]` table) come
+//! along when present, and so does
 //! the virtual IMU (`accel_x..z`, `gyro_x..z`: the filtered specific force and angular rate,
 //! as the live view shows them).
 //!
@@ -107,6 +109,8 @@ pub struct Channels {
     pub imu: Source,
     /// The host columns (`host_kind`, `host_count`): `file` or `absent`.
     pub host: Source,
+    /// The controller's state (`state`, a shadow recording's): `file` or `absent`.
+    pub state: Source,
 }
 
 impl Channels {
@@ -120,6 +124,7 @@ impl Channels {
             ("actuator flags", self.flags),
             ("IMU", self.imu),
             ("host commands", self.host),
+            ("controller state", self.state),
         ]
         .into_iter()
         .filter(|(_, s)| *s == Source::Absent)
@@ -164,6 +169,10 @@ pub struct Recording {
     /// previous kept frame.
     pub host_kind: Option<Vec<f64>>,
     pub host_count: Option<Vec<u64>>,
+    /// A shadow recording's state codes (the real controller's, in its dialect's codes), and
+    /// each code's name in that dialect ([`state_name`]).
+    pub state: Option<Vec<u32>>,
+    pub state_names: std::collections::BTreeMap<u32, String>,
     /// The virtual IMU, sensor frame, when the file has it: specific force (m/s²) and angular
     /// rate (rad/s), x, y, z each.
     pub specific_force: Option<Vec<Vec<f32>>>,
@@ -183,6 +192,7 @@ struct Columns {
     flags: Option<Vec<usize>>,
     host_kind: Option<usize>,
     host_count: Option<usize>,
+    state: Option<usize>,
     /// `accel_x..z` then `gyro_x..z`, when the file has all six.
     imu: Option<Vec<usize>>,
 }
@@ -212,6 +222,7 @@ impl Columns {
             pose,
             imu: present(&self.imu),
             host: present(&self.host_kind.zip(self.host_count)),
+            state: present(&self.state),
         }
     }
 }
@@ -296,6 +307,7 @@ impl Recording {
             flags: maybe("flags"),
             host_kind: find("host_kind"),
             host_count: find("host_count"),
+            state: find("state"),
             imu: ["accel", "gyro"]
                 .iter()
                 .flat_map(|p| ["x", "y", "z"].map(|a| format!("{p}_{a}")))
@@ -323,6 +335,8 @@ impl Recording {
             pose: vec![Vec::new(); 6],
             host_kind: host.then(Vec::new),
             host_count: host.then(Vec::new),
+            state: (channels.state == Source::File).then(Vec::new),
+            state_names: Default::default(),
             specific_force: imu.then(|| vec![Vec::new(); 3]),
             angular_velocity: imu.then(|| vec![Vec::new(); 3]),
         };
@@ -340,14 +354,15 @@ impl Recording {
         while reader.read_record(&mut record).map_err(csv_err)? {
             rec.rows += 1;
             let line = record.position().map_or(rec.rows + 1, |p| p.line());
+            let bad = |i: usize, value: String| ReplayError::Number {
+                file: file.to_string(),
+                line,
+                column: headers.get(i).unwrap_or("?").to_string(),
+                value,
+            };
             let num = |i: usize| -> Result<f64, ReplayError> {
                 let v = record.get(i).unwrap_or("").trim();
-                v.parse::<f64>().map_err(|_| ReplayError::Number {
-                    file: file.to_string(),
-                    line,
-                    column: headers.get(i).unwrap_or("?").to_string(),
-                    value: v.to_string(),
-                })
+                v.parse::<f64>().map_err(|_| bad(i, v.to_string()))
             };
             let t = num(cols.t)?;
             if !t.is_finite() || t < previous {
@@ -359,7 +374,7 @@ impl Recording {
                 });
             }
             previous = t;
-            let mut row = Row::read(&cols, &num)?;
+            let mut row = Row::read(&cols, &num, &bad)?;
             match &cols.pose {
                 None => {
                     // No pose in the file: where the positions put the plate (the last pose
@@ -389,6 +404,11 @@ impl Recording {
                 *acc |= f;
             }
             host_since += row.host_count;
+            if let Some(code) = row.state {
+                rec.state_names
+                    .entry(code)
+                    .or_insert_with(|| state_name(platform.server.dialect, code));
+            }
             // (a tolerance: t = k/rate is not exactly the sum of the steps)
             if t >= next_t - step * 1e-6 {
                 rec.push(&row, &flags_since, host_since);
@@ -441,6 +461,9 @@ impl Recording {
         }
         if let Some(c) = &mut self.host_count {
             c.push(host);
+        }
+        if let (Some(s), Some(code)) = (&mut self.state, row.state) {
+            s.push(code);
         }
         let (force, rate) = row.imu.split_at(row.imu.len().min(3));
         put(&mut self.specific_force, &f32s(force));
@@ -495,6 +518,9 @@ impl Recording {
         if let Some(c) = &mut self.host_count {
             keep(c, |a, b| a + b);
         }
+        if let Some(s) = &mut self.state {
+            keep(s, |_, b| b);
+        }
         self.frames = self.t.len();
     }
 
@@ -524,6 +550,8 @@ struct Row {
     pose: Vec<f64>,
     host_kind: f64,
     host_count: u64,
+    /// The state code (`None` without the column).
+    state: Option<u32>,
     /// Specific force x, y, z then angular rate x, y, z (empty without the IMU columns).
     imu: Vec<f64>,
 }
@@ -532,6 +560,7 @@ impl Row {
     fn read(
         c: &Columns,
         num: &dyn Fn(usize) -> Result<f64, ReplayError>,
+        bad: &dyn Fn(usize, String) -> ReplayError,
     ) -> Result<Row, ReplayError> {
         let all = |idx: &[usize]| idx.iter().map(|&i| num(i)).collect::<Result<Vec<_>, _>>();
         let or_empty = |idx: &Option<Vec<usize>>| match idx {
@@ -568,9 +597,52 @@ impl Row {
                 .map(num)
                 .transpose()?
                 .map_or(0, |v| v.clamp(0.0, u32::MAX as f64) as u64),
+            state: c.state.map(|i| code(i, num, bad)).transpose()?,
             imu: c.imu.as_deref().map(all).transpose()?.unwrap_or_default(),
         })
     }
+}
+
+/// Column `i` as a state code: a whole number from 0 to 2³²−1 (the recorder writes the code
+/// as it came off the wire); anything else is refused, by `bad`, naming the value.
+fn code(
+    i: usize,
+    num: &dyn Fn(usize) -> Result<f64, ReplayError>,
+    bad: &dyn Fn(usize, String) -> ReplayError,
+) -> Result<u32, ReplayError> {
+    let v = num(i)?;
+    if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&v) {
+        Ok(v as u32)
+    } else {
+        Err(bad(i, format!("{v} (not a state code)")))
+    }
+}
+
+/// The name of state `code` in `dialect`'s codes, as its controller reports it (vmp: the
+/// feedback's state byte; Moog: bits 0–3 of the status word); a code the dialect does not
+/// define is "unknown state N".
+pub fn state_name(dialect: crate::server::DialectKind, code: u32) -> String {
+    use crate::server::DialectKind;
+    use vmp_protocol::moog::wire::{status, MachineState};
+    use vmp_protocol::vmp::wire::WireState;
+    let known: Option<&str> = match dialect {
+        DialectKind::Vmp => match u8::try_from(code).map(WireState::from) {
+            Ok(WireState::Parked) => Some("parked"),
+            Ok(WireState::Engaging) => Some("engaging"),
+            Ok(WireState::Engaged) => Some("engaged"),
+            Ok(WireState::Parking) => Some("parking"),
+            Ok(WireState::Fault) => Some("fault"),
+            Ok(WireState::Unknown(_)) | Err(_) => None,
+        },
+        DialectKind::Moog6dof2000e if code & !status::STATE_MASK == 0 => {
+            match MachineState::from_code(code) {
+                MachineState::Unknown(_) => None,
+                m => Some(m.name()),
+            }
+        }
+        DialectKind::Moog6dof2000e | DialectKind::Smc3 => None,
+    };
+    known.map_or_else(|| format!("unknown state {code}"), str::to_string)
 }
 
 #[cfg(test)]
@@ -630,7 +702,7 @@ mod tests {
         // Everything else is the file's own.
         let all = serde_json::json!({
             "theta": "file", "measured": "file", "effort": "file", "speed": "file",
-            "flags": "file", "pose": "file", "imu": "file", "host": "absent"
+            "flags": "file", "pose": "file", "imu": "file", "host": "absent", "state": "absent"
         });
         assert_eq!(json["channels"], all);
         for k in ["measured", "effort", "speed", "flags"] {
@@ -967,7 +1039,8 @@ mod tests {
             Some(10)
         );
         assert_eq!(rec.host_kind.as_ref().map(Vec::len), Some(rec.frames));
-        // A `vmp serve --record` file has every channel: nothing absent, nothing derived.
+        // A `vmp serve --record` file has every channel but the controller's state (its
+        // recorder writes none): nothing else absent, nothing derived.
         let c = rec.channels;
         assert!(
             [c.theta, c.measured, c.effort, c.speed, c.flags, c.pose, c.imu, c.host]
@@ -975,6 +1048,99 @@ mod tests {
                 .all(|s| *s == Source::File),
             "{c:?}"
         );
-        assert!(c.absent().is_empty());
+        assert_eq!(c.absent(), ["controller state"]);
+    }
+
+    /// A shadow recording's `state` column comes along, each code named in the dialect of
+    /// the platform's `[server]` table; a file without it has none (not "replay" dressed up as
+    /// a state); a code that is not a whole number is refused with its line.
+    #[test]
+    fn a_shadow_recordings_state_is_named_in_its_dialect() {
+        use crate::server::DialectKind;
+        use crate::shadow::decode::Observation;
+        let vmp = shipped("t3r3.toml");
+        assert_eq!(vmp.server.dialect, DialectKind::Vmp);
+        let code = |k: usize| match k {
+            0..=4 => 0,
+            5..=9 => 1,
+            10..=24 => 2,
+            _ => 4,
+        };
+        let text = shadow_file(
+            DialectKind::Vmp,
+            6,
+            30,
+            |k| Observation {
+                sim_time: Some(k as f64 / 100.0),
+                targets: Some(vec![0.2; 6]),
+                measured: Some(vec![0.1; 6]),
+                speed: Some(vec![0.0; 6]),
+                effort: Some(vec![1.0; 6]),
+                pose: Some([0.0; 6]),
+                state: Some(code(k)),
+                faults: 0,
+            },
+            |_| vec![0.0; 6],
+        );
+        let rec = Recording::from_reader(text.as_bytes(), "vmp.csv", &vmp).expect("read");
+        assert_eq!(rec.channels.state, Source::File);
+        assert_eq!(rec.state, Some((0..30).map(code).collect::<Vec<u32>>()));
+        let names: Vec<(u32, &str)> = rec
+            .state_names
+            .iter()
+            .map(|(k, v)| (*k, v.as_str()))
+            .collect();
+        assert_eq!(
+            names,
+            [(0, "parked"), (1, "engaging"), (2, "engaged"), (4, "fault")]
+        );
+        let json = json_of(&rec);
+        assert_eq!(json["state"][12], 2);
+        assert_eq!(json["state_names"]["4"], "fault");
+
+        // Moog: the status word's machine state codes; one it does not define is said so.
+        let moog = shipped("moog-6dof2000e.toml");
+        assert_eq!(moog.server.dialect, DialectKind::Moog6dof2000e);
+        let text = shadow_file(
+            DialectKind::Moog6dof2000e,
+            6,
+            20,
+            |k| Observation {
+                pose: Some([0.0; 6]),
+                state: Some(if k < 15 { 3 } else { 5 }),
+                ..Observation::default()
+            },
+            |_| vec![0.0; 6],
+        );
+        let rec = Recording::from_reader(text.as_bytes(), "moog.csv", &moog).expect("read");
+        let names: Vec<(u32, &str)> = rec
+            .state_names
+            .iter()
+            .map(|(k, v)| (*k, v.as_str()))
+            .collect();
+        assert_eq!(names, [(3, "engaged"), (5, "unknown state 5")]);
+        assert_eq!(
+            state_name(DialectKind::Moog6dof2000e, 0x13),
+            "unknown state 19"
+        );
+        assert_eq!(state_name(DialectKind::Vmp, 300), "unknown state 300");
+
+        // A run output has no state: absent, and listed as such.
+        let rec =
+            Recording::from_reader(csv(20, 100.0, 0).as_bytes(), "run.csv", &t1r2()).expect("read");
+        assert_eq!(rec.channels.state, Source::Absent);
+        assert!(rec.channels.absent().contains(&"controller state"));
+        assert!(json_of(&rec)["state"].is_null());
+
+        // A state that is not a code: refused with the line and the column.
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        lines[4] = format!("{},2.5", lines[4].rsplit_once(',').expect("cells").0);
+        let bad = lines.join("\n");
+        let err = Recording::from_reader(bad.as_bytes(), "moog.csv", &moog).expect_err("refused");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("line 5") && msg.contains("`state`") && msg.contains("2.5"),
+            "{msg}"
+        );
     }
 }

@@ -98,6 +98,8 @@ const PAGE_FACTS: &str = r#"(() => {
     absent: document.getElementById('absent-row').hidden ? null : document.getElementById('absent').textContent,
     derived: document.getElementById('derived-row').hidden ? null : document.getElementById('derived').textContent,
     faults: document.getElementById('faults').textContent,
+    state: document.getElementById('state').textContent,
+    clock: document.getElementById('clock').textContent,
     text: document.body.innerText,
   };
 })()"#;
@@ -252,14 +254,15 @@ fn the_replay_plays_pauses_scrubs_and_changes_speed_in_the_browser() {
         "the charts follow the scrubbed time"
     );
 
-    // The run output has every channel but the host's (a `vmp run` has no host): the IMU
+    // The run output has every channel but the host's and the controller state (a `vmp run`
+    // has neither): the state says "replay", the IMU
     // charts are drawn, not the "not in this file" note, nothing is derived, every actuator
     // has its flags.
     let facts = b.eval(PAGE_FACTS);
     assert_eq!(facts["notes"], serde_json::json!([]), "{facts}");
     assert_eq!(facts["captions"], serde_json::json!([]), "{facts}");
     assert_eq!(
-        facts["absent"], "not in this file: host commands",
+        facts["absent"], "not in this file: host commands, controller state",
         "{facts}"
     );
     assert!(facts["derived"].is_null(), "{facts}");
@@ -326,6 +329,30 @@ fn the_replay_plays_pauses_scrubs_and_changes_speed_in_the_browser() {
     b.screenshot(&shot("web-replay.png"));
     drop(b);
     assert!(view.stop().success());
+}
+
+/// The name (by `name`) of the state code in `file`'s last row at or before the time the page's
+/// clock shows (`facts`).
+fn recorded_state(file: &Path, facts: &serde_json::Value, name: impl Fn(u32) -> String) -> String {
+    let shown: f64 = facts["clock"]
+        .as_str()
+        .and_then(|s| s.split(' ').next()?.parse().ok())
+        .expect("the clock");
+    let text = std::fs::read_to_string(file).expect("the recording");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).expect(n);
+    let (t, st) = (col("t"), col("state"));
+    let mut code = None;
+    for l in lines {
+        let cells: Vec<&str> = l.split(',').collect();
+        let at: f64 = cells[t].parse().expect("t");
+        if at > shown + 1e-9 {
+            break;
+        }
+        code = Some(cells[st].parse::<f64>().expect("state") as u32);
+    }
+    name(code.expect("a row before the shown time"))
 }
 
 /// Open `vmp view` of `file` and wait until the recording is loaded and the panel filled; scrub
@@ -426,6 +453,13 @@ fn the_page_of_a_shadow_recording_says_what_is_not_in_the_file() {
     );
     assert_eq!(facts["host"], "not in this file");
     assert_eq!(facts["faults"], "not in this file");
+    // The base's state as recorded at the shown time, named as the Moog status word names it.
+    let want = recorded_state(&dir.join("moog.csv"), &facts, |c| {
+        vmp_protocol::moog::wire::MachineState::from_code(c)
+            .name()
+            .to_string()
+    });
+    assert_eq!(facts["state"], format!("{want} (recorded)"), "{facts}");
     let series = series.as_array().expect("charts").clone();
     assert_eq!(series.len(), 6 + 5);
     for (i, s) in series[..6].iter().enumerate() {
@@ -463,6 +497,10 @@ fn the_page_of_a_shadow_recording_says_what_is_not_in_the_file() {
         "{facts}"
     );
     assert!(!text.contains('%'), "{text}");
+    let want = recorded_state(&dir.join("vmp.csv"), &facts, |c| {
+        ["parked", "engaging", "engaged", "parking", "fault"][c as usize].to_string()
+    });
+    assert_eq!(facts["state"], format!("{want} (recorded)"), "{facts}");
     assert_eq!(
         strings(&facts["notes"]),
         ["not in this file"; 2],
