@@ -140,6 +140,12 @@ pub struct BenchArgs {
     /// at normal priority on the other CPU instead.
     #[arg(long)]
     pub low_latency: bool,
+    /// With --through-shadow: who forwards the shadow's traffic, `relay` (its threads) or
+    /// `kernel` (an nftables table, the shadow watching through a packet tap: as
+    /// `vmp shadow --forward kernel`; root). With `kernel` the --shadow-* relay options do not
+    /// apply, --low-latency sets the daemons and the host only.
+    #[arg(long, value_enum, default_value_t = crate::shadow::Forward::Relay)]
+    pub forward: crate::shadow::Forward,
 }
 
 /// The dialect `vmp bench-serve` measures.
@@ -822,6 +828,7 @@ mod tests {
             shadow_cpu: None,
             shadow_busy_poll: false,
             low_latency: false,
+            forward: crate::shadow::Forward::Relay,
         }
     }
 

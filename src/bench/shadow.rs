@@ -26,7 +26,20 @@ use crate::config::Platform;
 use crate::server::settings::ServerSettings;
 use crate::server::worker;
 use crate::shadow::relay::{self, Tuning};
-use crate::shadow::{Session, ShadowArgs};
+use crate::shadow::{Forward, Session, ShadowArgs};
+
+/// A loopback port free for both UDP and TCP just now (bound, then released), for the kernel
+/// path, which forwards a fixed port.
+fn free_port() -> anyhow::Result<u16> {
+    for _ in 0..100 {
+        let u = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let port = u.local_addr()?.port();
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return Ok(port);
+        }
+    }
+    bail!("no loopback port free for both UDP and TCP")
+}
 
 /// Where the threads on the path run and at which priority.
 struct Setup {
@@ -87,11 +100,17 @@ impl Setup {
             None => path_cpu,
             c => c,
         };
+        // The kernel path has no relay threads to place.
+        let kernel = args.forward == Forward::Kernel;
         Setup {
-            shadow: Tuning {
-                rt_priority: shadow_rt,
-                cpu: shadow_cpu,
-                busy_poll: busy,
+            shadow: if kernel {
+                Tuning::default()
+            } else {
+                Tuning {
+                    rt_priority: shadow_rt,
+                    cpu: shadow_cpu,
+                    busy_poll: busy,
+                }
             },
             net_cpu: if ll { path_cpu } else { None },
             host_rt: if ll { HOST_RT } else { 0 },
@@ -162,10 +181,22 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     let behind = start_on(platform, settings.clone(), setup.net_cpu)?;
     let mut p = platform.clone();
     p.server = settings;
+    if args.forward == Forward::Kernel
+        && (args.shadow_rt_priority != 0
+            || args.shadow_cpu.is_some()
+            || args.shadow_busy_poll
+            || args.shadow_spin_us != 0)
+    {
+        bail!("--forward kernel: the --shadow-* relay options do not apply (no relay threads)");
+    }
+    let listen = match args.forward {
+        Forward::Relay => "127.0.0.1:0".to_string(),
+        Forward::Kernel => format!("127.0.0.1:{}", free_port()?),
+    };
     let sargs = ShadowArgs {
         config: PathBuf::from(&p.origin),
         real: behind.addr.to_string(),
-        listen: vec!["127.0.0.1:0".into()],
+        listen: vec![listen],
         record: None,
         report: None,
         window: 10.0,
@@ -176,11 +207,13 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         rt_priority: setup.shadow.rt_priority,
         cpu: setup.shadow.cpu,
         busy_poll: setup.shadow.busy_poll,
+        forward: args.forward,
     };
     let shadow = Session::start(&p, &sargs)?;
     println!(
-        "setup: {}; shadow relay: {}; shadow model: nice 10{}",
+        "setup: {}; shadow forward {}: {}; shadow model: nice 10{}",
         setup.describe(&p.server),
+        args.forward.name(),
         shadow.relay_settings(),
         setup
             .shadow
@@ -257,8 +290,15 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         paired.q(0.9),
         paired.q(0.99)
     );
+    let tap = match &report["kernel_tap"] {
+        serde_json::Value::Null => String::new(),
+        t => format!(
+            ", tap: {} kernel drops, {} malformed",
+            t["kernel_drops"], t["malformed"]
+        ),
+    };
     println!(
-        "shadow: {} rows compared, worst {} {} %, {} queue drops{}{}",
+        "shadow: {} rows compared, worst {} {} %, {} queue drops{tap}{}{}",
         report["rows"],
         report["worst_channel"]["name"],
         report["worst_channel"]["nrmse_pct"],

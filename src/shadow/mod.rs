@@ -43,6 +43,7 @@
 //! R.csv --config F` and `vmp fit --config F --recording R.csv --free …` read both.
 
 pub mod decode;
+pub mod kernel;
 pub mod model;
 pub mod record;
 pub mod relay;
@@ -69,6 +70,26 @@ use model::{Model, ModelDialect};
 use record::{Layout, Recorder};
 use relay::{Dir, RelayCounters, Tap, TapEvent};
 use report::{Delays, Watch, Window};
+
+/// Who forwards the traffic between the host and the real controller.
+#[derive(clap::ValueEnum, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum Forward {
+    /// The shadow's own relay threads, in user space (every transport).
+    #[default]
+    Relay,
+    /// The kernel (an nftables DNAT table), the shadow watching through a packet tap: no
+    /// user-space hop on the path (Linux, UDP and TCP, CAP_NET_ADMIN + CAP_NET_RAW).
+    Kernel,
+}
+
+impl Forward {
+    pub fn name(self) -> &'static str {
+        match self {
+            Forward::Relay => "relay",
+            Forward::Kernel => "kernel",
+        }
+    }
+}
 
 /// `vmp shadow`: arguments.
 #[derive(clap::Args, Debug, Clone)]
@@ -123,9 +144,29 @@ pub struct ShadowArgs {
     /// machine with a core to spare).
     #[arg(long)]
     pub busy_poll: bool,
+    /// Who forwards the traffic: `relay` (the shadow's threads) or `kernel` (an nftables
+    /// table `vmp_shadow_<first listen port>`, the shadow watching through a packet tap;
+    /// Linux, UDP and TCP, needs CAP_NET_ADMIN and CAP_NET_RAW; `docs/shadow.md`).
+    #[arg(long, value_enum, default_value_t = Forward::Relay)]
+    pub forward: Forward,
 }
 
 impl ShadowArgs {
+    /// The kernel path has no relay threads to tune: the first relay option given.
+    fn relay_option_given(&self) -> Option<&'static str> {
+        if self.rt_priority != 0 {
+            Some("--rt-priority")
+        } else if self.cpu.is_some() {
+            Some("--cpu")
+        } else if self.busy_poll {
+            Some("--busy-poll")
+        } else if self.spin_us != 0 {
+            Some("--spin-us")
+        } else {
+            None
+        }
+    }
+
     /// The relay threads' scheduling.
     pub fn tuning(&self) -> relay::Tuning {
         relay::Tuning {
@@ -300,6 +341,11 @@ pub struct Session {
     args: ShadowArgs,
     platform: Platform,
     stop: Arc<AtomicBool>,
+    /// How the traffic is forwarded, in words.
+    forwarding: String,
+    /// `--forward kernel`: the nftables table, deleted when this is dropped (every exit
+    /// path but SIGKILL).
+    table: Option<kernel::nft::Table>,
     threads: Vec<std::thread::JoinHandle<()>>,
     model_thread: std::thread::JoinHandle<ModelSide>,
     counters: Arc<RelayCounters>,
@@ -321,6 +367,19 @@ impl Session {
         let listen = listen_for(&real, &settings, args, &platform.origin)?;
         let tuning = args.tuning();
         let model_cpus = check_tuning(&tuning)?;
+        // The kernel path: everything checked before anything starts.
+        let plan = match (args.forward, &real) {
+            (Forward::Relay, _) => None,
+            (Forward::Kernel, Real::Device(p)) => {
+                return Err(kernel::KernelError::Serial(p.display().to_string()).into())
+            }
+            (Forward::Kernel, Real::Addr(addr)) => {
+                if let Some(opt) = args.relay_option_given() {
+                    return Err(kernel::KernelError::Tuning(opt).into());
+                }
+                Some(kernel::Plan::new(*addr, &listen.udp, &listen.tcp)?)
+            }
+        };
         // The model first: a dialect whose settings do not fit is an error before any bind.
         let model = Model::new(&settings, platform)?;
 
@@ -330,8 +389,39 @@ impl Session {
 
         let mut threads = Vec::new();
         let (mut lines, mut listening, mut udp, mut tcp) = (vec![], vec![], vec![], vec![]);
-        match &real {
-            Real::Addr(addr) => {
+        let mut table = None;
+        let mut forwarding = tuning.describe(args.spin_us);
+        match (&real, &plan) {
+            (Real::Addr(_), Some(plan)) => {
+                // The tap first, then the table: no forwarded packet goes unseen.
+                threads.push(kernel::capture::spawn(
+                    plan.classifier.clone(),
+                    tap.clone(),
+                )?);
+                table = Some(
+                    match kernel::nft::Table::install(&plan.table, &plan.rules) {
+                        Ok(t) => t,
+                        Err(e) => {
+                            stop.store(true, Ordering::Relaxed);
+                            for t in threads {
+                                let _ = t.join();
+                            }
+                            return Err(e.into());
+                        }
+                    },
+                );
+                for (proto, l) in &plan.rules.listens {
+                    let (p, a) = (proto.name(), SocketAddr::V4(*l));
+                    lines.push(format!("listening {p} {a}"));
+                    listening.push(format!("{p}:{a}"));
+                    match proto {
+                        kernel::packet::Proto::Udp => udp.push(a),
+                        kernel::packet::Proto::Tcp => tcp.push(a),
+                    }
+                }
+                forwarding = kernel::describe(plan);
+            }
+            (Real::Addr(addr), None) => {
                 for s in relay::udp::bind_all(&listen.udp)? {
                     let a = s.local_addr()?;
                     lines.push(format!("listening udp {a}"));
@@ -354,7 +444,7 @@ impl Session {
                     threads.push(relay::tcp::spawn(l, *addr, tuning.clone(), tap.clone())?);
                 }
             }
-            Real::Device(path) => {
+            (Real::Device(path), _) => {
                 for (i, link) in listen.serial.iter().enumerate() {
                     let device = relay::serial::open_device(path)?;
                     let pty = relay::serial::open_pty(link)?;
@@ -375,18 +465,28 @@ impl Session {
             }
         }
         tracing::info!(
-            "shadowing {} at {} with the {} dialect; the model: {} ({}); relay: {}",
+            "shadowing {} at {} with the {} dialect; the model: {} ({}); forward {}: {}",
             args.real,
             listening.join(", "),
             settings.dialect.name(),
             platform.name(),
             platform.origin,
-            tuning.describe(args.spin_us)
+            args.forward.name(),
+            forwarding
         );
 
         let counters = tap.counters.clone();
         drop(tap);
-        let side = ModelSide::new(model, &settings, platform, args)?;
+        let side = match ModelSide::new(model, &settings, platform, args) {
+            Ok(s) => s,
+            Err(e) => {
+                stop.store(true, Ordering::Relaxed);
+                for t in threads {
+                    let _ = t.join();
+                }
+                return Err(e);
+            }
+        };
         let model_thread = {
             let stop = stop.clone();
             let counters = counters.clone();
@@ -399,6 +499,8 @@ impl Session {
             args: args.clone(),
             platform: platform.clone(),
             stop,
+            forwarding,
+            table,
             threads,
             model_thread,
             counters,
@@ -419,9 +521,14 @@ impl Session {
         RelayCounters::get(&self.counters.tap_drops)
     }
 
-    /// The relay's scheduling in words.
+    /// The relay's scheduling in words (or the kernel path's setup).
     pub fn relay_settings(&self) -> String {
-        self.args.tuning().describe(self.args.spin_us)
+        self.forwarding.clone()
+    }
+
+    /// `--forward kernel`: the nftables table's name.
+    pub fn table_name(&self) -> Option<&str> {
+        self.table.as_ref().map(|t| t.name.as_str())
     }
 
     /// What the kernel refused of it so far (`--rt-priority`, `--cpu`).
@@ -431,11 +538,13 @@ impl Session {
 
     /// Stop, let the model handle what was queued, write the recording and the report (and
     /// the `vmp compare` table on stdout when `table`); the report as JSON.
-    pub fn finish(self, table: bool) -> anyhow::Result<serde_json::Value> {
+    pub fn finish(mut self, table: bool) -> anyhow::Result<serde_json::Value> {
         self.stop.store(true, Ordering::Relaxed);
         for t in self.threads {
             let _ = t.join();
         }
+        // The kernel's forwarding ends with the shadow (the Drop would do it too, later).
+        drop(self.table.take());
         let side = self
             .model_thread
             .join()
@@ -881,6 +990,13 @@ impl ModelSide {
             "real": args.real,
             "listening": listening,
             "duration_s": duration_s,
+            "forward": args.forward.name(),
+            "kernel_tap": (args.forward == Forward::Kernel).then(|| serde_json::json!({
+                "kernel_drops": g(&counters.kernel_drops),
+                "malformed": g(&counters.tap_malformed),
+                "fragments": g(&counters.tap_fragments),
+                "tcp_gaps": g(&counters.tcp_gaps),
+            })),
             "relay_settings": {
                 "rt_priority": args.rt_priority,
                 "cpu": args.cpu,

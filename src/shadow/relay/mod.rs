@@ -75,6 +75,13 @@ pub struct RelayCounters {
     /// TCP connections accepted, and those closed because the real side could not be reached.
     pub tcp_connections: AtomicU64,
     pub tcp_upstream_failures: AtomicU64,
+    /// `--forward kernel`: packets the kernel dropped before the tap read them (its buffer
+    /// full), tapped packets that did not parse, IP fragments (skipped), TCP gaps (bytes the
+    /// tap never saw, given up; see `kernel::stream`).
+    pub kernel_drops: AtomicU64,
+    pub tap_malformed: AtomicU64,
+    pub tap_fragments: AtomicU64,
+    pub tcp_gaps: AtomicU64,
     /// What the kernel refused of the [`Tuning`] (each text once).
     pub refused: Mutex<Vec<String>>,
 }
@@ -285,7 +292,11 @@ impl Tap {
 
     /// The host's stream closed.
     pub fn closed(&self, peer: Peer) {
-        let t_ns = self.now_ns();
+        self.closed_at(self.now_ns(), peer);
+    }
+
+    /// The host's stream closed at `t_ns`.
+    pub fn closed_at(&self, t_ns: u64, peer: Peer) {
         self.offer(TapEvent::Closed { t_ns, peer });
     }
 
