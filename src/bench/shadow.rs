@@ -15,6 +15,13 @@
 //! `--shadow-busy-poll` set the shadow's relay as `vmp shadow --rt-priority/--cpu/--busy-poll`
 //! do, `--rt-priority`, `--net-rt-priority`, `--physics-cpu` the daemons'; `--low-latency`
 //! puts every thread on the path under SCHED_FIFO on one CPU ([`Setup`]).
+//!
+//! `--forward kernel`: the shadow as `vmp shadow --forward kernel` (an nftables table on a
+//! loopback port picked free, its tap feeding the model; root): there is no relay thread, so
+//! `--shadow-rt-priority`, `--shadow-busy-poll` and `--shadow-spin-us` are refused,
+//! `--shadow-cpu` keeps the tap and model threads off that CPU, and `--low-latency` places the
+//! daemons' and the host's threads and keeps the shadow's off the path's CPU. The setup line names the table and the tap; the shadow's line adds the
+//! tap's kernel drops and malformed packets.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -103,8 +110,12 @@ impl Setup {
         // The kernel path has no relay threads to place.
         let kernel = args.forward == Forward::Kernel;
         Setup {
+            // The kernel path: its tap and model kept off the path's CPU.
             shadow: if kernel {
-                Tuning::default()
+                Tuning {
+                    cpu: args.shadow_cpu.or(path_cpu),
+                    ..Tuning::default()
+                }
             } else {
                 Tuning {
                     rt_priority: shadow_rt,
@@ -182,10 +193,7 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     let mut p = platform.clone();
     p.server = settings;
     if args.forward == Forward::Kernel
-        && (args.shadow_rt_priority != 0
-            || args.shadow_cpu.is_some()
-            || args.shadow_busy_poll
-            || args.shadow_spin_us != 0)
+        && (args.shadow_rt_priority != 0 || args.shadow_busy_poll || args.shadow_spin_us != 0)
     {
         bail!("--forward kernel: the --shadow-* relay options do not apply (no relay threads)");
     }

@@ -137,7 +137,8 @@ pub struct ShadowArgs {
           value_parser = clap::value_parser!(u8).range(0..=i64::from(relay::MAX_RT_PRIORITY)))]
     pub rt_priority: u8,
     /// Pin every relay thread to this CPU (the one the traffic arrives on: the NIC's
-    /// interrupts; on loopback the host's) and keep the model thread off it.
+    /// interrupts; on loopback the host's) and keep the model thread off it. With
+    /// `--forward kernel`: keep the tap and model threads off it.
     #[arg(long, value_name = "N")]
     pub cpu: Option<usize>,
     /// UDP: poll the sockets in a loop, never sleeping (a CPU at 100 %: with --cpu, for a
@@ -152,12 +153,11 @@ pub struct ShadowArgs {
 }
 
 impl ShadowArgs {
-    /// The kernel path has no relay threads to tune: the first relay option given.
+    /// The kernel path has no relay threads to tune: the first relay option given (`--cpu`
+    /// keeps its meaning there: the CPU the traffic is on, the shadow's threads kept off it).
     fn relay_option_given(&self) -> Option<&'static str> {
         if self.rt_priority != 0 {
             Some("--rt-priority")
-        } else if self.cpu.is_some() {
-            Some("--cpu")
         } else if self.busy_poll {
             Some("--busy-poll")
         } else if self.spin_us != 0 {
@@ -397,6 +397,7 @@ impl Session {
                 threads.push(kernel::capture::spawn(
                     plan.classifier.clone(),
                     tap.clone(),
+                    model_cpus.clone(),
                 )?);
                 table = Some(
                     match kernel::nft::Table::install(&plan.table, &plan.rules) {
@@ -419,7 +420,7 @@ impl Session {
                         kernel::packet::Proto::Tcp => tcp.push(a),
                     }
                 }
-                forwarding = kernel::describe(plan);
+                forwarding = kernel::describe(plan, tuning.cpu);
             }
             (Real::Addr(addr), None) => {
                 for s in relay::udp::bind_all(&listen.udp)? {

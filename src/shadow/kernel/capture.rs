@@ -95,20 +95,34 @@ impl Sink {
     }
 }
 
-/// Open the tap for `ports` and start its thread.
-pub fn spawn(classifier: Classifier, tap: Tap) -> Result<JoinHandle<()>, KernelError> {
+/// Open the tap for the classifier's ports and start its thread (on `cpus` only, if given:
+/// off the traffic's CPU).
+pub fn spawn(
+    classifier: Classifier,
+    tap: Tap,
+    cpus: Option<Vec<usize>>,
+) -> Result<JoinHandle<()>, KernelError> {
     #[cfg(target_os = "linux")]
     {
         let ports = super::ports(&classifier);
         let sock = linux::Socket::open(&ports).map_err(KernelError::Tap)?;
         std::thread::Builder::new()
             .name("shadow-tap".into())
-            .spawn(move || linux::run(sock, Sink::new(classifier, tap)))
+            .spawn(move || {
+                if let Some(cpus) = cpus {
+                    if let Err(e) = crate::shadow::relay::restrict_to(&cpus) {
+                        tracing::warn!(
+                            "shadow: the tap thread not kept off the traffic's CPU ({e})"
+                        );
+                    }
+                }
+                linux::run(sock, Sink::new(classifier, tap))
+            })
             .map_err(KernelError::Tap)
     }
     #[cfg(not(target_os = "linux"))]
     {
-        let _ = (classifier, tap);
+        let _ = (classifier, tap, cpus);
         Err(KernelError::NotLinux)
     }
 }

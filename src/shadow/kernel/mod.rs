@@ -51,7 +51,7 @@ pub enum KernelError {
     IpForward(SocketAddr, String),
     #[error("--forward kernel: a listen address on loopback ({0}) with --real {1} on another machine needs net.ipv4.conf.all.route_localnet = 1 (now {2}): set it with `sysctl -w net.ipv4.conf.all.route_localnet=1`")]
     RouteLocalnet(SocketAddr, SocketAddr, String),
-    #[error("--forward kernel: {0} tunes the user-space relay's threads, and the kernel path has none (the tap thread is niced, off the traffic's path): drop it, or use --forward relay")]
+    #[error("--forward kernel: {0} tunes the user-space relay's threads, and the kernel path has none (the tap thread is niced, off the traffic's path; --cpu N keeps it and the model off CPU N): drop it, or use --forward relay")]
     Tuning(&'static str),
     #[error("cannot run `nft` ({0}): --forward kernel needs nftables (Debian/Ubuntu: `apt-get install nftables`)")]
     NoNft(std::io::Error),
@@ -254,7 +254,7 @@ pub fn ports(c: &Classifier) -> Vec<u16> {
 }
 
 /// The kernel path in words, for the log and the benchmark.
-pub fn describe(plan: &Plan) -> String {
+pub fn describe(plan: &Plan, off_cpu: Option<usize>) -> String {
     let ls: Vec<String> = plan
         .rules
         .listens
@@ -262,7 +262,7 @@ pub fn describe(plan: &Plan) -> String {
         .map(|(p, l)| format!("{} {l}", p.name()))
         .collect();
     format!(
-        "kernel: nftables table ip {} (DNAT {} → {}{}), AF_PACKET tap drained every {} ms at nice {}",
+        "kernel: nftables table ip {} (DNAT {} → {}{}), AF_PACKET tap drained every {} ms at nice {}{}",
         plan.table,
         ls.join(", "),
         plan.rules.real,
@@ -272,7 +272,10 @@ pub fn describe(plan: &Plan) -> String {
             ""
         },
         capture::DRAIN_EVERY.as_millis(),
-        capture::TAP_NICE
+        capture::TAP_NICE,
+        off_cpu
+            .map(|c| format!(", the tap and the model off CPU {c}"))
+            .unwrap_or_default()
     )
 }
 

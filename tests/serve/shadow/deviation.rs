@@ -14,7 +14,7 @@ use super::{moog_config, read_report, vmp_config, worst_pct, Proc};
 use crate::serve_common::{pace, tmpdir};
 
 /// How long the real daemon runs before the shadow starts, s (and the model's boot time).
-const BOOT_S: u64 = 2;
+pub(super) const BOOT_S: u64 = 2;
 
 /// Every axis moving, each at its own frequency (Hz) and amplitude (m, rad): no channel is
 /// nearly flat (a channel's NRMSE is over its own range).
@@ -25,7 +25,7 @@ fn motion(t: f64) -> [f64; 6] {
 }
 
 /// A Moog host through the shadow: engage, then 3 s of motion on every axis.
-fn drive_moog(addr: std::net::SocketAddr) {
+pub(super) fn drive_moog(addr: std::net::SocketAddr) {
     use vmp_protocol::moog::frame::vmp_to_moog;
     let host = MoogHost::with_timeout(addr, Duration::from_millis(500)).expect("host");
     host.engage(60.0).expect("ENGAGED through the shadow");
@@ -114,7 +114,7 @@ fn moog_shadow_of_an_unmodified_base_shows_no_deviation_and_of_a_heavier_one_a_c
 }
 
 /// The worst NRMSE % among the report's channels whose names start with one of `prefixes`.
-fn worst_of(report: &serde_json::Value, prefixes: &[&str]) -> f64 {
+pub(super) fn worst_of(report: &serde_json::Value, prefixes: &[&str]) -> f64 {
     report["compare"]["channels"]
         .as_array()
         .expect("channels")
@@ -245,7 +245,7 @@ fn check_replay_channels(v: &vmp::web::replay::Recording, names: &[String]) {
 }
 
 /// A vmp host through the shadow over UDP: engage, then 3 s of heave and roll as poses.
-fn drive_vmp(addr: std::net::SocketAddr) {
+pub(super) fn drive_vmp(addr: std::net::SocketAddr) {
     let mut host = VmpHost::with_timeout(addr, Duration::from_millis(500)).expect("host");
     host.engage().expect("engaged through the shadow");
     let t0 = Instant::now();

@@ -4,6 +4,7 @@
 
 pub(crate) mod deviation;
 mod errors;
+mod kernel;
 mod relay_bytes;
 mod serial;
 mod tuning;
@@ -216,32 +217,49 @@ impl Drop for Spy {
 }
 
 impl Spy {
+    /// The host side on its own socket, the daemon's on another (so that nothing but the
+    /// host's traffic is addressed to `addr`: what the kernel path's tap takes for a host's).
     pub fn udp(upstream: SocketAddr) -> Spy {
         let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
         sock.set_read_timeout(Some(Duration::from_millis(50)))
             .expect("timeout");
+        let up = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        up.connect(upstream).expect("connect");
+        up.set_read_timeout(Some(Duration::from_millis(50)))
+            .expect("timeout");
         let addr = sock.local_addr().expect("addr");
         let log: SpyLog = Arc::default();
         let stop = Arc::new(AtomicBool::new(false));
-        let (l, s) = (log.clone(), stop.clone());
+        let client: Arc<Mutex<Option<SocketAddr>>> = Arc::default();
+        let (l, s, c) = (log.clone(), stop.clone(), client.clone());
+        let (down, up2) = (
+            sock.try_clone().expect("clone"),
+            up.try_clone().expect("clone"),
+        );
         std::thread::spawn(move || {
-            let mut client = None;
             let mut buf = vec![0u8; 65_536];
             while !s.load(Ordering::Relaxed) {
                 let Ok((n, from)) = sock.recv_from(&mut buf) else {
                     continue;
                 };
                 let data = buf[..n].to_vec();
-                if from == upstream {
-                    if let Some(c) = client {
-                        let _ = sock.send_to(&data, c);
-                    }
-                    l.lock().expect("lock").push((false, data));
-                } else {
-                    client = Some(from);
-                    let _ = sock.send_to(&data, upstream);
-                    l.lock().expect("lock").push((true, data));
+                *c.lock().expect("lock") = Some(from);
+                let _ = up.send(&data);
+                l.lock().expect("lock").push((true, data));
+            }
+        });
+        let (l, s) = (log.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 65_536];
+            while !s.load(Ordering::Relaxed) {
+                let Ok(n) = up2.recv(&mut buf) else {
+                    continue;
+                };
+                let data = buf[..n].to_vec();
+                if let Some(to) = *client.lock().expect("lock") {
+                    let _ = down.send_to(&data, to);
                 }
+                l.lock().expect("lock").push((false, data));
             }
         });
         Spy { addr, log, stop }
