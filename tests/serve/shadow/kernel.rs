@@ -385,7 +385,7 @@ fn refused(args: &[&str]) -> String {
 }
 
 #[test]
-fn kernel_path_refuses_a_busy_port_a_serial_real_port_0_and_relay_options() {
+fn kernel_path_refuses_a_busy_port_a_serial_real_port_0_no_capabilities_and_relay_options() {
     if !kernel_tests() {
         return;
     }
@@ -422,6 +422,22 @@ fn kernel_path_refuses_a_busy_port_a_serial_real_port_0_and_relay_options() {
     let err = refused(&args);
     assert!(
         err.contains("serial --real") && err.contains("--forward relay"),
+        "{err}"
+    );
+    // Without the capabilities (root drops them for this run: setpriv, util-linux): refused,
+    // naming both.
+    let out = std::process::Command::new("setpriv")
+        .args(["--bounding-set", "-net_admin,-net_raw", "--"])
+        .arg(env!("CARGO_BIN_EXE_vmp"))
+        .args(["shadow", "--config", c, "--real", "127.0.0.1:9", "--listen"])
+        .arg(format!("127.0.0.1:{}", free_port()))
+        .args(k)
+        .output()
+        .expect("setpriv runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("missing: CAP_NET_ADMIN and CAP_NET_RAW"),
         "{err}"
     );
     // The relay's own tuning means nothing here.
