@@ -366,7 +366,6 @@ fn same_rows(host: &Path, shadow: &Path, channels: &[&str]) -> usize {
 /// A vmp session through the shadow against the "real" T3R3 daemon: (shipped config, real
 /// config, the shadow's recording, the daemon's own `--record`).
 fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
-    let _one = LIVE_SESSION.lock().unwrap_or_else(|e| e.into_inner());
     let t_test = Instant::now();
     let (shipped, real) = t3r3_configs(dir);
     let truth = dir.join("truth.csv");
@@ -417,6 +416,7 @@ fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
 
 #[test]
 fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ticks_late() {
+    let _live = live_test();
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-vmp-truth");
     let (_, real, rec, _) = vmp_live_session(&dir);
@@ -455,6 +455,7 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ti
 
 #[test]
 fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within_5_pct() {
+    let _live = live_test();
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-vmp");
     let (shipped, real, rec, _) = vmp_live_session(&dir);
@@ -713,9 +714,19 @@ fn moog_session(
     (rec, start)
 }
 
-/// Live sessions one at a time: a "real" daemon keeps real time better without another
-/// session's daemon, shadow and host beside it.
-static LIVE_SESSION: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// The live tests one at a time, each from its session to the end of its fits: a "real"
+/// daemon keeps real time only with a core to spare, and another live test's fit (a core of
+/// its own) or session (a daemon, a shadow and a host) beside it takes that core. Regression:
+/// with the vmp live fit back in CI, its fit ran beside the Moog test's sessions and the Moog
+/// stand-in overran 2153, 3724 and 3848 of ~12 000 ticks in three sessions in a row (`.ci/run`,
+/// a loaded 2-vCPU machine): the test fitted a stalled recording and failed.
+static LIVE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Hold [`LIVE`] for the rest of the test (one that panicked holding it does not stop the
+/// others).
+fn live_test() -> std::sync::MutexGuard<'static, ()> {
+    LIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// One Moog session through the shadow against the "real" daemon on `real`, recorded to `rec`:
 /// (the excitation's start on the shadow's clock, s; the daemon's physics overruns; its ticks).
@@ -726,7 +737,6 @@ fn moog_live_session(
     rec: &Path,
     t_test: Instant,
 ) -> (f64, u64, u64) {
-    let _one = LIVE_SESSION.lock().unwrap_or_else(|e| e.into_inner());
     let d = Daemon::start(real, &[]);
     // The base powers up and settles parked; the shadow's model does the same first.
     std::thread::sleep(Duration::from_secs(2));
@@ -761,6 +771,7 @@ fn overruns(stderr: &str) -> (u64, u64) {
 
 #[test]
 fn fit_recovers_a_live_moog_bases_friction_rotor_inertia_and_payload_from_its_pose_within_5_pct() {
+    let _live = live_test();
     let t_test = Instant::now();
     let dir = tmpdir("fit-live-moog");
     let (shipped, real) = moog_configs(&dir);
