@@ -116,6 +116,16 @@ pub struct BenchArgs {
     /// With --through-shadow: the shadow's `--spin-us`.
     #[arg(long, default_value_t = crate::shadow::relay::udp::DEFAULT_SPIN.as_micros() as u64)]
     pub shadow_spin_us: u64,
+    /// With --through-shadow: commands a second to each of the two hosts, 1..=1000 (more
+    /// round trips a run: the p99 of 3000 sits among the machine's rare stalls, and moves by
+    /// tens of µs from run to run on its own).
+    #[arg(long, default_value_t = 100.0)]
+    pub shadow_rate: f64,
+    /// With --through-shadow: also a third host straight to a third daemon, in the same
+    /// rotation: the "added" figures of two direct paths (an A/A control), which is what the
+    /// comparison reads on this machine when nothing is added.
+    #[arg(long)]
+    pub control: bool,
     /// With --through-shadow: the shadow's queue to its model (1: nearly every copy dropped,
     /// the relay measured without the model's work).
     #[arg(long, default_value_t = 65_536)]
@@ -824,6 +834,8 @@ mod tests {
             through_shadow: false,
             shadow_spin_us: 0,
             shadow_queue: 65_536,
+            shadow_rate: 100.0,
+            control: false,
             shadow_rt_priority: 0,
             shadow_cpu: None,
             shadow_busy_poll: false,

@@ -3,7 +3,7 @@
 //! Two daemons in this process, alike (the benchmark's settings, `--dialect`), and a shadow
 //! ([`crate::shadow::Session`], its model running as in `vmp shadow`) in front of the second.
 //! Two hosts, one straight to the first daemon, one through the shadow to the second, send
-//! the same commands at 100 Hz for `--duration` s, interleaved (the direct one first on even
+//! the same commands at 100 Hz (`--shadow-rate`) for `--duration` s, interleaved (the direct one first on even
 //! commands, second on odd ones, so both see the same load and wake-ups). Printed: both round
 //! trips (p50, p99, max, lost), the p50 and p99 the shadow adds (target: p99 ≤ 50 µs) and the
 //! quantiles of the per-command difference (through − direct, the two back to back), the
@@ -172,7 +172,10 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be finite and > 0");
     }
-    let rate = 100.0;
+    let rate = args.shadow_rate;
+    if !(rate.is_finite() && (1.0..=1000.0).contains(&rate)) {
+        bail!("--shadow-rate must be from 1 to 1000 commands/s, not {rate}");
+    }
     let mut settings = bench_settings(rate, args);
     // One host engages while the other waits: the watchdogs must outlast that.
     settings.vmp.watchdog_ms = 10_000;
@@ -190,6 +193,11 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     );
     let direct = start_on(platform, settings.clone(), setup.net_cpu)?;
     let behind = start_on(platform, settings.clone(), setup.net_cpu)?;
+    let twin = if args.control {
+        Some(start_on(platform, settings.clone(), setup.net_cpu)?)
+    } else {
+        None
+    };
     let mut p = platform.clone();
     p.server = settings;
     if args.forward == Forward::Kernel
@@ -234,13 +242,21 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     };
     let mut h_direct = Client::connect(args.dialect, direct.addr, n, rate)?;
     let mut h_shadow = Client::connect(args.dialect, shadow_addr, n, rate)?;
+    let mut h_twin = match &twin {
+        Some(t) => Some(Client::connect(args.dialect, t.addr, n, rate)?),
+        None => None,
+    };
     h_direct.engage().context("engaging directly")?;
     h_shadow.engage().context("engaging through the shadow")?;
+    if let Some(h) = h_twin.as_mut() {
+        h.engage().context("engaging the control")?;
+    }
     // Last: every thread started so far inherited the main thread's normal scheduling.
     let host_notes = setup.enter_host();
 
-    println!("latency phase: 100 commands/s to each host for {duration} s …");
-    let (mut d, mut s) = (Samples::default(), Samples::default());
+    println!("latency phase: {rate} commands/s to each host for {duration} s …");
+    let (mut d, mut s, mut c) = (Samples::default(), Samples::default(), Samples::default());
+    let mut lost_c = 0u64;
     // Per command k: through − direct, the two exchanges back to back.
     let mut paired = Samples::default();
     let (mut lost_d, mut lost_s) = (0u64, 0u64);
@@ -256,7 +272,16 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
             Ok(())
         };
         let (nd, ns) = (d.0.len(), s.0.len());
-        if k % 2 == 0 {
+        if let Some(h) = h_twin.as_mut() {
+            // Three in rotation: each first, second and third in turn.
+            for slot in 0..3 {
+                match (k + slot) % 3 {
+                    0 => one(&mut h_direct, &mut d, &mut lost_d)?,
+                    1 => one(&mut h_shadow, &mut s, &mut lost_s)?,
+                    _ => one(h, &mut c, &mut lost_c)?,
+                }
+            }
+        } else if k % 2 == 0 {
             one(&mut h_direct, &mut d, &mut lost_d)?;
             one(&mut h_shadow, &mut s, &mut lost_s)?;
         } else {
@@ -284,6 +309,9 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     let report = shadow.finish(false)?;
     direct.finish()?;
     behind.finish()?;
+    if let Some(t) = twin {
+        t.finish()?;
+    }
 
     println!("{}", d.line("direct to a daemon", lost_d));
     println!("{}", s.line("through the shadow", lost_s));
@@ -292,6 +320,14 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         s.q(0.5) - d.q(0.5),
         s.q(0.99) - d.q(0.99)
     );
+    if h_twin.is_some() {
+        println!("{}", c.line("control: a second daemon, direct", lost_c));
+        println!(
+            "control (A/A: direct − direct) p50 {:>7.1} µs  p99 {:>7.1} µs   (what \"added\" reads when nothing is added)",
+            c.q(0.5) - d.q(0.5),
+            c.q(0.99) - d.q(0.99)
+        );
+    }
     println!(
         "paired (through − direct, same k) p50 {:>7.1} µs  p90 {:>7.1} µs  p99 {:>7.1} µs",
         paired.q(0.5),
