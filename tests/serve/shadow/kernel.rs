@@ -142,6 +142,19 @@ fn motion(t: f64) -> [f64; 6] {
     std::array::from_fn(|i| 0.02 * (t * F[i] * std::f64::consts::TAU).sin())
 }
 
+/// A vmp session through the kernel path, compared: more than 250 rows, the positions and the
+/// pose within 1 % NRMSE, and the recording read by `vmp compare`, `vmp fit` and `vmp view`.
+fn vmp_compared(r: &serde_json::Value, transport: &str, rec: &Path, cfg: &Path) {
+    let pct = worst_of(r, &["thetam", "x", "y", "z", "roll", "pitch", "yaw"]);
+    eprintln!(
+        "kernel path, vmp {transport}: positions and pose {pct} %, {}",
+        r["worst_channel"]
+    );
+    assert!(r["rows"].as_u64().unwrap_or(0) > 250, "{r:#}");
+    assert!(pct < 1.0, "{r:#}");
+    check_recording_reads(rec, cfg, "thetam1");
+}
+
 #[test]
 fn kernel_path_vmp_udp_passes_the_daemons_bytes_and_the_model_compares() {
     if !kernel_tests() {
@@ -195,14 +208,7 @@ fn kernel_path_vmp_udp_passes_the_daemons_bytes_and_the_model_compares() {
     assert_eq!(r["relay"]["host_chunks"], sent.len() as u64, "{r:#}");
     assert_eq!(r["relay"]["real_chunks"], got.len() as u64, "{r:#}");
     assert_eq!(r["host_undecodable"], 0, "{r:#}");
-    let pct = worst_of(&r, &["thetam", "x", "y", "z", "roll", "pitch", "yaw"]);
-    eprintln!(
-        "kernel path, vmp UDP: positions and pose {pct} %, {}",
-        r["worst_channel"]
-    );
-    assert!(r["rows"].as_u64().unwrap_or(0) > 250, "{r:#}");
-    assert!(pct < 1.0, "{r:#}");
-    check_recording_reads(&rec, &cfg, "thetam1");
+    vmp_compared(&r, "UDP", &rec, &cfg);
 }
 
 #[test]
@@ -276,14 +282,7 @@ fn kernel_path_vmp_tcp_passes_the_daemons_bytes_and_the_model_compares() {
     assert_eq!(r["kernel_tap"]["tcp_gaps"], 0, "{r:#}");
     assert_eq!(r["host_undecodable"], 0, "{r:#}");
     assert_eq!(r["real_decoded"]["undecodable"], 0, "{r:#}");
-    let pct = worst_of(&r, &["thetam", "x", "y", "z", "roll", "pitch", "yaw"]);
-    eprintln!(
-        "kernel path, vmp TCP: positions and pose {pct} %, {}",
-        r["worst_channel"]
-    );
-    assert!(r["rows"].as_u64().unwrap_or(0) > 250, "{r:#}");
-    assert!(pct < 1.0, "{r:#}");
-    check_recording_reads(&rec, &cfg, "thetam1");
+    vmp_compared(&r, "TCP", &rec, &cfg);
 }
 
 #[test]
