@@ -35,19 +35,6 @@ use crate::server::worker;
 use crate::shadow::relay::{self, Tuning};
 use crate::shadow::{Forward, Session, ShadowArgs};
 
-/// A loopback port free for both UDP and TCP just now (bound, then released), for the kernel
-/// path, which forwards a fixed port.
-fn free_port() -> anyhow::Result<u16> {
-    for _ in 0..100 {
-        let u = std::net::UdpSocket::bind("127.0.0.1:0")?;
-        let port = u.local_addr()?.port();
-        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
-            return Ok(port);
-        }
-    }
-    bail!("no loopback port free for both UDP and TCP")
-}
-
 /// Where the threads on the path run and at which priority.
 struct Setup {
     shadow: Tuning,
@@ -207,7 +194,7 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
     }
     let listen = match args.forward {
         Forward::Relay => "127.0.0.1:0".to_string(),
-        Forward::Kernel => format!("127.0.0.1:{}", free_port()?),
+        Forward::Kernel => format!("127.0.0.1:{}", crate::shadow::kernel::free_loopback_port()?),
     };
     let sargs = ShadowArgs {
         config: PathBuf::from(&p.origin),

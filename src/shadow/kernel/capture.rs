@@ -434,15 +434,7 @@ mod tests {
             std::time::Instant::now(),
             Arc::new(AtomicBool::new(false)),
         );
-        let c = Classifier {
-            real: "127.0.0.1:7500".parse().unwrap(),
-            listens: vec![
-                (Proto::Udp, "127.0.0.1:7501".parse().unwrap()),
-                (Proto::Tcp, "127.0.0.1:7501".parse().unwrap()),
-            ],
-            real_local: true,
-        };
-        (Sink::new(c, tap), rx)
+        (Sink::new(super::super::tests::loopback(), tap), rx)
     }
 
     #[test]

@@ -110,6 +110,22 @@ fn check_free(proto: Proto, addr: SocketAddr) -> Result<(), KernelError> {
     })
 }
 
+/// A loopback port free for both UDP and TCP just now (bound, then released): where the
+/// kernel path can listen for a benchmark or a test, the kernel having no socket to pick one.
+pub fn free_loopback_port() -> std::io::Result<u16> {
+    for _ in 0..100 {
+        let u = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let port = u.local_addr()?.port();
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return Ok(port);
+        }
+    }
+    Err(std::io::Error::new(
+        std::io::ErrorKind::AddrInUse,
+        "no loopback port free for both UDP and TCP",
+    ))
+}
+
 /// What the kernel path is given.
 #[derive(Clone, Debug)]
 pub struct Plan {
@@ -294,17 +310,23 @@ mod tests {
 
     const HOST: [u8; 4] = [127, 0, 0, 1];
 
-    #[test]
-    fn a_local_real_is_seen_at_the_hosts_side_once_each_way() {
-        // As observed on loopback with `dnat to 127.0.0.1:7500` for 127.0.0.1:7501.
-        let c = Classifier {
+    /// The shadow on loopback as observed by hand: `dnat to 127.0.0.1:7500` for UDP and TCP
+    /// 127.0.0.1:7501 (also the capture tests' classifier).
+    pub(crate) fn loopback() -> Classifier {
+        Classifier {
             real: "127.0.0.1:7500".parse().unwrap(),
             listens: vec![
                 (Proto::Udp, "127.0.0.1:7501".parse().unwrap()),
                 (Proto::Tcp, "127.0.0.1:7501".parse().unwrap()),
             ],
             real_local: true,
-        };
+        }
+    }
+
+    #[test]
+    fn a_local_real_is_seen_at_the_hosts_side_once_each_way() {
+        // As observed on loopback with `dnat to 127.0.0.1:7500` for 127.0.0.1:7501.
+        let c = loopback();
         let host: SocketAddrV4 = "127.0.0.1:40000".parse().unwrap();
         let req = ipv4(PROTO_UDP, HOST, HOST, 0, 5, &udp(40000, 7500, b"cmd"));
         assert_eq!(classify(&c, &req, View::Lo), Some((Dir::HostToReal, host)));

@@ -326,7 +326,6 @@ impl TcpHost {
 
 #[test]
 fn vmp_over_tcp_through_the_shadow_shows_no_deviation() {
-    use vmp_protocol::vmp::wire::WireState;
     let dir = tmpdir("shadow-vmp-tcp-deviation");
     let cfg = vmp_config(&dir, "t3r3.toml", None);
     let daemon = Proc::serve(&cfg, &["udp", "tcp"]);
@@ -355,17 +354,7 @@ fn vmp_over_tcp_through_the_shadow_shows_no_deviation() {
         seq: 0,
     };
     host.exchange(Message::Engage);
-    let t0 = Instant::now();
-    loop {
-        let f = host.exchange(Message::Poll);
-        if let vmp_protocol::vmp::wire::Message::Feedback(fb) = f.message {
-            if fb.state == WireState::Engaged {
-                break;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "not engaged");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    super::poll_until_engaged(|m| host.exchange(m));
     let t0 = Instant::now();
     for k in 0..300u64 {
         let pose = motion(k as f64 / 100.0).map(|x| 0.5 * x);

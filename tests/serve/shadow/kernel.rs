@@ -16,11 +16,11 @@ use std::time::{Duration, Instant};
 
 use vmp::client::moog::MoogHost;
 use vmp_protocol::moog::{Command, Mcw};
-use vmp_protocol::vmp::wire::{self as vw, Frame, Message, WireState};
+use vmp_protocol::vmp::wire::{self as vw, Frame, Message};
 
 use super::deviation::{check_recording_reads, worst_of, BOOT_S};
 use super::relay_bytes::{recv, settle, udp_host, vmp_exchange};
-use super::{moog_config, read_report, vmp_config, worst_pct, Proc, Spy};
+use super::{moog_config, poll_until_engaged, read_report, vmp_config, worst_pct, Proc, Spy};
 use crate::serve_common::{pace, tmpdir, vmp};
 
 /// Whether the kernel tests run here: false (and a line saying so) with
@@ -47,16 +47,9 @@ fn kernel_tests() -> bool {
     true
 }
 
-/// A loopback port free for UDP and TCP just now (bound, then released).
+/// A loopback port free for UDP and TCP just now.
 fn free_port() -> u16 {
-    for _ in 0..100 {
-        let u = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
-        let port = u.local_addr().expect("addr").port();
-        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
-            return port;
-        }
-    }
-    panic!("no loopback port free for both UDP and TCP");
+    vmp::shadow::kernel::free_loopback_port().expect("a free loopback port")
 }
 
 /// The names of nftables' `ip` tables now.
@@ -177,17 +170,7 @@ fn kernel_path_vmp_udp_passes_the_daemons_bytes_and_the_model_compares() {
     let d = vmp_exchange(&host, &mut seq, Message::Describe, &mut sent, &mut got);
     assert!(matches!(d.message, Message::Description(_)), "{d:?}");
     vmp_exchange(&host, &mut seq, Message::Engage, &mut sent, &mut got);
-    let t0 = Instant::now();
-    loop {
-        let f = vmp_exchange(&host, &mut seq, Message::Poll, &mut sent, &mut got);
-        if let Message::Feedback(fb) = f.message {
-            if fb.state == WireState::Engaged {
-                break;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "not engaged");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    poll_until_engaged(|m| vmp_exchange(&host, &mut seq, m, &mut sent, &mut got));
     let t0 = Instant::now();
     for k in 0..300u64 {
         let m = Message::Pose(motion(k as f64 / 100.0));
@@ -247,17 +230,7 @@ fn kernel_path_vmp_tcp_passes_the_daemons_bytes_and_the_model_compares() {
     };
     exchange(Message::Describe, &mut sent, &mut got);
     exchange(Message::Engage, &mut sent, &mut got);
-    let t0 = Instant::now();
-    loop {
-        let f = exchange(Message::Poll, &mut sent, &mut got);
-        if let Message::Feedback(fb) = f.message {
-            if fb.state == WireState::Engaged {
-                break;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "not engaged");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    poll_until_engaged(|m| exchange(m, &mut sent, &mut got));
     let t0 = Instant::now();
     for k in 0..300u64 {
         exchange(Message::Pose(motion(k as f64 / 100.0)), &mut sent, &mut got);

@@ -322,6 +322,24 @@ impl Spy {
     }
 }
 
+/// A vmp host, having sent Engage: Poll through `exchange` every 10 ms until a feedback says
+/// engaged (20 s at most).
+pub fn poll_until_engaged(
+    mut exchange: impl FnMut(vmp_protocol::vmp::wire::Message) -> vmp_protocol::vmp::wire::Frame,
+) {
+    use vmp_protocol::vmp::wire::{Message, WireState};
+    let t0 = Instant::now();
+    loop {
+        if let Message::Feedback(fb) = exchange(Message::Poll).message {
+            if fb.state == WireState::Engaged {
+                return;
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "not engaged");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// The report a shadow wrote.
 pub fn read_report(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).expect("the report was written");
