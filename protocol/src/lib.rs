@@ -15,6 +15,8 @@
 //! plate relative to home, rotation R = Rz(yaw)·Ry(pitch)·Rx(roll). Dialects whose wire uses
 //! another frame (Moog: z down, y right) convert at their edge.
 
+#![forbid(unsafe_code)]
+
 use std::fmt;
 use std::net::SocketAddr;
 
