@@ -45,102 +45,74 @@ pub mod flood;
 pub mod shadow;
 pub use flood::FloodKind;
 
-/// Options of `vmp bench-serve`.
-#[derive(Clone, Debug, clap::Args)]
-pub struct BenchArgs {
+/// Options of `vmp bench-serve`, one per flag of `vmp bench-serve --help`.
+#[derive(Clone, Debug)]
+pub struct BenchSettings {
     /// Wire dialect the daemon speaks and the benchmark host uses.
-    #[arg(long, value_enum, default_value_t = BenchDialect::Vmp)]
     pub dialect: BenchDialect,
     /// Duration of the latency phase (s).
-    #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
     /// 60 s latency phase (overrides --duration).
-    #[arg(long)]
     pub long: bool,
     /// Duration of the memory phase at 500 commands/s (s).
-    #[arg(long, default_value_t = 10.0)]
     pub mem_duration: f64,
     /// Run the physics thread under SCHED_FIFO at this priority (0: normal scheduling).
-    #[arg(long, default_value_t = 0)]
     pub rt_priority: u8,
     /// Run the network thread under SCHED_FIFO at this priority (0: normal scheduling).
-    #[arg(long, default_value_t = 0)]
     pub net_rt_priority: u8,
     /// How the physics thread waits for a tick (the `pacing` setting).
-    #[arg(long, value_enum, default_value_t = Pacing::Sleep)]
     pub pacing: Pacing,
     /// The worker's spin window before each tick with sleep pacing (µs; default: the
     /// `spin_us` default).
-    #[arg(long)]
     pub spin_us: Option<u64>,
     /// Lock the process's memory (the `lock_memory` setting; implied by --rt-priority).
-    #[arg(long)]
     pub lock_memory: bool,
     /// Pin the physics thread (and the pacer baseline) to this CPU.
-    #[arg(long)]
     pub physics_cpu: Option<usize>,
     /// Skip the pacer baseline phase.
-    #[arg(long)]
     pub no_baseline: bool,
     /// Platform file (default: the built-in T3R3). Its [server] table is ignored.
-    #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run the latency phase a second time with the live view on and this many pages reading
     /// its stream (`vmp::web::client::LiveClients`), and print both (0: once, no live view).
-    #[arg(long, default_value_t = 0)]
     pub live_pages: usize,
     /// The stream rate those pages ask for (Hz).
-    #[arg(long, default_value_t = 30)]
     pub live_hz: u32,
     /// Measure a flood from another peer instead: a no-flood baseline, then this kind
     /// (`garbage`, `valid`, `small` or `all`).
-    #[arg(long, value_enum)]
     pub flood: Option<FloodKind>,
     /// Datagrams per second of the flood (default: garbage 85000, valid 130000, small 150000).
-    #[arg(long)]
     pub flood_rate: Option<f64>,
     /// Duration of each flood phase (s).
-    #[arg(long, default_value_t = 10.0)]
     pub flood_duration: f64,
     /// The daemon's `udp_receive_buffer` (bytes; default: the setting's default). 212992 is
     /// the usual kernel default, the daemon's before issue 11.
-    #[arg(long)]
     pub udp_receive_buffer: Option<usize>,
     /// The daemon's `udp_peer_rate_hz` (0: no budget; default: the setting's default).
-    #[arg(long)]
     pub udp_peer_rate_hz: Option<f64>,
     /// Measure instead what `vmp shadow` adds: a host straight to a daemon and a host through
     /// a shadow to a second daemon, interleaved in the same run ([`shadow`]).
-    #[arg(long)]
     pub through_shadow: bool,
     /// With --through-shadow: the shadow's `--spin-us`.
-    #[arg(long, default_value_t = crate::shadow::relay::udp::DEFAULT_SPIN.as_micros() as u64)]
     pub shadow_spin_us: u64,
     /// With --through-shadow: commands a second to each of the two hosts, 1..=1000 (more
     /// round trips a run: the p99 of 3000 sits among the machine's rare stalls, and moves by
     /// tens of µs from run to run on its own).
-    #[arg(long, default_value_t = 100.0)]
     pub shadow_rate: f64,
     /// With --through-shadow: also a third host straight to a third daemon, in the same
     /// rotation: the "added" figures of two direct paths (an A/A control), which is what the
     /// comparison reads on this machine when nothing is added.
-    #[arg(long)]
     pub control: bool,
     /// With --through-shadow: the shadow's queue to its model (1: nearly every copy dropped,
     /// the relay measured without the model's work).
-    #[arg(long, default_value_t = 65_536)]
     pub shadow_queue: usize,
     /// With --through-shadow: the shadow's `--rt-priority` (its relay threads under
     /// SCHED_FIFO).
-    #[arg(long, default_value_t = 0, value_name = "N",
-          value_parser = clap::value_parser!(u8).range(0..=99))]
     pub shadow_rt_priority: u8,
     /// With --through-shadow: the shadow's `--cpu` (its relay threads pinned there, its model
     /// kept off it).
-    #[arg(long, value_name = "N")]
     pub shadow_cpu: Option<usize>,
     /// With --through-shadow: the shadow's `--busy-poll`.
-    #[arg(long)]
     pub shadow_busy_poll: bool,
     /// With --through-shadow: the settings of a low-latency shadow, for every thread on the
     /// path: the shadow's relay under SCHED_FIFO 50 on one CPU (`--shadow-cpu`, default 0),
@@ -148,24 +120,20 @@ pub struct BenchArgs {
     /// under SCHED_FIFO 50 on another, the benchmark's host thread under SCHED_FIFO 60 on the
     /// first (non-zero options given explicitly win). With --shadow-busy-poll the relay polls
     /// at normal priority on the other CPU instead.
-    #[arg(long)]
     pub low_latency: bool,
     /// With --through-shadow: who forwards the shadow's traffic, `relay` (its threads) or
     /// `kernel` (an nftables table, the shadow watching through a packet tap: as
     /// `vmp shadow --forward kernel`; root). With `kernel` the --shadow-* relay options do not
     /// apply, --low-latency sets the daemons and the host only.
-    #[arg(long, value_enum, default_value_t = crate::shadow::Forward::Relay)]
     pub forward: crate::shadow::Forward,
 }
 
 /// The dialect `vmp bench-serve` measures.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum BenchDialect {
     /// vmp's own protocol (`protocol/vmp.md`).
-    #[value(name = "vmp")]
     Vmp,
     /// The Moog 6DOF2000E real-time Ethernet interface.
-    #[value(name = "moog-6dof2000e")]
     Moog6dof2000e,
 }
 
@@ -271,7 +239,7 @@ impl Running {
     }
 }
 
-fn bench_settings(rate_hz: f64, args: &BenchArgs) -> ServerSettings {
+fn bench_settings(rate_hz: f64, args: &BenchSettings) -> ServerSettings {
     let mut s = ServerSettings {
         rt_priority: args.rt_priority,
         net_rt_priority: args.net_rt_priority,
@@ -540,7 +508,7 @@ impl Latency {
 fn latency_phase(
     platform: &Platform,
     mut settings: ServerSettings,
-    args: &BenchArgs,
+    args: &BenchSettings,
     duration: f64,
     pinger: &UdpSocket,
     pages: usize,
@@ -606,7 +574,7 @@ fn latency_phase(
 }
 
 /// Run the benchmark and print its figures.
-pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+pub fn run(args: &BenchSettings) -> anyhow::Result<()> {
     let platform = match &args.config {
         Some(p) => config::load(p)?,
         None => config::parse(config::builtin::T3R3, "built-in config/t3r3.toml")?,
@@ -810,8 +778,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn args(dialect: BenchDialect) -> BenchArgs {
-        BenchArgs {
+    fn args(dialect: BenchDialect) -> BenchSettings {
+        BenchSettings {
             dialect,
             duration: 1.0,
             long: false,

@@ -59,64 +59,32 @@ pub const POORLY_DETERMINED: f64 = 0.5;
 /// The fitted values are rounded to this many significant digits.
 pub const DIGITS: usize = 6;
 
-const AFTER_HELP: &str = "\
-The recording: CSV, first column `t` (s, increasing, no gaps), then the commands, one of
-`target1..N` (vmp run / vmp serve --record), `m1..mN`, or `cmd_x,cmd_y,cmd_z,cmd_roll,
-cmd_pitch,cmd_yaw` (poses sent), and what was measured, any of `thetam1..N`, `theta1..N`,
-`tau1..N`, `omega1..N`, `x,y,z,roll,pitch,yaw`. The replay starts at home at t = 0, as every
-run does; a row's command takes effect at the first tick at or after its time plus the delay
-(--delay: 0 for a per-tick file, 2 ticks for a vmp controller's replies, estimated with auto).
-A live session: --from S scores only the rows from S on (the start parked or engaging is
-replayed, not scored), --max-gap S accepts the network's pauses up to S s.
-
-Parameters: the sweep's paths (`plate.mass`, `plate.inertia[2]`, `actuators.viscous_friction`,
-`controller.kd`, ...), each a real number.
-
-Converged means no move the recording can tell apart from its noise is left: the undamped
-step from there is below a tenth of every parameter's 1-σ uncertainty (or the last step below
-0.01 % of its value), or no step lowers the misfit and what is left to gain is within the
-uncertainty.
-
-Exit status: 0 = fitted (and --output written), 1 = did not converge (nothing written),
-2 = error (bad file, bad path, a recording that does not fit the platform).";
-
-/// `vmp fit`: arguments.
-#[derive(clap::Args, Debug, Clone)]
-#[command(after_help = AFTER_HELP)]
-pub struct FitArgs {
+/// `vmp fit`: its settings, one per flag of `vmp fit --help`.
+#[derive(Debug, Clone)]
+pub struct FitSettings {
     /// The platform file to start from.
-    #[arg(long, value_name = "F.toml")]
     pub config: PathBuf,
     /// The recording to reproduce.
-    #[arg(long, value_name = "R.csv")]
     pub recording: PathBuf,
     /// The parameters to fit, by their path in the platform file (comma-separated).
-    #[arg(long, value_delimiter = ',', value_name = "PATH", required = true)]
     pub free: Vec<String>,
     /// Write the platform file with the fitted values here (only when the fit converged).
-    #[arg(long, value_name = "FITTED.toml")]
     pub output: Option<PathBuf>,
     /// Score only these channels (comma-separated names or `prefix*` patterns; default: every
     /// measured channel, `theta*` left out when `thetam*` is there).
-    #[arg(long, value_delimiter = ',', value_name = "LIST")]
     pub channels: Option<Vec<String>>,
     /// Most Jacobians the search computes.
-    #[arg(long, default_value_t = 30, value_name = "N")]
     pub max_iterations: usize,
     /// Worker threads (default: all cores).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub jobs: Option<u64>,
     /// Score only the rows from this time on, s; the rows before are replayed, not scored (a
     /// live session's start: parked, engaging).
-    #[arg(long, default_value_t = 0.0, value_name = "S")]
     pub from: f64,
     /// When a row's command takes effect: at the first tick at or after its time plus this
     /// many seconds, or `auto`: the best of 0 … 3 ticks (rows on the tick grid) or −1 … +3
     /// ticks in quarters (rows timed by their arrival).
-    #[arg(long, default_value = "auto", value_name = "S|auto")]
     pub delay: Delay,
     /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
-    #[arg(long, value_name = "S")]
     pub max_gap: Option<f64>,
 }
 
@@ -188,19 +156,26 @@ pub enum Delay {
     Auto,
 }
 
+/// Why a `--delay` is not a delay.
+#[derive(Debug, thiserror::Error)]
+pub enum DelayError {
+    #[error("`{0}` is neither `auto` nor a number of seconds")]
+    NotANumber(String),
+    #[error("{0} s: a delay is a finite number of seconds within ±1")]
+    OutOfRange(String),
+}
+
 impl std::str::FromStr for Delay {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Delay, String> {
+    type Err = DelayError;
+    fn from_str(s: &str) -> Result<Delay, DelayError> {
         if s == "auto" {
             return Ok(Delay::Auto);
         }
         let v: f64 = s
             .parse()
-            .map_err(|_| format!("`{s}` is neither `auto` nor a number of seconds"))?;
+            .map_err(|_| DelayError::NotANumber(s.to_string()))?;
         if !v.is_finite() || v.abs() > 1.0 {
-            return Err(format!(
-                "{s} s: a delay is a finite number of seconds within ±1"
-            ));
+            return Err(DelayError::OutOfRange(s.to_string()));
         }
         Ok(Delay::Fixed(v))
     }
@@ -729,7 +704,7 @@ pub fn render(report: &FitReport, rec: &FitRecording) -> String {
 }
 
 /// The comment at the top of the fitted file.
-fn provenance(report: &FitReport, args: &FitArgs, rec: &FitRecording) -> String {
+fn provenance(report: &FitReport, args: &FitSettings, rec: &FitRecording) -> String {
     let mut s = format!(
         "Fitted by `vmp fit` from {} to the recording {} ({} rows, {:.3} s):\n",
         args.config.display(),
@@ -776,7 +751,7 @@ fn provenance(report: &FitReport, args: &FitArgs, rec: &FitRecording) -> String 
 }
 
 /// `vmp fit …`.
-pub fn run(args: &FitArgs) -> anyhow::Result<ExitCode> {
+pub fn run(args: &FitSettings) -> anyhow::Result<ExitCode> {
     let platform = crate::config::load(&args.config)?;
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read {}", args.config.display()))?;

@@ -39,108 +39,55 @@ use anyhow::Context as _;
 
 pub use exec::{prepare, run_sweep, validate, SweepError, SweepOptions};
 pub use spec::{Mode, SpecError, Sweep, Variant};
-pub use table::{find_min, merge, parse_where, MergeOptions, Table, TableError};
+pub use table::{
+    find_min, merge, parse_shard, parse_where, MergeOptions, ShardError, Table, TableError,
+};
 
-const AFTER_HELP: &str = "\
-The sweep file (TOML; paths relative to it):
-  base = \"../config/t1r2.toml\"     inputs = [\"a.csv\", \"b.csv\"]
-  mode = \"grid\" | \"one-at-a-time\"  duration = 10.0 (optional)
-  unreachable = \"refuse\" | \"hold\"  unset = [\"geometry.home_height\"]   [set] \"controller.kd\" = 120.0
-  [[vary]] path = \"actuators.torque_peak\"  values = [100, 200]  | from = 100, to = 400, step = 25 | count = 13
-
-Summary (--output): a `# vmp sweep:` comment line, then CSV: variant, the parameters, input,
-status, ticks, per actuator i track_rms/track_max (rad), tau_peak/tau_rms (N*m), sat_pct,
-speed_pct (% of ticks), endstop_ticks (ticks), endstop_hits (entries), omega_peak (rad/s); the
-same overall (saturated_pct/speed_limited_pct: ticks with any actuator so), pose_pos_rms/max
-(m), pose_ang_rms/max (rad) against the commanded pose (pose inputs), unreachable (rows skipped
-with unreachable = \"hold\"), lin_acc_peak (m/s^2), ang_acc_peak (rad/s^2), rod_err_max (m),
-wall_s. Rows in variant order, then input order.
-
-Exit status: 0 = done (and --find-min found a variant), 1 = --find-min found none,
-2 = error (bad sweep file, invalid variant, unknown parameter path, ...).";
-
-/// `vmp sweep`: arguments.
-#[derive(clap::Args, Debug, Clone)]
-#[command(
-    args_conflicts_with_subcommands = true,
-    subcommand_negates_reqs = true,
-    after_help = AFTER_HELP
-)]
-pub struct SweepArgs {
-    #[command(subcommand)]
-    pub command: Option<SweepCommand>,
+/// `vmp sweep`: its settings, one per flag of `vmp sweep --help`.
+#[derive(Debug, Clone)]
+pub struct SweepSettings {
     /// The sweep file.
-    #[arg(value_name = "FILE.sweep.toml", required = true)]
-    pub file: Option<PathBuf>,
-    /// The summary CSV.
-    #[arg(long, value_name = "FILE.csv", required_unless_present = "dry_run")]
+    pub file: PathBuf,
+    /// The summary CSV (required unless `dry_run`).
     pub output: Option<PathBuf>,
     /// Worker threads (default: all cores).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub jobs: Option<u64>,
-    /// Run only every N-th variant starting at I (0-based): indices ≡ I (mod N).
-    #[arg(long, value_name = "I/N", value_parser = table::parse_shard)]
+    /// Only the variants with index ≡ I (mod N).
     pub shard: Option<(usize, usize)>,
-    /// Leave out the wall-time column (the file is then reproducible byte for byte).
-    #[arg(long)]
+    /// Leave out the wall-time column.
     pub no_timing: bool,
-    /// Also write each run's full recording (`vmp run` columns) into DIR as
-    /// `<variant>_<input stem>.csv`.
-    #[arg(long, value_name = "DIR")]
+    /// Each run's full recording into this directory too.
     pub record_dir: Option<PathBuf>,
     /// Check every variant and list them, run nothing.
-    #[arg(long)]
     pub dry_run: bool,
-    /// Print the variant whose value of this parameter is smallest among those meeting
-    /// --where on every input.
-    #[arg(long, value_name = "PATH", requires = "where_")]
+    /// The parameter whose smallest qualifying value is printed (with `where_`).
     pub find_min: Option<String>,
-    /// Conditions for --find-min: `column OP number`, joined by `&&`, e.g. "saturated_pct < 1".
-    #[arg(long = "where", value_name = "EXPR", requires = "find_min")]
+    /// The conditions for `find_min`: `column OP number`, joined by `&&`.
     pub where_: Option<String>,
     /// No progress bar and no table on stdout.
-    #[arg(long)]
     pub quiet: bool,
 }
 
-/// `vmp sweep merge`.
-#[derive(clap::Subcommand, Debug, Clone)]
-pub enum SweepCommand {
-    /// Join shard summaries into one (checks they are of one sweep, orders rows by variant).
-    Merge(MergeArgs),
-}
-
-/// `vmp sweep merge`: arguments.
-#[derive(clap::Args, Debug, Clone)]
-pub struct MergeArgs {
+/// `vmp sweep merge`: its settings, one per flag of `vmp sweep merge --help`.
+#[derive(Debug, Clone)]
+pub struct MergeSettings {
     /// Shard summaries.
-    #[arg(value_name = "A.csv", required = true)]
     pub files: Vec<PathBuf>,
     /// The merged summary.
-    #[arg(long, value_name = "ALL.csv")]
     pub output: PathBuf,
     /// Merge even if variants are missing.
-    #[arg(long)]
     pub allow_gaps: bool,
     /// Merge even if a variant × input appears twice (the first one is kept).
-    #[arg(long)]
     pub allow_duplicates: bool,
     /// As for `vmp sweep`.
-    #[arg(long, value_name = "PATH", requires = "where_")]
     pub find_min: Option<String>,
     /// As for `vmp sweep`.
-    #[arg(long = "where", value_name = "EXPR", requires = "find_min")]
     pub where_: Option<String>,
 }
 
-/// `vmp sweep …`.
-pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
-    if let Some(SweepCommand::Merge(m)) = &args.command {
-        return run_merge(m);
-    }
-    let Some(file) = &args.file else {
-        anyhow::bail!("expected a sweep file (or `vmp sweep merge`)");
-    };
+/// `vmp sweep`.
+pub fn run(args: &SweepSettings) -> anyhow::Result<ExitCode> {
+    let file = &args.file;
     let conds = match &args.where_ {
         Some(w) => Some(parse_where(w).map_err(|m| anyhow::anyhow!("--where: {m}"))?),
         None => None,
@@ -284,7 +231,8 @@ fn report_min(table: &Table, param: &str, conds: &[table::Condition]) -> anyhow:
     }
 }
 
-fn run_merge(m: &MergeArgs) -> anyhow::Result<ExitCode> {
+/// `vmp sweep merge`.
+pub fn run_merge(m: &MergeSettings) -> anyhow::Result<ExitCode> {
     let conds = match &m.where_ {
         Some(w) => Some(parse_where(w).map_err(|e| anyhow::anyhow!("--where: {e}"))?),
         None => None,

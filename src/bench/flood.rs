@@ -27,23 +27,19 @@ use anyhow::{anyhow, bail};
 use vmp_protocol::moog::{Command, Mcw};
 use vmp_protocol::vmp::wire::{Frame, Message};
 
-use super::{start, stream, BenchArgs, BenchDialect, Client, Exchange, Samples};
+use super::{start, stream, BenchDialect, BenchSettings, Client, Exchange, Samples};
 use crate::config::Platform;
 
 /// What the flooding peer sends.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum FloodKind {
     /// Random bytes, random length 0–1472.
-    #[value(name = "garbage")]
     Garbage,
     /// Well-formed messages of the dialect from a peer that does not command.
-    #[value(name = "valid")]
     Valid,
     /// 16 random bytes.
-    #[value(name = "small")]
     Small,
     /// Each of the above in turn.
-    #[value(name = "all")]
     All,
 }
 
@@ -168,7 +164,7 @@ fn flood(
 /// a flood; one line of figures.
 fn phase(
     platform: &Platform,
-    args: &BenchArgs,
+    args: &BenchSettings,
     kind: Option<(FloodKind, f64)>,
     secs: f64,
 ) -> anyhow::Result<String> {
@@ -241,7 +237,7 @@ fn phase(
 }
 
 /// Run the flood benchmark: the baseline, then each kind asked for.
-pub fn run(platform: &Platform, args: &BenchArgs, kind: FloodKind) -> anyhow::Result<()> {
+pub fn run(platform: &Platform, args: &BenchSettings, kind: FloodKind) -> anyhow::Result<()> {
     let secs = args.flood_duration;
     if !(secs.is_finite() && secs > 0.0) {
         bail!("--flood-duration must be finite and > 0");

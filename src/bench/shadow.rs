@@ -28,12 +28,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 
-use super::{bench_settings, loadavg, start_on, BenchArgs, Client, Samples};
+use super::{bench_settings, loadavg, start_on, BenchSettings, Client, Samples};
 use crate::config::Platform;
 use crate::server::settings::ServerSettings;
 use crate::server::worker;
 use crate::shadow::relay::{self, Tuning};
-use crate::shadow::{Forward, Session, ShadowArgs};
+use crate::shadow::{Forward, Session, ShadowSettings};
 
 /// Where the threads on the path run and at which priority.
 struct Setup {
@@ -55,7 +55,7 @@ const PHYSICS_RT: u8 = 50;
 
 impl Setup {
     /// The setup asked for; `settings` (the daemons') completed under `--low-latency`.
-    fn new(args: &BenchArgs, settings: &mut ServerSettings) -> Setup {
+    fn new(args: &BenchSettings, settings: &mut ServerSettings) -> Setup {
         let ll = args.low_latency;
         let busy = args.shadow_busy_poll;
         let allowed = relay::allowed_cpus().unwrap_or_default();
@@ -154,7 +154,7 @@ impl Setup {
     }
 }
 
-pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
+pub fn run(platform: &Platform, args: &BenchSettings) -> anyhow::Result<()> {
     let duration = if args.long { 60.0 } else { args.duration };
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be finite and > 0");
@@ -196,7 +196,7 @@ pub fn run(platform: &Platform, args: &BenchArgs) -> anyhow::Result<()> {
         Forward::Relay => "127.0.0.1:0".to_string(),
         Forward::Kernel => format!("127.0.0.1:{}", crate::shadow::kernel::free_loopback_port()?),
     };
-    let sargs = ShadowArgs {
+    let sargs = ShadowSettings {
         config: PathBuf::from(&p.origin),
         real: behind.addr.to_string(),
         listen: vec![listen],

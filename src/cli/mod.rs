@@ -89,6 +89,29 @@ pub fn report_error(e: &anyhow::Error) {
     }
 }
 
+/// A clap value enum mirroring a library enum variant for variant (the library knows no
+/// clap), with its `From`: the doc comments are the help's descriptions of the values.
+macro_rules! value_enum {
+    ($(#[$m:meta])* $name:ident => $lib:ident {
+        $($(#[$vm:meta])* $v:ident = $value:literal,)*
+    }) => {
+        $(#[$m])*
+        #[derive(clap::ValueEnum, Copy, Clone, Debug, PartialEq, Eq)]
+        pub enum $name {
+            $($(#[$vm])* #[value(name = $value)] $v,)*
+        }
+
+        impl From<$name> for $lib {
+            fn from(x: $name) -> $lib {
+                match x {
+                    $($name::$v => $lib::$v,)*
+                }
+            }
+        }
+    };
+}
+use value_enum;
+
 /// The human log on stderr, for the commands that log but have no format of their own.
 fn human_log() {
     log::init(LogFormat::Human);

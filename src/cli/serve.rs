@@ -25,7 +25,17 @@ pub struct ServeArgs {
     /// The log's format on stderr (default: `[server] log_format`, else human): `json` writes
     /// one JSON object per line, for containers and log collectors.
     #[arg(long, value_enum)]
-    log_format: Option<LogFormat>,
+    log_format: Option<LogFormatArg>,
+}
+
+super::value_enum! {
+    /// How log lines are written.
+    LogFormatArg => LogFormat {
+        /// `vmp: <t> s <message>`, for a terminal.
+        Human = "human",
+        /// One JSON object per line, for containers and log collectors.
+        Json = "json",
+    }
 }
 
 /// The platform file, or the embedded default (`config/server-default.toml`).
@@ -42,7 +52,7 @@ pub fn platform(path: Option<&Path>) -> Result<Platform, config::ConfigError> {
 pub fn run(args: &ServeArgs) -> anyhow::Result<ExitCode> {
     // A format asked for on the command line holds from the start (load errors included).
     if let Some(f) = args.log_format {
-        log::init(f);
+        log::init(f.into());
     }
     let platform = platform(args.config.as_deref())?;
     let settings = platform.server.clone();

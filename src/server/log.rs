@@ -25,16 +25,14 @@ use tracing_subscriber::registry::LookupSpan;
 use vmp_protocol::Instant;
 
 /// How log lines are written.
-#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Deserialize)]
 pub enum LogFormat {
     /// `vmp: <t> s <message>`, for a terminal.
     #[default]
     #[serde(rename = "human")]
-    #[value(name = "human")]
     Human,
     /// One JSON object per line, for containers and log collectors.
     #[serde(rename = "json")]
-    #[value(name = "json")]
     Json,
 }
 

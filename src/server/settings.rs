@@ -39,21 +39,19 @@ pub enum DialectKind {
 }
 
 /// How the physics thread waits for its next tick.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, Deserialize)]
 pub enum Pacing {
     /// Sleep until `spin_us` before the deadline, then spin: the thread leaves its CPU free
     /// between ticks. The wake-up is as late as the OS (and, in a VM, the hypervisor waking an
     /// idle virtual CPU) makes it.
     #[default]
     #[serde(rename = "sleep")]
-    #[value(name = "sleep")]
     Sleep,
     /// Spin through the whole period, never sleep: the thread holds one CPU at 100 %, and no
     /// wake-up latency reaches the tick. Under SCHED_FIFO the kernel's real-time throttling
     /// (`kernel.sched_rt_runtime_us`, 95 % by default) stops a thread that never sleeps for
     /// 50 ms every second: use it with `rt_priority = 0`, or set that sysctl to -1.
     #[serde(rename = "busy")]
-    #[value(name = "busy")]
     Busy,
 }
 

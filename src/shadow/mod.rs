@@ -72,7 +72,7 @@ use relay::{Dir, RelayCounters, Tap, TapEvent};
 use report::{Delays, Watch, Window};
 
 /// Who forwards the traffic between the host and the real controller.
-#[derive(clap::ValueEnum, Copy, Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
 pub enum Forward {
     /// The shadow's own relay threads, in user space (every transport).
     #[default]
@@ -91,68 +91,40 @@ impl Forward {
     }
 }
 
-/// `vmp shadow`: arguments.
-#[derive(clap::Args, Debug, Clone)]
-pub struct ShadowArgs {
-    /// The platform file; its `[server]` table gives the dialect and the addresses to listen
-    /// on, as for `vmp serve`.
-    #[arg(long)]
+/// `vmp shadow`: its settings, one per flag of `vmp shadow --help` (which says what each does).
+#[derive(Debug, Clone)]
+pub struct ShadowSettings {
+    /// The platform file (`[server]`: the dialect and the addresses to listen on).
     pub config: PathBuf,
-    /// The real controller: HOST:PORT (UDP and TCP, as the dialect speaks), or the path of a
-    /// serial device (SMC3: `/dev/ttyUSB0`).
-    #[arg(long)]
+    /// The real controller: HOST:PORT, or the path of a serial device.
     pub real: String,
-    /// Listen here instead of the `[server]` addresses (repeatable): an ADDR:PORT for UDP and
-    /// TCP, a path for the published pseudo-terminal when `--real` is a device.
-    #[arg(long)]
+    /// ADDR:PORTs (or a pty path) to listen on instead of the `[server]` addresses.
     pub listen: Vec<String>,
-    /// Record both sides: the real feedback here, the model's beside it (`R.model.csv`).
-    #[arg(long, value_name = "R.csv")]
+    /// Both sides recorded here and beside it (`R.model.csv`).
     pub record: Option<PathBuf>,
-    /// Write the final report as JSON here.
-    #[arg(long, value_name = "R.json")]
+    /// The final report as JSON.
     pub report: Option<PathBuf>,
     /// The sliding window of the per-second line, s.
-    #[arg(long, default_value_t = 10.0)]
     pub window: f64,
     /// Capacity of the queue from the relay to the model, events.
-    #[arg(long, default_value_t = 65_536)]
     pub queue: usize,
     /// No per-second line.
-    #[arg(long)]
     pub quiet: bool,
-    /// How long the real controller had been running when the shadow started, s: the model
-    /// runs this long before the first byte (it powers up and settles parked, as the real one
-    /// did). 0 (the default): the controller started with the shadow, as in a test; a real
-    /// machine switched on a while ago: its power-up and settling time (a few s).
-    #[arg(long, value_name = "S")]
+    /// How long the real controller had been running when the shadow started, s.
     pub model_boot: Option<f64>,
-    /// UDP: how long the relay keeps polling for the controller's reply after it forwarded a
-    /// host's datagram, µs, instead of sleeping until woken (0: sleep at once).
-    #[arg(long, default_value_t = relay::udp::DEFAULT_SPIN.as_micros() as u64)]
+    /// UDP: how long the relay polls for a reply after forwarding, µs.
     pub spin_us: u64,
-    /// Run every relay thread under SCHED_FIFO at this priority, 1..=99 (needs CAP_SYS_NICE;
-    /// refused: a warning, normal priority). 0: normal scheduling.
-    #[arg(long, default_value_t = 0, value_name = "N",
-          value_parser = clap::value_parser!(u8).range(0..=i64::from(relay::MAX_RT_PRIORITY)))]
+    /// The relay threads' SCHED_FIFO priority (0: normal scheduling).
     pub rt_priority: u8,
-    /// Pin every relay thread to this CPU (the one the traffic arrives on: the NIC's
-    /// interrupts; on loopback the host's) and keep the model thread off it. With
-    /// `--forward kernel`: keep the tap and model threads off it.
-    #[arg(long, value_name = "N")]
+    /// The CPU the relay threads are pinned to (the model and tap kept off it).
     pub cpu: Option<usize>,
-    /// UDP: poll the sockets in a loop, never sleeping (a CPU at 100 %: with --cpu, for a
-    /// machine with a core to spare).
-    #[arg(long)]
+    /// UDP: poll the sockets in a loop, never sleeping.
     pub busy_poll: bool,
-    /// Who forwards the traffic: `relay` (the shadow's threads) or `kernel` (an nftables
-    /// table `vmp_shadow_<first listen port>`, the shadow watching through a packet tap;
-    /// Linux, UDP and TCP, needs CAP_NET_ADMIN and CAP_NET_RAW; `docs/shadow.md`).
-    #[arg(long, value_enum, default_value_t = Forward::Relay)]
+    /// Who forwards the traffic.
     pub forward: Forward,
 }
 
-impl ShadowArgs {
+impl ShadowSettings {
     /// The kernel path has no relay threads to tune: the first relay option given (`--cpu`
     /// keeps its meaning there: the CPU the traffic is on, the shadow's threads kept off it).
     fn relay_option_given(&self) -> Option<&'static str> {
@@ -254,7 +226,7 @@ struct Listen {
 fn listen_for(
     real: &Real,
     settings: &ServerSettings,
-    args: &ShadowArgs,
+    args: &ShadowSettings,
     origin: &str,
 ) -> Result<Listen, ShadowError> {
     let kind = settings.dialect;
@@ -315,7 +287,7 @@ fn listen_for(
 }
 
 /// `vmp shadow`: start, announce, run until SIGINT/SIGTERM, report.
-pub fn run(args: &ShadowArgs) -> anyhow::Result<ExitCode> {
+pub fn run(args: &ShadowSettings) -> anyhow::Result<ExitCode> {
     let platform = config::load(&args.config)?;
     // Before any thread starts (they inherit the mask).
     let signals = Signals::block()?;
@@ -338,7 +310,7 @@ pub fn run(args: &ShadowArgs) -> anyhow::Result<ExitCode> {
 
 /// A running shadow: its relay threads, its model thread, what it listens on.
 pub struct Session {
-    args: ShadowArgs,
+    args: ShadowSettings,
     platform: Platform,
     stop: Arc<AtomicBool>,
     /// How the traffic is forwarded, in words.
@@ -361,7 +333,7 @@ pub struct Session {
 impl Session {
     /// Bind or open every endpoint, then start the relay and the model (`args.config` is not
     /// read: `platform` is the file).
-    pub fn start(platform: &Platform, args: &ShadowArgs) -> anyhow::Result<Session> {
+    pub fn start(platform: &Platform, args: &ShadowSettings) -> anyhow::Result<Session> {
         let settings = platform.server.clone();
         let real = Real::parse(&args.real)?;
         let listen = listen_for(&real, &settings, args, &platform.origin)?;
@@ -620,7 +592,7 @@ struct ModelSide {
     measured: Vec<usize>,
     /// vmp: the model's time − the real controller's time, ns, the smallest seen.
     offset_ns: Option<i64>,
-    /// The model's time is the shadow's plus this ([`ShadowArgs::model_boot`]).
+    /// The model's time is the shadow's plus this ([`ShadowSettings::model_boot`]).
     boot_ns: u64,
 }
 
@@ -672,7 +644,7 @@ impl ModelSide {
         model: Model,
         settings: &ServerSettings,
         platform: &Platform,
-        args: &ShadowArgs,
+        args: &ShadowSettings,
     ) -> anyhow::Result<ModelSide> {
         let kind = settings.dialect;
         let n = platform.actuator_count();
@@ -941,7 +913,7 @@ impl ModelSide {
 
     fn finish(
         mut self,
-        args: &ShadowArgs,
+        args: &ShadowSettings,
         platform: &Platform,
         listening: &[String],
         counters: &RelayCounters,

@@ -75,21 +75,34 @@ pub enum TableError {
     Query(String),
 }
 
+/// Why a shard spec is not `I/N` with 0 ≤ I < N.
+#[derive(Debug, thiserror::Error)]
+pub enum ShardError {
+    #[error("expected I/N, got `{0}`")]
+    Form(String),
+    #[error("`{0}` is not a shard index")]
+    Index(String),
+    #[error("`{0}` is not a shard count")]
+    Count(String),
+    #[error("expected 0 ≤ I < N, got {0}/{1}")]
+    Range(usize, usize),
+}
+
 /// Parse a shard spec `I/N`.
-pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+pub fn parse_shard(s: &str) -> Result<(usize, usize), ShardError> {
     let (i, n) = s
         .split_once('/')
-        .ok_or_else(|| format!("expected I/N, got `{s}`"))?;
+        .ok_or_else(|| ShardError::Form(s.to_string()))?;
     let i: usize = i
         .trim()
         .parse()
-        .map_err(|_| format!("`{i}` is not a shard index"))?;
+        .map_err(|_| ShardError::Index(i.to_string()))?;
     let n: usize = n
         .trim()
         .parse()
-        .map_err(|_| format!("`{n}` is not a shard count"))?;
+        .map_err(|_| ShardError::Count(n.to_string()))?;
     if n == 0 || i >= n {
-        return Err(format!("expected 0 ≤ I < N, got {i}/{n}"));
+        return Err(ShardError::Range(i, n));
     }
     Ok((i, n))
 }
@@ -124,7 +137,7 @@ fn parse_comment(line: &str, path: &str) -> Result<Comment, TableError> {
         inputs: num("inputs")?,
         shard: match kv.get("shard") {
             None => None,
-            Some(s) => Some(parse_shard(s).map_err(|m| bad(&m))?),
+            Some(s) => Some(parse_shard(s).map_err(|m| bad(&m.to_string()))?),
         },
     })
 }
