@@ -8,12 +8,14 @@
 //! - [`shadow`]: `vmp shadow`, a relay to a real controller with the model compared beside it.
 //! - [`client`]: hosts of the daemon's dialects (the benchmark's and the tests').
 //! - [`bench`]: `vmp bench-serve`, the daemon's latency and memory on this machine.
+//! - [`error`]: what the rooms' errors share (an error with its causes in one line).
 //! - [`web`]: the live view in the browser, `/metrics`, `/health`, and `vmp view`.
 
 pub mod batch;
 pub mod bench;
 pub mod client;
 pub mod config;
+pub mod error;
 pub mod kinematics;
 pub mod server;
 pub mod shadow;

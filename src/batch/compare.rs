@@ -25,7 +25,6 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context as _;
 use serde::Serialize;
 
 pub use analysis::score;
@@ -116,8 +115,27 @@ struct JsonReport<'a> {
     report: &'a Report,
 }
 
+/// Why `vmp compare` could not report.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareRunError {
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    #[error(transparent)]
+    Compare(#[from] CompareError),
+    #[error("encoding the JSON report")]
+    EncodeJson(#[source] serde_json::Error),
+    #[error("{path}: cannot write the JSON report")]
+    WriteJson {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
 /// `vmp compare`.
-pub fn run(args: &CompareSettings) -> anyhow::Result<ExitCode> {
+pub fn run(args: &CompareSettings) -> Result<ExitCode, CompareRunError> {
     let opts = &args.options;
     let a = Recording::read_csv(&args.a)?;
     let b = Recording::read_csv(&args.b)?;
@@ -143,10 +161,12 @@ pub fn run(args: &CompareSettings) -> anyhow::Result<ExitCode> {
             verdict,
             report: &report,
         };
-        let mut text = serde_json::to_string_pretty(&doc).context("encoding the JSON report")?;
+        let mut text = serde_json::to_string_pretty(&doc).map_err(CompareRunError::EncodeJson)?;
         text.push('\n');
-        std::fs::write(path, text)
-            .with_context(|| format!("{}: cannot write the JSON report", path.display()))?;
+        std::fs::write(path, text).map_err(|source| CompareRunError::WriteJson {
+            path: path.display().to_string(),
+            source,
+        })?;
     }
     if let Some(path) = &args.plot {
         let labels = PlotLabels {

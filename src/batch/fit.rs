@@ -33,18 +33,15 @@
 //! Exit status: 0 fitted (and written), 1 the search did not converge (nothing written),
 //! 2 error.
 
+pub mod command;
 pub mod model;
 pub mod output;
 pub mod recording;
 pub mod solve;
 
-use std::fmt::Write as _;
-use std::path::PathBuf;
-use std::process::ExitCode;
-
-use anyhow::Context as _;
 use nalgebra::DMatrix;
 
+pub use command::{render, run, FitRunError, FitSettings};
 pub use model::{EvalError, Free, Problem};
 pub use recording::{FitInputError, FitRecording};
 pub use solve::Status;
@@ -58,35 +55,6 @@ pub const TOLD_APART: f64 = 0.98;
 pub const POORLY_DETERMINED: f64 = 0.5;
 /// The fitted values are rounded to this many significant digits.
 pub const DIGITS: usize = 6;
-
-/// `vmp fit`: its settings, one per flag of `vmp fit --help`.
-#[derive(Debug, Clone)]
-pub struct FitSettings {
-    /// The platform file to start from.
-    pub config: PathBuf,
-    /// The recording to reproduce.
-    pub recording: PathBuf,
-    /// The parameters to fit, by their path in the platform file (comma-separated).
-    pub free: Vec<String>,
-    /// Write the platform file with the fitted values here (only when the fit converged).
-    pub output: Option<PathBuf>,
-    /// Score only these channels (comma-separated names or `prefix*` patterns; default: every
-    /// measured channel, `theta*` left out when `thetam*` is there).
-    pub channels: Option<Vec<String>>,
-    /// Most Jacobians the search computes.
-    pub max_iterations: usize,
-    /// Worker threads (default: all cores).
-    pub jobs: Option<u64>,
-    /// Score only the rows from this time on, s; the rows before are replayed, not scored (a
-    /// live session's start: parked, engaging).
-    pub from: f64,
-    /// When a row's command takes effect: at the first tick at or after its time plus this
-    /// many seconds, or `auto`: the best of 0 … 3 ticks (rows on the tick grid) or −1 … +3
-    /// ticks in quarters (rows timed by their arrival).
-    pub delay: Delay,
-    /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
-    pub max_gap: Option<f64>,
-}
 
 /// One fitted parameter.
 #[derive(Debug, Clone, PartialEq)]
@@ -473,21 +441,7 @@ fn search(
     let (j0, runs) = solve::jacobian(&residuals_all, init, &r0);
     let mut warnings = Vec::new();
     let mut notes = Vec::new();
-    // Screening: the misfit's sensitivity to a 10 % change.
-    let active: Vec<usize> = (0..p)
-        .filter(|&j| {
-            let effect = 0.1 * j0.column(j).norm();
-            let keep = effect >= NO_EFFECT;
-            if !keep {
-                warnings.push(format!(
-                    "`{}` has no effect on this recording (a 10 % change moves the NRMSE by {:.2e} %): left at its start value",
-                    problem.free[j].path,
-                    100.0 * effect
-                ));
-            }
-            keep
-        })
-        .collect();
+    let active = screen(problem, &j0, &mut warnings);
     let values_of = |ua: &[f64]| -> Vec<f64> {
         let mut u = init.to_vec();
         for (k, &j) in active.iter().enumerate() {
@@ -535,7 +489,7 @@ fn search(
                 )
             },
         )
-        .map_err(EvalError::Run)?;
+        .map_err(|e| EvalError::Run(e.to_string()))?;
         (
             out.status,
             out.u,
@@ -546,22 +500,7 @@ fn search(
         )
     };
     let cov = solve::covariance(&jac, cost);
-    let mut estimates: Vec<Estimate> = problem
-        .free
-        .iter()
-        .map(|fr| Estimate {
-            path: fr.path.clone(),
-            start: fr.start,
-            fitted: fr.start,
-            sigma: None,
-        })
-        .collect();
-    let fitted = values_of(&ua);
-    for (k, &j) in active.iter().enumerate() {
-        let e = &mut estimates[j];
-        e.fitted = round_digits(fitted[j]);
-        e.sigma = Some(problem.free[j].scale * cov[(k, k)].max(0.0).sqrt());
-    }
+    let estimates = estimates_of(problem, &active, &values_of(&ua), &cov);
     warnings.extend(judge(&estimates, &active, &cov));
     let delay = delay_of(&ua);
     if free_delay {
@@ -601,6 +540,51 @@ fn search(
     })
 }
 
+/// Screening: the parameters whose 10 % change moves the misfit (Jacobian `j0`) by at least
+/// [`NO_EFFECT`]; a warning for each of the others.
+fn screen(problem: &Problem<'_>, j0: &DMatrix<f64>, warnings: &mut Vec<String>) -> Vec<usize> {
+    (0..problem.free.len())
+        .filter(|&j| {
+            let effect = 0.1 * j0.column(j).norm();
+            let keep = effect >= NO_EFFECT;
+            if !keep {
+                warnings.push(format!(
+                    "`{}` has no effect on this recording (a 10 % change moves the NRMSE by {:.2e} %): left at its start value",
+                    problem.free[j].path,
+                    100.0 * effect
+                ));
+            }
+            keep
+        })
+        .collect()
+}
+
+/// Every free parameter's estimate: the `active` ones at their `fitted` value (rounded) with
+/// their 1-σ from `cov` (solver units), the others at their start.
+fn estimates_of(
+    problem: &Problem<'_>,
+    active: &[usize],
+    fitted: &[f64],
+    cov: &DMatrix<f64>,
+) -> Vec<Estimate> {
+    let mut estimates: Vec<Estimate> = problem
+        .free
+        .iter()
+        .map(|fr| Estimate {
+            path: fr.path.clone(),
+            start: fr.start,
+            fitted: fr.start,
+            sigma: None,
+        })
+        .collect();
+    for (k, &j) in active.iter().enumerate() {
+        let e = &mut estimates[j];
+        e.fitted = round_digits(fitted[j]);
+        e.sigma = Some(problem.free[j].scale * cov[(k, k)].max(0.0).sqrt());
+    }
+    estimates
+}
+
 /// The warnings the covariance of the estimates (over the `active` parameters, in solver
 /// units) gives: pairs that cannot be told apart, parameters poorly determined.
 fn judge(estimates: &[Estimate], active: &[usize], cov: &DMatrix<f64>) -> Vec<String> {
@@ -632,235 +616,12 @@ fn judge(estimates: &[Estimate], active: &[usize], cov: &DMatrix<f64>) -> Vec<St
 }
 
 /// A number in its shortest round-trip form, or with 4 significant digits when that is long.
-fn fmt_num(x: f64) -> String {
+pub(crate) fn fmt_num(x: f64) -> String {
     let s = format!("{x}");
     if s.len() <= 10 {
         s
     } else {
         format!("{x:.3e}")
-    }
-}
-
-/// The report as text: parameters, channels, warnings.
-pub fn render(report: &FitReport, rec: &FitRecording) -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "{}: {} rows, {:.3} s",
-        rec.origin,
-        rec.t.len(),
-        rec.duration()
-    );
-    let _ = writeln!(
-        s,
-        "\n| parameter | start | fitted | ± 1σ | change |\n| --- | ---: | ---: | ---: | ---: |"
-    );
-    for e in &report.estimates {
-        let change = if e.start != 0.0 {
-            format!("{:+.2} %", 100.0 * (e.fitted - e.start) / e.start.abs())
-        } else {
-            fmt_num(e.fitted - e.start)
-        };
-        let sigma = match e.sigma {
-            Some(sg) if e.fitted != 0.0 => {
-                let pct = 100.0 * sg / e.fitted.abs();
-                if pct >= 0.01 {
-                    format!("{} ({pct:.2} %)", fmt_num(sg))
-                } else {
-                    format!("{} ({pct:.1e} %)", fmt_num(sg))
-                }
-            }
-            Some(sg) => fmt_num(sg),
-            None => "not fitted".into(),
-        };
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {sigma} | {change} |",
-            e.path,
-            fmt_num(e.start),
-            fmt_num(e.fitted)
-        );
-    }
-    let _ = writeln!(
-        s,
-        "\n| channel | NRMSE before % | after % |\n| --- | ---: | ---: |"
-    );
-    for (name, b, a) in &report.channels {
-        let _ = writeln!(s, "| {name} | {b:.4} | {a:.4} |");
-    }
-    if let (Some((bn, b)), Some((an, a))) = report.worst() {
-        let _ = writeln!(
-            s,
-            "\nworst channel: {bn} {b:.4} % before, {an} {a:.4} % after"
-        );
-    }
-    for w in &report.warnings {
-        let _ = writeln!(s, "warning: {w}");
-    }
-    for n in &report.notes {
-        let _ = writeln!(s, "note: {n}");
-    }
-    s
-}
-
-/// The comment at the top of the fitted file.
-fn provenance(report: &FitReport, args: &FitSettings, rec: &FitRecording) -> String {
-    let mut s = format!(
-        "Fitted by `vmp fit` from {} to the recording {} ({} rows, {:.3} s):\n",
-        args.config.display(),
-        rec.origin,
-        rec.t.len(),
-        rec.duration()
-    );
-    for e in report.estimates.iter() {
-        match e.sigma {
-            Some(sg) => {
-                let _ = writeln!(
-                    s,
-                    "  {}: {} -> {} (± {})",
-                    e.path,
-                    fmt_num(e.start),
-                    fmt_num(e.fitted),
-                    fmt_num(sg)
-                );
-            }
-            None => {
-                let _ = writeln!(
-                    s,
-                    "  {}: {} (no effect, not fitted)",
-                    e.path,
-                    fmt_num(e.start)
-                );
-            }
-        }
-    }
-    if let (Some((bn, b)), Some((an, a))) = report.worst() {
-        let _ = writeln!(
-            s,
-            "Worst channel NRMSE: {bn} {b:.4} % with the start values, {an} {a:.4} % fitted."
-        );
-    }
-    let _ = writeln!(
-        s,
-        "Commands taken to act {} ms after their rows; rows from {} s scored.",
-        1e3 * report.delay,
-        args.from
-    );
-    s.push_str("Every other value is the original file's.");
-    s
-}
-
-/// `vmp fit …`.
-pub fn run(args: &FitSettings) -> anyhow::Result<ExitCode> {
-    let platform = crate::config::load(&args.config)?;
-    let text = std::fs::read_to_string(&args.config)
-        .with_context(|| format!("cannot read {}", args.config.display()))?;
-    anyhow::ensure!(
-        args.from.is_finite() && args.from >= 0.0,
-        "--from {}: a time in s, ≥ 0",
-        args.from
-    );
-    if let Some(g) = args.max_gap {
-        anyhow::ensure!(
-            g.is_finite() && g > 0.0,
-            "--max-gap {g}: a duration in s, > 0"
-        );
-    }
-    let rec = FitRecording::read_with(&args.recording, platform.actuator_count(), args.max_gap)?;
-    rec.check_travel(platform.kinematics.limits())?;
-    let (mut problem, mut notes) = Problem::new(
-        &platform,
-        &args.free,
-        &rec,
-        args.channels.as_deref(),
-        args.from,
-    )?;
-    let scored_rows = problem.scored_times().len();
-    if scored_rows < recording::MIN_ROWS {
-        anyhow::bail!(
-            "{}: --from {} s leaves {scored_rows} rows to score (the recording ends at {} s); a fit needs at least {}",
-            rec.origin,
-            args.from,
-            rec.duration(),
-            recording::MIN_ROWS
-        );
-    }
-    if problem.first > 0 {
-        notes.push(format!(
-            "rows before {} s ({} of them, to line {}) replayed, not scored (--from)",
-            args.from,
-            problem.first,
-            rec.lines.get(problem.first - 1).copied().unwrap_or(0)
-        ));
-    }
-    if problem.scored.is_empty() {
-        anyhow::bail!(
-            "{}: no channel to score ({})",
-            rec.origin,
-            if notes.is_empty() {
-                "--channels selects none".to_string()
-            } else {
-                notes.join("; ")
-            }
-        );
-    }
-    if let Some(out) = &args.output {
-        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            anyhow::ensure!(
-                dir.is_dir(),
-                "--output {}: no directory {}",
-                out.display(),
-                dir.display()
-            );
-        }
-    }
-    let mut b = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = args.jobs {
-        b = b.num_threads(j as usize);
-    }
-    let pool = b.build().map_err(|e| anyhow::anyhow!("--jobs: {e}"))?;
-    let mut report = pool
-        .install(|| fit(&mut problem, args.max_iterations, args.delay))
-        .context("the model does not run with the start values")?;
-    notes.append(&mut report.notes);
-    report.notes = notes;
-    print!("{}", render(&report, &rec));
-    let (before, after) = report.worst();
-    let improved = matches!((before, after), (Some((_, b)), Some((_, a))) if a < b);
-    match (&report.status, improved) {
-        (Status::Converged(why), true) => {
-            println!("converged: {why}");
-            if let Some(out) = &args.output {
-                let fitted_tree = problem.tree(
-                    &report
-                        .estimates
-                        .iter()
-                        .map(|e| e.fitted)
-                        .collect::<Vec<_>>(),
-                );
-                let body = output::fitted_text(
-                    &text,
-                    &out.display().to_string(),
-                    &report.fitted_values(),
-                    &fitted_tree,
-                    &provenance(&report, args, &rec),
-                )?;
-                std::fs::write(out, body)
-                    .with_context(|| format!("cannot write {}", out.display()))?;
-                println!("wrote {}", out.display());
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        (Status::Converged(why), false) => {
-            println!("converged ({why}), but the misfit did not go down: nothing written");
-            Ok(ExitCode::from(1))
-        }
-        (Status::NotConverged(why), _) => {
-            println!(
-                "did not converge: {why}; nothing written (the figures above are where the search stopped)"
-            );
-            Ok(ExitCode::from(1))
-        }
     }
 }
 

@@ -28,6 +28,7 @@
 
 pub mod exec;
 pub mod metrics;
+pub mod path;
 pub mod spec;
 pub mod table;
 
@@ -35,12 +36,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::Context as _;
-
-pub use exec::{prepare, run_sweep, validate, SweepError, SweepOptions};
+pub use exec::{prepare, run_sweep, validate, PrepareError, SweepError, SweepOptions};
 pub use spec::{Mode, SpecError, Sweep, Variant};
 pub use table::{
-    find_min, merge, parse_shard, parse_where, MergeOptions, ShardError, Table, TableError,
+    find_min, merge, parse_shard, parse_where, ConditionError, MergeOptions, ShardError, Table,
+    TableError,
 };
 
 /// `vmp sweep`: its settings, one per flag of `vmp sweep --help`.
@@ -85,17 +85,42 @@ pub struct MergeSettings {
     pub where_: Option<String>,
 }
 
+/// Why `vmp sweep` or `vmp sweep merge` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepRunError {
+    #[error("--where: {0}")]
+    Where(ConditionError),
+    #[error("--find-min: `{0}` is not a parameter the sweep varies")]
+    FindMinNotVaried(String),
+    #[error("expected --output FILE.csv")]
+    NoOutput,
+    #[error("--output {output}: no directory {dir}")]
+    NoOutputDir { output: String, dir: String },
+    #[error("merge into {path}")]
+    MergeInto {
+        path: String,
+        #[source]
+        source: TableError,
+    },
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Sweep(#[from] SweepError),
+    #[error(transparent)]
+    Table(#[from] TableError),
+}
+
 /// `vmp sweep`.
-pub fn run(args: &SweepSettings) -> anyhow::Result<ExitCode> {
+pub fn run(args: &SweepSettings) -> Result<ExitCode, SweepRunError> {
     let file = &args.file;
     let conds = match &args.where_ {
-        Some(w) => Some(parse_where(w).map_err(|m| anyhow::anyhow!("--where: {m}"))?),
+        Some(w) => Some(parse_where(w).map_err(SweepRunError::Where)?),
         None => None,
     };
     let sweep = Sweep::load(file)?;
     if let Some(p) = &args.find_min {
         if !sweep.parameters.iter().any(|q| q.path == *p) {
-            anyhow::bail!("--find-min: `{p}` is not a parameter the sweep varies");
+            return Err(SweepRunError::FindMinNotVaried(p.clone()));
         }
     }
     let jobs = args.jobs.map(|j| j as usize);
@@ -113,7 +138,7 @@ pub fn run(args: &SweepSettings) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let Some(output) = &args.output else {
-        anyhow::bail!("expected --output FILE.csv");
+        return Err(SweepRunError::NoOutput);
     };
     check_output_dir(output)?;
     let opts = SweepOptions {
@@ -148,14 +173,13 @@ pub fn run(args: &SweepSettings) -> anyhow::Result<ExitCode> {
 }
 
 /// Fail before the runs, not after, when the summary cannot be written there.
-fn check_output_dir(output: &std::path::Path) -> anyhow::Result<()> {
+fn check_output_dir(output: &std::path::Path) -> Result<(), SweepRunError> {
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         if !dir.is_dir() {
-            anyhow::bail!(
-                "--output {}: no directory {}",
-                output.display(),
-                dir.display()
-            );
+            return Err(SweepRunError::NoOutputDir {
+                output: output.display().to_string(),
+                dir: dir.display().to_string(),
+            });
         }
     }
     Ok(())
@@ -190,7 +214,11 @@ fn print_totals(
     );
 }
 
-fn report_min(table: &Table, param: &str, conds: &[table::Condition]) -> anyhow::Result<ExitCode> {
+fn report_min(
+    table: &Table,
+    param: &str,
+    conds: &[table::Condition],
+) -> Result<ExitCode, SweepRunError> {
     let r = find_min(table, param, conds)?;
     let cond = conds
         .iter()
@@ -232,9 +260,9 @@ fn report_min(table: &Table, param: &str, conds: &[table::Condition]) -> anyhow:
 }
 
 /// `vmp sweep merge`.
-pub fn run_merge(m: &MergeSettings) -> anyhow::Result<ExitCode> {
+pub fn run_merge(m: &MergeSettings) -> Result<ExitCode, SweepRunError> {
     let conds = match &m.where_ {
-        Some(w) => Some(parse_where(w).map_err(|e| anyhow::anyhow!("--where: {e}"))?),
+        Some(w) => Some(parse_where(w).map_err(SweepRunError::Where)?),
         None => None,
     };
     let mut tables = Vec::new();
@@ -249,7 +277,10 @@ pub fn run_merge(m: &MergeSettings) -> anyhow::Result<ExitCode> {
         },
     )?;
     t.write(&m.output)
-        .with_context(|| format!("merge into {}", m.output.display()))?;
+        .map_err(|source| SweepRunError::MergeInto {
+            path: m.output.display().to_string(),
+            source,
+        })?;
     eprintln!(
         "merged {} files: {} rows of {} variants × {} inputs{}",
         m.files.len(),

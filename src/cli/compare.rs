@@ -102,5 +102,5 @@ impl CompareArgs {
 }
 
 pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
-    vmp::batch::compare::run(&args.settings())
+    Ok(vmp::batch::compare::run(&args.settings())?)
 }

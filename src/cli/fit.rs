@@ -85,5 +85,5 @@ impl FitArgs {
 }
 
 pub fn run(args: &FitArgs) -> anyhow::Result<ExitCode> {
-    vmp::batch::fit::run(&args.settings())
+    Ok(vmp::batch::fit::run(&args.settings())?)
 }

@@ -99,19 +99,19 @@ pub struct MergeArgs {
 
 pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
     if let Some(SweepCommand::Merge(m)) = &args.command {
-        return vmp::batch::sweep::run_merge(&MergeSettings {
+        return Ok(vmp::batch::sweep::run_merge(&MergeSettings {
             files: m.files.clone(),
             output: m.output.clone(),
             allow_gaps: m.allow_gaps,
             allow_duplicates: m.allow_duplicates,
             find_min: m.find_min.clone(),
             where_: m.where_.clone(),
-        });
+        })?);
     }
     let Some(file) = &args.file else {
         anyhow::bail!("expected a sweep file (or `vmp sweep merge`)");
     };
-    vmp::batch::sweep::run(&SweepSettings {
+    Ok(vmp::batch::sweep::run(&SweepSettings {
         file: file.clone(),
         output: args.output.clone(),
         jobs: args.jobs,
@@ -122,5 +122,5 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
         find_min: args.find_min.clone(),
         where_: args.where_.clone(),
         quiet: args.quiet,
-    })
+    })?)
 }

@@ -410,7 +410,7 @@ fn free_parameters(base: &toml::Value, paths: &[String]) -> Result<Vec<Free>, Fr
         }
         let v = spec::get(base, p).map_err(|reason| FreeError::Path {
             path: p.clone(),
-            reason,
+            reason: reason.to_string(),
         })?;
         let start = match v {
             toml::Value::Float(x) => *x,

@@ -7,7 +7,7 @@
 
 use toml_edit::{DocumentMut, Item, Value};
 
-use crate::batch::sweep::spec::{self, Seg};
+use crate::batch::sweep::path::{self as paths, Seg};
 use crate::config;
 
 /// Why the fitted file could not be made.
@@ -17,6 +17,23 @@ pub enum OutputError {
     Edit { origin: String, message: String },
     #[error("the fitted file does not read back as the fitted platform: {0}")]
     ReadBack(String),
+}
+
+/// Why a fitted value cannot be put in the file's text.
+#[derive(Debug, thiserror::Error)]
+enum PlaceError {
+    #[error(transparent)]
+    Path(#[from] paths::PathError),
+    #[error("the path vanished")]
+    Vanished,
+    #[error("is not a value")]
+    NotAValue,
+    #[error("an array element the file does not write")]
+    MissingElement,
+    #[error("cannot write `{text}`: {message}")]
+    Unwritable { text: String, message: String },
+    #[error("`{0}` is not a table")]
+    NotATable(String),
 }
 
 /// The text of `original` (read from `origin`) with each `(path, value)` set, `comment` (one
@@ -65,8 +82,8 @@ pub fn fitted_text(
 
 /// Set the number at `path`, keeping its decoration (the comment after it); where the file
 /// does not write the path, insert the fitted tree's value at the first missing step.
-fn set_value(root: &mut Item, path: &str, v: f64, fitted: &toml::Value) -> Result<(), String> {
-    let segs = spec::segments(path)?;
+fn set_value(root: &mut Item, path: &str, v: f64, fitted: &toml::Value) -> Result<(), PlaceError> {
+    let segs = paths::segments(path)?;
     let mut item = root;
     for (k, seg) in segs.iter().enumerate() {
         let present = match seg {
@@ -80,10 +97,10 @@ fn set_value(root: &mut Item, path: &str, v: f64, fitted: &toml::Value) -> Resul
             Seg::Key(key) => item.get_mut(key.as_str()),
             Seg::Index(i) => item.get_mut(*i),
         };
-        item = next.ok_or("the path vanished")?;
+        item = next.ok_or(PlaceError::Vanished)?;
     }
     let Item::Value(old) = item else {
-        return Err("is not a value".into());
+        return Err(PlaceError::NotAValue);
     };
     let decor = old.decor().clone();
     let mut new = Value::from(v);
@@ -98,16 +115,19 @@ fn insert_missing(
     segs: &[Seg],
     k: usize,
     fitted: &toml::Value,
-) -> Result<(), String> {
+) -> Result<(), PlaceError> {
     let Seg::Key(key) = &segs[k] else {
-        return Err("an array element the file does not write".into());
+        return Err(PlaceError::MissingElement);
     };
-    let prefix = spec::walk(segs, k + 1);
-    let value = spec::get(fitted, &prefix)?;
+    let prefix = paths::walk(segs, k + 1);
+    let value = paths::get(fitted, &prefix)?;
     let text = value.to_string();
     let parsed: Value = text
         .parse()
-        .map_err(|e| format!("cannot write `{text}`: {e}"))?;
+        .map_err(|e: toml_edit::TomlError| PlaceError::Unwritable {
+            text: text.clone(),
+            message: e.to_string(),
+        })?;
     match item {
         Item::Table(t) => {
             t.insert(key, Item::Value(parsed));
@@ -117,7 +137,7 @@ fn insert_missing(
             t.insert(key.as_str(), parsed);
             Ok(())
         }
-        _ => Err(format!("`{}` is not a table", spec::walk(segs, k))),
+        _ => Err(PlaceError::NotATable(paths::walk(segs, k))),
     }
 }
 
@@ -134,7 +154,7 @@ mod tests {
             .to_value()
             .unwrap();
         for (p, v) in changes {
-            spec::set(&mut t, p, toml::Value::Float(*v)).unwrap();
+            paths::set(&mut t, p, toml::Value::Float(*v)).unwrap();
         }
         t
     }

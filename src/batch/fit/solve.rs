@@ -149,6 +149,13 @@ fn step(a: &DMatrix<f64>, g: &DVector<f64>, lambda: f64) -> Option<DVector<f64>>
     m.cholesky().map(|c| -c.solve(g))
 }
 
+/// Why the search cannot start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    #[error("the Jacobian does not match the residuals")]
+    Shape,
+}
+
 /// Levenberg–Marquardt from u = 0, where the residuals and the Jacobian are `start`, at most
 /// `max_iterations` Jacobians; `floor` is the part of ‖r‖² the recording's rounding puts there
 /// (0: none known).
@@ -158,11 +165,11 @@ pub fn minimise<R: Residuals>(
     max_iterations: usize,
     floor: f64,
     mut progress: impl FnMut(usize, f64, f64),
-) -> Result<Outcome, String> {
+) -> Result<Outcome, SolveError> {
     let (mut r, j0) = start;
     let p = j0.ncols();
     if j0.nrows() != r.len() {
-        return Err("the Jacobian does not match the residuals".into());
+        return Err(SolveError::Shape);
     }
     let mut u = vec![0.0; p];
     let mut first = Some(j0);
@@ -213,63 +220,14 @@ pub fn minimise<R: Residuals>(
                 );
             }
         }
-        let mut accepted = None;
-        while lambda <= MAX_LAMBDA && accepted.is_none() {
-            let lambdas = [lambda / 10.0, lambda];
-            let steps: Vec<Option<DVector<f64>>> =
-                lambdas.iter().map(|&l| step(&a, &g, l)).collect();
-            let points: Vec<Vec<f64>> = steps
-                .iter()
-                .flatten()
-                .map(|d| u.iter().zip(d.iter()).map(|(x, dx)| x + dx).collect())
-                .collect();
-            let results = evaluate_all(f, &points);
-            evaluations += points.len();
-            let mut best: Option<(usize, f64, Vec<f64>)> = None;
-            let mut k = 0;
-            for (li, s) in steps.iter().enumerate() {
-                if s.is_none() {
-                    continue;
-                }
-                if let Some(rr) = results[k].as_ref().filter(|rr| rr.len() == r.len()) {
-                    let cc = cost(rr);
-                    if cc < c && best.as_ref().is_none_or(|b| cc < b.1) {
-                        best = Some((li, cc, rr.clone()));
-                    }
-                }
-                k += 1;
-            }
-            match best {
-                Some((li, cc, rr)) => {
-                    let d = steps[li].clone().unwrap_or_else(|| DVector::zeros(p));
-                    accepted = Some((d, cc, rr));
-                    lambda = lambdas[li].max(1e-12);
-                }
-                None => lambda *= 100.0,
-            }
-        }
-        let Some((d, cc, rr)) = accepted else {
-            if predicted <= PREDICTED_GAIN * c {
-                break Status::Converged(
-                    "no step lowers the misfit, and the local model predicts less than 0.1 % of it to gain".into(),
-                );
-            }
-            if predicted <= floor {
-                break Status::Converged(format!(
-                    "no step lowers the misfit, and the gain the local model predicts ({predicted:.3e}) is below what the encoder's rounding alone puts into it ({floor:.3e})"
-                ));
-            }
-            if let Some(gn) = gauss_newton.as_ref() {
-                if within(gn, &sigma, 1.0) {
-                    break Status::Converged(
-                        "no step lowers the misfit, and the step the local model still points to is within every parameter's 1-σ uncertainty".into(),
-                    );
-                }
-            }
-            break Status::NotConverged(format!(
-                "no step lowers the misfit ({:.3e}), yet the local model predicts {:.3e} to gain",
-                c, predicted
-            ));
+        let here = Point {
+            u: &u,
+            r: &r,
+            cost: c,
+        };
+        let Some((d, cc, rr)) = damped_step(f, &here, (&a, &g), &mut lambda, &mut evaluations)
+        else {
+            break stuck(c, predicted, floor, gauss_newton.as_ref(), &sigma);
         };
         let gain = c - cc;
         let largest = d.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
@@ -307,6 +265,93 @@ pub fn minimise<R: Residuals>(
         jacobian_start: jacobian_start.unwrap_or_else(|| jacobian.clone()),
         jacobian,
     })
+}
+
+/// Where the search is: the parameters, their residuals and misfit.
+struct Point<'a> {
+    u: &'a [f64],
+    r: &'a [f64],
+    cost: f64,
+}
+
+/// The damped steps from `here` for the normal equations `(a, g)`: the first `lambda` (tried
+/// with a tenth of it too, raised a hundredfold while nothing improves, up to [`MAX_LAMBDA`])
+/// whose step lowers the misfit; the step, its misfit and residuals. `lambda` is left at the
+/// one that worked; `evaluations` counts the model runs.
+fn damped_step<R: Residuals>(
+    f: &R,
+    here: &Point<'_>,
+    (a, g): (&DMatrix<f64>, &DVector<f64>),
+    lambda: &mut f64,
+    evaluations: &mut usize,
+) -> Option<(DVector<f64>, f64, Vec<f64>)> {
+    let p = here.u.len();
+    while *lambda <= MAX_LAMBDA {
+        let lambdas = [*lambda / 10.0, *lambda];
+        let steps: Vec<Option<DVector<f64>>> = lambdas.iter().map(|&l| step(a, g, l)).collect();
+        let points: Vec<Vec<f64>> = steps
+            .iter()
+            .flatten()
+            .map(|d| here.u.iter().zip(d.iter()).map(|(x, dx)| x + dx).collect())
+            .collect();
+        let results = evaluate_all(f, &points);
+        *evaluations += points.len();
+        let mut best: Option<(usize, f64, Vec<f64>)> = None;
+        let mut k = 0;
+        for (li, s) in steps.iter().enumerate() {
+            if s.is_none() {
+                continue;
+            }
+            if let Some(rr) = results[k].as_ref().filter(|rr| rr.len() == here.r.len()) {
+                let cc = cost(rr);
+                if cc < here.cost && best.as_ref().is_none_or(|b| cc < b.1) {
+                    best = Some((li, cc, rr.clone()));
+                }
+            }
+            k += 1;
+        }
+        match best {
+            Some((li, cc, rr)) => {
+                let d = steps[li].clone().unwrap_or_else(|| DVector::zeros(p));
+                *lambda = lambdas[li].max(1e-12);
+                return Some((d, cc, rr));
+            }
+            None => *lambda *= 100.0,
+        }
+    }
+    None
+}
+
+/// The verdict when no step lowers the misfit `c`: converged when what the local model still
+/// `predicted` to gain is negligible, below the rounding `floor`, or its Gauss–Newton step is
+/// within every 1-σ uncertainty; else not converged.
+fn stuck(
+    c: f64,
+    predicted: f64,
+    floor: f64,
+    gauss_newton: Option<&DVector<f64>>,
+    sigma: &[f64],
+) -> Status {
+    if predicted <= PREDICTED_GAIN * c {
+        return Status::Converged(
+            "no step lowers the misfit, and the local model predicts less than 0.1 % of it to gain"
+                .into(),
+        );
+    }
+    if predicted <= floor {
+        return Status::Converged(format!(
+            "no step lowers the misfit, and the gain the local model predicts ({predicted:.3e}) is below what the encoder's rounding alone puts into it ({floor:.3e})"
+        ));
+    }
+    if gauss_newton.is_some_and(|gn| within(gn, sigma, 1.0)) {
+        return Status::Converged(
+            "no step lowers the misfit, and the step the local model still points to is within every parameter's 1-σ uncertainty".into(),
+        );
+    }
+    Status::NotConverged(format!(
+        "no step lowers the misfit ({:.3e}), yet the local model predicts {:.3e} to gain",
+        c, predicted
+    ))
 }
 
 /// The 1-σ uncertainties in solver units at a Jacobian `j` and misfit `cost` (empty without a

@@ -79,14 +79,39 @@ pub struct Prepared {
     pub duration: f64,
 }
 
+/// Why an input cannot be run by a variant.
+#[derive(Debug, thiserror::Error)]
+pub enum PrepareError {
+    #[error(transparent)]
+    Input(#[from] InputError),
+    #[error("{origin}:{line}: t = {t} is not after the previous row's {prev}")]
+    RowNotAfter {
+        origin: String,
+        line: usize,
+        t: f64,
+        prev: f64,
+    },
+    #[error("{origin}: t = {first} is not after the previous row's {prev}")]
+    SegmentNotAfter {
+        origin: String,
+        first: f64,
+        prev: f64,
+    },
+    #[error("{origin}:{line}: expected 7 numbers")]
+    NotSevenNumbers { origin: String, line: usize },
+}
+
 /// Parse an input for a variant (IK per row for pose inputs), as the sweep's `unreachable`
 /// setting says.
-pub fn prepare(sweep: &Sweep, platform: &Platform, input: &Input) -> Result<Prepared, String> {
+pub fn prepare(
+    sweep: &Sweep,
+    platform: &Platform,
+    input: &Input,
+) -> Result<Prepared, PrepareError> {
     let origin = input.path.display().to_string();
     let (commands, unreachable, all) = match sweep.unreachable {
         Unreachable::Refuse => {
-            let c =
-                run::parse_commands(&input.text, &origin, platform).map_err(|e| e.to_string())?;
+            let c = run::parse_commands(&input.text, &origin, platform)?;
             let all: Vec<(f64, Pose)> = c
                 .times
                 .iter()
@@ -120,12 +145,10 @@ type Holding = (Commands, u64, Vec<(f64, Pose)>);
 
 /// Parse a command file, skipping (and counting) the pose rows the IK refuses. Returns the
 /// reachable commands, the count, and every row's (t, pose).
-fn parse_holding(text: &str, origin: &str, platform: &Platform) -> Result<Holding, String> {
+fn parse_holding(text: &str, origin: &str, platform: &Platform) -> Result<Holding, PrepareError> {
     let lines: Vec<&str> = text.lines().collect();
     let Some(h) = lines.iter().position(|l| !l.trim().is_empty()) else {
-        return run::parse_commands(text, origin, platform)
-            .map(|c| (c, 0, Vec::new()))
-            .map_err(|e| e.to_string());
+        return Ok((run::parse_commands(text, origin, platform)?, 0, Vec::new()));
     };
     let parse = |from: usize, to: usize| {
         run::parse_commands(&segment(&lines, h, from, to), origin, platform)
@@ -143,18 +166,21 @@ fn parse_holding(text: &str, origin: &str, platform: &Platform) -> Result<Holdin
             Err(InputError::Unreachable { line, t, .. }) => {
                 let at = line - 1;
                 if has_rows(from, at) {
-                    held.append(origin, parse(from, at).map_err(|e| e.to_string())?)?;
+                    held.append(origin, parse(from, at)?)?;
                 } else if let Some(&(prev, _)) = held.rows.last() {
                     if t <= prev {
-                        return Err(format!(
-                            "{origin}:{line}: t = {t} is not after the previous row's {prev}"
-                        ));
+                        return Err(PrepareError::RowNotAfter {
+                            origin: origin.to_string(),
+                            line,
+                            t,
+                            prev,
+                        });
                     }
                 }
                 held.skip(origin, (line, t), lines[at])?;
                 from = at + 1;
             }
-            Err(e) => return Err(e.to_string()),
+            Err(e) => return Err(e.into()),
         }
     }
     let commands = held.out.unwrap_or(Commands {
@@ -196,12 +222,14 @@ struct Held {
 
 impl Held {
     /// Reachable rows after the ones so far.
-    fn append(&mut self, origin: &str, c: Commands) -> Result<(), String> {
+    fn append(&mut self, origin: &str, c: Commands) -> Result<(), PrepareError> {
         if let (Some(&(prev, _)), Some(&first)) = (self.rows.last(), c.times.first()) {
             if first <= prev {
-                return Err(format!(
-                    "{origin}: t = {first} is not after the previous row's {prev}"
-                ));
+                return Err(PrepareError::SegmentNotAfter {
+                    origin: origin.to_string(),
+                    first,
+                    prev,
+                });
             }
         }
         self.rows
@@ -219,13 +247,21 @@ impl Held {
     }
 
     /// The unreachable row `text` (file line `line`, time `t`): its pose counts, it is not run.
-    fn skip(&mut self, origin: &str, (line, t): (usize, f64), text: &str) -> Result<(), String> {
+    fn skip(
+        &mut self,
+        origin: &str,
+        (line, t): (usize, f64),
+        text: &str,
+    ) -> Result<(), PrepareError> {
         let cells: Vec<f64> = text
             .split(',')
             .filter_map(|c| c.trim().parse().ok())
             .collect();
         let [_, x, y, z, r, p, w] = cells[..] else {
-            return Err(format!("{origin}:{line}: expected 7 numbers"));
+            return Err(PrepareError::NotSevenNumbers {
+                origin: origin.to_string(),
+                line,
+            });
         };
         self.rows.push((t, [x, y, z, r, p, w]));
         self.skipped += 1;
@@ -244,7 +280,7 @@ pub fn validate(sweep: &Sweep, jobs: Option<usize>) -> Result<(), SweepError> {
         let fail = |e: String| Some((v.index, sweep.name(v), e));
         let p = match sweep.platform(v) {
             Ok(p) => p,
-            Err(e) => return fail(format!("{:#}", anyhow::Error::from(e))),
+            Err(e) => return fail(crate::error::chain(&e)),
         };
         if let Some(n) = n0 {
             if p.actuator_count() != n {
@@ -256,7 +292,7 @@ pub fn validate(sweep: &Sweep, jobs: Option<usize>) -> Result<(), SweepError> {
         }
         for i in &sweep.inputs {
             if let Err(e) = prepare(sweep, &p, i) {
-                return fail(e);
+                return fail(e.to_string());
             }
         }
         None
@@ -324,7 +360,7 @@ fn run_one(
     };
     let prep = match prepare(sweep, &platform, input) {
         Ok(p) => p,
-        Err(e) => return Ok(failed(e, started)),
+        Err(e) => return Ok(failed(e.to_string(), started)),
     };
     let n = platform.actuator_count();
     let rate = platform.file.controller.rate_hz;

@@ -41,11 +41,11 @@
 //! pose error is measured against.
 
 use std::collections::HashSet;
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+pub use super::path::{get, remove, set, PathError};
 use crate::config::{self, ConfigError, Platform};
 
 /// Why a sweep file was refused.
@@ -73,7 +73,7 @@ pub enum SpecError {
     UnknownPath {
         origin: String,
         path: String,
-        reason: String,
+        reason: PathError,
     },
     #[error("the base platform")]
     Base(#[source] ConfigError),
@@ -348,7 +348,7 @@ impl Sweep {
     }
 
     /// The variant's platform file as a tree.
-    pub fn tree(&self, v: &Variant) -> Result<toml::Value, String> {
+    pub fn tree(&self, v: &Variant) -> Result<toml::Value, PathError> {
         let mut t = self.base.clone();
         for (j, p) in self.parameters.iter().enumerate() {
             if v.choice[j].is_some() {
@@ -360,10 +360,10 @@ impl Sweep {
 
     /// The variant's validated platform.
     pub fn platform(&self, v: &Variant) -> Result<Platform, ConfigError> {
-        let t = self.tree(v).map_err(|message| ConfigError::Parse {
+        let t = self.tree(v).map_err(|e| ConfigError::Parse {
             origin: self.base_origin.clone(),
             line: None,
-            message,
+            message: e.to_string(),
         })?;
         config::from_value(t, &self.base_origin)
     }
@@ -398,7 +398,7 @@ fn base_tree(
             message: e.to_string(),
         })
     })?;
-    let unknown = |path: &str, reason: String| SpecError::UnknownPath {
+    let unknown = |path: &str, reason: PathError| SpecError::UnknownPath {
         origin: origin.to_string(),
         path: path.to_string(),
         reason,
@@ -449,7 +449,8 @@ fn parameters(
                 reason,
             })?
             .clone();
-        let values = values_of(v).map_err(|m| invalid(&format!("{key} ({})", v.path), m))?;
+        let values =
+            values_of(v).map_err(|m| invalid(&format!("{key} ({})", v.path), m.to_string()))?;
         parameters.push(Parameter {
             path: v.path.clone(),
             values,
@@ -507,46 +508,73 @@ fn round12(x: f64) -> f64 {
     format!("{x:.11e}").parse().unwrap_or(x)
 }
 
-fn number(v: &Option<toml::Value>, key: &str) -> Result<Option<(f64, bool)>, String> {
+/// Why a `[[vary]]` section gives no values.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VaryError {
+    #[error("`{key}`: expected a finite number, got {value}")]
+    NotANumber { key: &'static str, value: String },
+    #[error("expected either `values` or a range (`from`, `to`, `step` or `count`), not both")]
+    ValuesAndRange,
+    #[error("`values` is empty")]
+    NoValues,
+    #[error("expected `values = [...]` or a range with `from` and `to`")]
+    NoRange,
+    #[error("expected `step` or `count`, not both")]
+    StepAndCount,
+    #[error("a range needs `step` or `count`")]
+    NoStep,
+    #[error("`step`: expected a number > 0, got {0}")]
+    Step(f64),
+    #[error("`to` ({to}) is below `from` ({from})")]
+    Reversed { from: f64, to: f64 },
+    #[error("{0} values; at most {MAX_VARIANTS}")]
+    TooMany(f64),
+    #[error("`count`: expected 1..={MAX_VARIANTS}, got {0}")]
+    Count(u64),
+    #[error("`count = 1` needs `from` = `to`")]
+    OneCount,
+}
+
+fn number(v: &Option<toml::Value>, key: &'static str) -> Result<Option<(f64, bool)>, VaryError> {
     match v {
         None => Ok(None),
         Some(toml::Value::Integer(i)) => Ok(Some((*i as f64, true))),
         Some(toml::Value::Float(f)) if f.is_finite() => Ok(Some((*f, false))),
-        Some(other) => Err(format!("`{key}`: expected a finite number, got {other}")),
+        Some(other) => Err(VaryError::NotANumber {
+            key,
+            value: other.to_string(),
+        }),
     }
 }
 
-fn values_of(v: &VarySection) -> Result<Vec<toml::Value>, String> {
+fn values_of(v: &VarySection) -> Result<Vec<toml::Value>, VaryError> {
     let range = v.from.is_some() || v.to.is_some() || v.step.is_some() || v.count.is_some();
     if let Some(values) = &v.values {
         if range {
-            return Err(
-                "expected either `values` or a range (`from`, `to`, `step` or `count`), not both"
-                    .into(),
-            );
+            return Err(VaryError::ValuesAndRange);
         }
         if values.is_empty() {
-            return Err("`values` is empty".into());
+            return Err(VaryError::NoValues);
         }
         return Ok(values.clone());
     }
     let (Some((from, fi)), Some((to, ti))) = (number(&v.from, "from")?, number(&v.to, "to")?)
     else {
-        return Err("expected `values = [...]` or a range with `from` and `to`".into());
+        return Err(VaryError::NoRange);
     };
     match (number(&v.step, "step")?, v.count) {
-        (Some(_), Some(_)) => Err("expected `step` or `count`, not both".into()),
-        (None, None) => Err("a range needs `step` or `count`".into()),
+        (Some(_), Some(_)) => Err(VaryError::StepAndCount),
+        (None, None) => Err(VaryError::NoStep),
         (Some((step, si)), None) => {
             if step <= 0.0 {
-                return Err(format!("`step`: expected a number > 0, got {step}"));
+                return Err(VaryError::Step(step));
             }
             if to < from {
-                return Err(format!("`to` ({to}) is below `from` ({from})"));
+                return Err(VaryError::Reversed { from, to });
             }
             let n = ((to - from) / step + 1e-9).floor();
             if n + 1.0 > MAX_VARIANTS as f64 {
-                return Err(format!("{} values; at most {MAX_VARIANTS}", n + 1.0));
+                return Err(VaryError::TooMany(n + 1.0));
             }
             let ints = fi && ti && si;
             Ok((0..=n as u64)
@@ -562,13 +590,13 @@ fn values_of(v: &VarySection) -> Result<Vec<toml::Value>, String> {
         }
         (None, Some(count)) => {
             if count == 0 || count as usize > MAX_VARIANTS {
-                return Err(format!("`count`: expected 1..={MAX_VARIANTS}, got {count}"));
+                return Err(VaryError::Count(count));
             }
             if count == 1 && from != to {
-                return Err("`count = 1` needs `from` = `to`".into());
+                return Err(VaryError::OneCount);
             }
             if to < from {
-                return Err(format!("`to` ({to}) is below `from` ({from})"));
+                return Err(VaryError::Reversed { from, to });
             }
             let steps = (count - 1).max(1) as f64;
             let xs: Vec<f64> = (0..count)
@@ -589,162 +617,9 @@ fn values_of(v: &VarySection) -> Result<Vec<toml::Value>, String> {
     }
 }
 
-/// One step of a path: a key, then any number of `[i]`.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) enum Seg {
-    Key(String),
-    Index(usize),
-}
-
-impl fmt::Display for Seg {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Seg::Key(k) => write!(f, "{k}"),
-            Seg::Index(i) => write!(f, "[{i}]"),
-        }
-    }
-}
-
-pub(crate) fn segments(path: &str) -> Result<Vec<Seg>, String> {
-    let mut out = Vec::new();
-    if path.is_empty() {
-        return Err("the path is empty".into());
-    }
-    for part in path.split('.') {
-        let (key, mut rest) = match part.find('[') {
-            Some(i) => (&part[..i], &part[i..]),
-            None => (part, ""),
-        };
-        if key.is_empty()
-            || !key
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-        {
-            return Err(format!(
-                "`{part}` is not a key (expected letters, digits, `_`, `-`)"
-            ));
-        }
-        out.push(Seg::Key(key.to_string()));
-        while !rest.is_empty() {
-            let Some(end) = rest.find(']') else {
-                return Err(format!("`{part}`: unclosed `[`"));
-            };
-            let idx: usize = rest[1..end]
-                .parse()
-                .map_err(|_| format!("`{part}`: `{}` is not an index", &rest[1..end]))?;
-            out.push(Seg::Index(idx));
-            rest = &rest[end + 1..];
-            if !rest.is_empty() && !rest.starts_with('[') {
-                return Err(format!("`{part}`: unexpected `{rest}`"));
-            }
-        }
-    }
-    Ok(out)
-}
-
-fn describe(v: &toml::Value) -> String {
-    match v {
-        toml::Value::Table(t) => {
-            let keys: Vec<&str> = t.keys().map(String::as_str).collect();
-            format!("a table with {}", keys.join(", "))
-        }
-        toml::Value::Array(a) => format!("an array of {}", a.len()),
-        other => format!("the value {other}"),
-    }
-}
-
-fn step<'a>(cur: &'a toml::Value, seg: &Seg, at: &str) -> Result<&'a toml::Value, String> {
-    let found = match (cur, seg) {
-        (toml::Value::Table(t), Seg::Key(k)) => t.get(k),
-        (toml::Value::Array(a), Seg::Index(i)) => a.get(*i),
-        _ => None,
-    };
-    found.ok_or_else(|| {
-        let here = if at.is_empty() {
-            "the config".to_string()
-        } else {
-            format!("`{at}`")
-        };
-        format!("{here} is {}; it has no `{seg}`", describe(cur))
-    })
-}
-
-/// The path of the first `upto` segments.
-pub(crate) fn walk(segs: &[Seg], upto: usize) -> String {
-    let mut s = String::new();
-    for (i, seg) in segs[..upto].iter().enumerate() {
-        if matches!(seg, Seg::Key(_)) && i > 0 {
-            s.push('.');
-        }
-        s.push_str(&seg.to_string());
-    }
-    s
-}
-
-/// The value at a path.
-pub fn get<'a>(tree: &'a toml::Value, path: &str) -> Result<&'a toml::Value, String> {
-    let segs = segments(path)?;
-    let mut cur = tree;
-    for (i, seg) in segs.iter().enumerate() {
-        cur = step(cur, seg, &walk(&segs, i))?;
-    }
-    Ok(cur)
-}
-
-fn get_mut<'a>(tree: &'a mut toml::Value, segs: &[Seg]) -> Result<&'a mut toml::Value, String> {
-    let mut cur = tree;
-    for (i, seg) in segs.iter().enumerate() {
-        step(cur, seg, &walk(segs, i))?;
-        cur = match (cur, seg) {
-            (toml::Value::Table(t), Seg::Key(k)) => t.get_mut(k).ok_or("vanished")?,
-            (toml::Value::Array(a), Seg::Index(i)) => a.get_mut(*i).ok_or("vanished")?,
-            _ => return Err("vanished".into()),
-        };
-    }
-    Ok(cur)
-}
-
-/// Set the value at an existing path.
-pub fn set(tree: &mut toml::Value, path: &str, value: toml::Value) -> Result<(), String> {
-    let segs = segments(path)?;
-    *get_mut(tree, &segs)? = value;
-    Ok(())
-}
-
-/// Remove the key at an existing path (a table entry, not an array element).
-pub fn remove(tree: &mut toml::Value, path: &str) -> Result<(), String> {
-    let segs = segments(path)?;
-    let Some((Seg::Key(last), parent)) = segs.split_last() else {
-        return Err("only a key can be removed, not an array element".into());
-    };
-    get(tree, path)?;
-    match get_mut(tree, parent)? {
-        toml::Value::Table(t) => {
-            t.remove(last);
-            Ok(())
-        }
-        _ => Err("only a key of a table can be removed".into()),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn paths_get_set_remove() {
-        let mut t: toml::Value = toml::from_str("a = { b = [1, [2, 3]], c = 4 }\n").unwrap();
-        assert_eq!(get(&t, "a.b[1][0]").unwrap(), &toml::Value::Integer(2));
-        set(&mut t, "a.b[1][1]", toml::Value::Integer(9)).unwrap();
-        assert_eq!(get(&t, "a.b[1][1]").unwrap(), &toml::Value::Integer(9));
-        assert!(get(&t, "a.x").unwrap_err().contains("has no `x`"));
-        assert!(get(&t, "a.b[5]").is_err());
-        assert!(segments("a..b").is_err());
-        assert!(segments("a[x]").is_err());
-        remove(&mut t, "a.c").unwrap();
-        assert!(get(&t, "a.c").is_err());
-        assert!(remove(&mut t, "a.b[0]").is_err());
-    }
 
     #[test]
     fn ranges() {

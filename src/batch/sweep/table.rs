@@ -465,25 +465,34 @@ impl fmt::Display for Condition {
     }
 }
 
+/// Why a `--where` condition is not `column OP number`.
+#[derive(Debug, thiserror::Error)]
+pub enum ConditionError {
+    #[error("`{0}`: expected `column OP number` with OP one of < <= > >= == !=")]
+    NoOperator(String),
+    #[error("`{part}`: `{value}` is not a number")]
+    NotANumber { part: String, value: String },
+    #[error("`{0}`: no column")]
+    NoColumn(String),
+}
+
 /// Parse `col < 1`, `col <= 1 && other > 2` (`and` also joins).
-pub fn parse_where(s: &str) -> Result<Vec<Condition>, String> {
+pub fn parse_where(s: &str) -> Result<Vec<Condition>, ConditionError> {
     let mut out = Vec::new();
     for part in s.replace(" and ", "&&").split("&&") {
         let part = part.trim();
         let op = ["<=", ">=", "==", "!=", "<", ">"]
             .into_iter()
             .find(|op| part.contains(op))
-            .ok_or_else(|| {
-                format!("`{part}`: expected `column OP number` with OP one of < <= > >= == !=")
-            })?;
+            .ok_or_else(|| ConditionError::NoOperator(part.to_string()))?;
         let (c, v) = part.split_once(op).unwrap_or((part, ""));
-        let value: f64 = v
-            .trim()
-            .parse()
-            .map_err(|_| format!("`{part}`: `{}` is not a number", v.trim()))?;
+        let value: f64 = v.trim().parse().map_err(|_| ConditionError::NotANumber {
+            part: part.to_string(),
+            value: v.trim().to_string(),
+        })?;
         let column = c.trim().to_string();
         if column.is_empty() {
-            return Err(format!("`{part}`: no column"));
+            return Err(ConditionError::NoColumn(part.to_string()));
         }
         out.push(Condition {
             column,

@@ -1,0 +1,309 @@
+//! `vmp fit` as a command: its settings, the checks of its arguments, the search run on a
+//! pool, the report printed and the fitted file written.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use super::model::{EvalError, FreeError};
+use super::output::{self, OutputError};
+use super::Status;
+use super::{fit, fmt_num, recording, Delay, FitInputError, FitRecording, FitReport, Problem};
+use crate::config::ConfigError;
+
+/// `vmp fit`: its settings, one per flag of `vmp fit --help`.
+#[derive(Debug, Clone)]
+pub struct FitSettings {
+    /// The platform file to start from.
+    pub config: PathBuf,
+    /// The recording to reproduce.
+    pub recording: PathBuf,
+    /// The parameters to fit, by their path in the platform file (comma-separated).
+    pub free: Vec<String>,
+    /// Write the platform file with the fitted values here (only when the fit converged).
+    pub output: Option<PathBuf>,
+    /// Score only these channels (comma-separated names or `prefix*` patterns; default: every
+    /// measured channel, `theta*` left out when `thetam*` is there).
+    pub channels: Option<Vec<String>>,
+    /// Most Jacobians the search computes.
+    pub max_iterations: usize,
+    /// Worker threads (default: all cores).
+    pub jobs: Option<u64>,
+    /// Score only the rows from this time on, s; the rows before are replayed, not scored (a
+    /// live session's start: parked, engaging).
+    pub from: f64,
+    /// When a row's command takes effect: at the first tick at or after its time plus this
+    /// many seconds, or `auto`: the best of 0 … 3 ticks (rows on the tick grid) or −1 … +3
+    /// ticks in quarters (rows timed by their arrival).
+    pub delay: Delay,
+    /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
+    pub max_gap: Option<f64>,
+}
+
+/// The report as text: parameters, channels, warnings.
+pub fn render(report: &FitReport, rec: &FitRecording) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: {} rows, {:.3} s",
+        rec.origin,
+        rec.t.len(),
+        rec.duration()
+    );
+    let _ = writeln!(
+        s,
+        "\n| parameter | start | fitted | ± 1σ | change |\n| --- | ---: | ---: | ---: | ---: |"
+    );
+    for e in &report.estimates {
+        let change = if e.start != 0.0 {
+            format!("{:+.2} %", 100.0 * (e.fitted - e.start) / e.start.abs())
+        } else {
+            fmt_num(e.fitted - e.start)
+        };
+        let sigma = match e.sigma {
+            Some(sg) if e.fitted != 0.0 => {
+                let pct = 100.0 * sg / e.fitted.abs();
+                if pct >= 0.01 {
+                    format!("{} ({pct:.2} %)", fmt_num(sg))
+                } else {
+                    format!("{} ({pct:.1e} %)", fmt_num(sg))
+                }
+            }
+            Some(sg) => fmt_num(sg),
+            None => "not fitted".into(),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {sigma} | {change} |",
+            e.path,
+            fmt_num(e.start),
+            fmt_num(e.fitted)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n| channel | NRMSE before % | after % |\n| --- | ---: | ---: |"
+    );
+    for (name, b, a) in &report.channels {
+        let _ = writeln!(s, "| {name} | {b:.4} | {a:.4} |");
+    }
+    if let (Some((bn, b)), Some((an, a))) = report.worst() {
+        let _ = writeln!(
+            s,
+            "\nworst channel: {bn} {b:.4} % before, {an} {a:.4} % after"
+        );
+    }
+    for w in &report.warnings {
+        let _ = writeln!(s, "warning: {w}");
+    }
+    for n in &report.notes {
+        let _ = writeln!(s, "note: {n}");
+    }
+    s
+}
+
+/// The comment at the top of the fitted file.
+fn provenance(report: &FitReport, args: &FitSettings, rec: &FitRecording) -> String {
+    let mut s = format!(
+        "Fitted by `vmp fit` from {} to the recording {} ({} rows, {:.3} s):\n",
+        args.config.display(),
+        rec.origin,
+        rec.t.len(),
+        rec.duration()
+    );
+    for e in report.estimates.iter() {
+        match e.sigma {
+            Some(sg) => {
+                let _ = writeln!(
+                    s,
+                    "  {}: {} -> {} (± {})",
+                    e.path,
+                    fmt_num(e.start),
+                    fmt_num(e.fitted),
+                    fmt_num(sg)
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "  {}: {} (no effect, not fitted)",
+                    e.path,
+                    fmt_num(e.start)
+                );
+            }
+        }
+    }
+    if let (Some((bn, b)), Some((an, a))) = report.worst() {
+        let _ = writeln!(
+            s,
+            "Worst channel NRMSE: {bn} {b:.4} % with the start values, {an} {a:.4} % fitted."
+        );
+    }
+    let _ = writeln!(
+        s,
+        "Commands taken to act {} ms after their rows; rows from {} s scored.",
+        1e3 * report.delay,
+        args.from
+    );
+    s.push_str("Every other value is the original file's.");
+    s
+}
+
+/// Why `vmp fit` stopped before a verdict.
+#[derive(Debug, thiserror::Error)]
+pub enum FitRunError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("cannot read {path}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("--from {0}: a time in s, ≥ 0")]
+    From(f64),
+    #[error("--max-gap {0}: a duration in s, > 0")]
+    MaxGap(f64),
+    #[error(transparent)]
+    Input(#[from] FitInputError),
+    #[error(transparent)]
+    Free(#[from] FreeError),
+    #[error("{origin}: --from {from} s leaves {rows} rows to score (the recording ends at {end} s); a fit needs at least {min}")]
+    TooFewRows {
+        origin: String,
+        from: f64,
+        rows: usize,
+        end: f64,
+        min: usize,
+    },
+    #[error("{origin}: no channel to score ({why})")]
+    NoChannel { origin: String, why: String },
+    #[error("--output {output}: no directory {dir}")]
+    NoOutputDir { output: String, dir: String },
+    #[error("--jobs: {0}")]
+    Jobs(#[source] rayon::ThreadPoolBuildError),
+    #[error("the model does not run with the start values")]
+    Start(#[source] EvalError),
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error("cannot write {path}")]
+    Write {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// `vmp fit …`.
+pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
+    let platform = crate::config::load(&args.config)?;
+    let text = std::fs::read_to_string(&args.config).map_err(|source| FitRunError::Read {
+        path: args.config.display().to_string(),
+        source,
+    })?;
+    if !(args.from.is_finite() && args.from >= 0.0) {
+        return Err(FitRunError::From(args.from));
+    }
+    if let Some(g) = args.max_gap {
+        if !(g.is_finite() && g > 0.0) {
+            return Err(FitRunError::MaxGap(g));
+        }
+    }
+    let rec = FitRecording::read_with(&args.recording, platform.actuator_count(), args.max_gap)?;
+    rec.check_travel(platform.kinematics.limits())?;
+    let (mut problem, mut notes) = Problem::new(
+        &platform,
+        &args.free,
+        &rec,
+        args.channels.as_deref(),
+        args.from,
+    )?;
+    let scored_rows = problem.scored_times().len();
+    if scored_rows < recording::MIN_ROWS {
+        return Err(FitRunError::TooFewRows {
+            origin: rec.origin.clone(),
+            from: args.from,
+            rows: scored_rows,
+            end: rec.duration(),
+            min: recording::MIN_ROWS,
+        });
+    }
+    if problem.first > 0 {
+        notes.push(format!(
+            "rows before {} s ({} of them, to line {}) replayed, not scored (--from)",
+            args.from,
+            problem.first,
+            rec.lines.get(problem.first - 1).copied().unwrap_or(0)
+        ));
+    }
+    if problem.scored.is_empty() {
+        return Err(FitRunError::NoChannel {
+            origin: rec.origin.clone(),
+            why: if notes.is_empty() {
+                "--channels selects none".to_string()
+            } else {
+                notes.join("; ")
+            },
+        });
+    }
+    if let Some(out) = &args.output {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if !dir.is_dir() {
+                return Err(FitRunError::NoOutputDir {
+                    output: out.display().to_string(),
+                    dir: dir.display().to_string(),
+                });
+            }
+        }
+    }
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = args.jobs {
+        b = b.num_threads(j as usize);
+    }
+    let pool = b.build().map_err(FitRunError::Jobs)?;
+    let mut report = pool
+        .install(|| fit(&mut problem, args.max_iterations, args.delay))
+        .map_err(FitRunError::Start)?;
+    notes.append(&mut report.notes);
+    report.notes = notes;
+    print!("{}", render(&report, &rec));
+    let (before, after) = report.worst();
+    let improved = matches!((before, after), (Some((_, b)), Some((_, a))) if a < b);
+    match (&report.status, improved) {
+        (Status::Converged(why), true) => {
+            println!("converged: {why}");
+            if let Some(out) = &args.output {
+                let fitted_tree = problem.tree(
+                    &report
+                        .estimates
+                        .iter()
+                        .map(|e| e.fitted)
+                        .collect::<Vec<_>>(),
+                );
+                let body = output::fitted_text(
+                    &text,
+                    &out.display().to_string(),
+                    &report.fitted_values(),
+                    &fitted_tree,
+                    &provenance(&report, args, &rec),
+                )?;
+                std::fs::write(out, body).map_err(|source| FitRunError::Write {
+                    path: out.display().to_string(),
+                    source,
+                })?;
+                println!("wrote {}", out.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        (Status::Converged(why), false) => {
+            println!("converged ({why}), but the misfit did not go down: nothing written");
+            Ok(ExitCode::from(1))
+        }
+        (Status::NotConverged(why), _) => {
+            println!(
+                "did not converge: {why}; nothing written (the figures above are where the search stopped)"
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
