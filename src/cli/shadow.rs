@@ -101,5 +101,5 @@ impl ShadowArgs {
 
 pub fn run(args: &ShadowArgs) -> anyhow::Result<ExitCode> {
     super::human_log();
-    vmp::shadow::run(&args.options())
+    Ok(vmp::shadow::run(&args.options())?)
 }

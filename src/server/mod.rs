@@ -25,6 +25,7 @@
 pub mod budget;
 pub mod counters;
 pub mod driver;
+mod error;
 pub mod live;
 pub mod log;
 pub mod platform;
@@ -44,7 +45,6 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::rc::Rc;
 
-use anyhow::Context;
 use tokio::sync::Notify;
 use vmp_protocol::moog::MoogDialect;
 use vmp_protocol::smc3::Smc3Dialect;
@@ -54,6 +54,7 @@ use vmp_protocol::{Dialect, PlatformInfo, Stats};
 use crate::config::Platform;
 use crate::sim::Sim;
 pub use counters::Counters;
+pub use error::ServeError;
 pub use settings::{DialectKind, ServerSettings};
 pub use stop::StopHandle;
 pub use worker::DEMAND_DELAY_TICKS;
@@ -109,7 +110,7 @@ pub fn build_dialect(
     settings: &ServerSettings,
     info: PlatformInfo,
     platform: &Platform,
-) -> anyhow::Result<Box<dyn Dialect>> {
+) -> Result<Box<dyn Dialect>, ServeError> {
     let reach = Box::new(platform::KinematicReach::new(platform.kinematics.clone()));
     Ok(match settings.dialect {
         DialectKind::Moog6dof2000e => {
@@ -119,8 +120,10 @@ pub fn build_dialect(
             Box::new(VmpDialect::new(settings.vmp.clone(), info, reach).with_secret(token_secret()))
         }
         DialectKind::Smc3 => Box::new(
-            Smc3Dialect::new(settings.smc3.clone(), info, reach)
-                .map_err(|e| anyhow::anyhow!("{}: [server.smc3]: {e}", platform.origin))?,
+            Smc3Dialect::new(settings.smc3.clone(), info, reach).map_err(|e| ServeError::Smc3 {
+                origin: platform.origin.clone(),
+                message: e.to_string(),
+            })?,
         ),
     })
 }
@@ -167,7 +170,7 @@ struct Endpoints {
 }
 
 impl Endpoints {
-    fn open(settings: &ServerSettings) -> anyhow::Result<Endpoints> {
+    fn open(settings: &ServerSettings) -> Result<Endpoints, ServeError> {
         Ok(Endpoints {
             udp: udp::bind_all(&settings.udp, settings.udp_receive_buffer)?,
             tcp: tcp::bind_all(&settings.tcp)?,
@@ -184,7 +187,7 @@ pub fn serve(
     opts: &ServeOptions,
     stop: StopHandle,
     on_listen: Option<OnListen>,
-) -> anyhow::Result<ServeReport> {
+) -> Result<ServeReport, ServeError> {
     let mut endpoints = Endpoints::open(settings)?;
 
     let info = platform::platform_info(platform);
@@ -197,7 +200,10 @@ pub fn serve(
     let recorder = match &record_path {
         Some(p) => Some(
             recorder::Recorder::start(p, n, rate, settings.record_every, settings.record_queue)
-                .with_context(|| format!("cannot create the recording {}", p.display()))?,
+                .map_err(|source| ServeError::Record {
+                    path: p.display().to_string(),
+                    source,
+                })?,
         ),
         None => None,
     };
@@ -218,7 +224,7 @@ pub fn serve(
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .context("cannot start the tokio runtime")?;
+        .map_err(ServeError::Runtime)?;
     let local = tokio::task::LocalSet::new();
 
     // Real-time pacing: no page fault may stall the physics thread.
@@ -236,7 +242,7 @@ pub fn serve(
         snap_in,
         recorder.as_ref().map(|r| r.tx.clone()),
     )
-    .context("cannot start the physics thread")?;
+    .map_err(ServeError::Worker)?;
     let shared = worker.shared.clone();
     let live = live::Live::start(
         endpoints.http.take(),
@@ -306,7 +312,7 @@ pub fn serve(
     drop(rt);
     drop(drv);
     if let Err(e) = run {
-        error.get_or_insert(format!("{e:#}"));
+        error.get_or_insert(crate::error::chain(&e));
     }
     if let Some(e) = &worker_report.error {
         error.get_or_insert(format!("physics: {e}"));
@@ -360,7 +366,7 @@ struct Network {
 }
 
 impl Network {
-    async fn run(mut self, endpoints: Endpoints) -> anyhow::Result<()> {
+    async fn run(mut self, endpoints: Endpoints) -> Result<(), ServeError> {
         let wake = Rc::new(Notify::new());
         let drv = &self.driver;
         let mut bound = Vec::new();
@@ -388,7 +394,7 @@ impl Network {
     }
 
     /// SIGINT/SIGTERM stop the server, SIGHUP restarts the controller.
-    fn spawn_signals(&self, wake: &Rc<Notify>) -> anyhow::Result<()> {
+    fn spawn_signals(&self, wake: &Rc<Notify>) -> std::io::Result<()> {
         use tokio::signal::unix::{signal, SignalKind};
         let mut term = signal(SignalKind::terminate())?;
         let mut int = signal(SignalKind::interrupt())?;
@@ -417,7 +423,7 @@ impl Network {
         &mut self,
         bound: &[(&'static str, SocketAddr)],
         serial_lines: &[String],
-    ) -> anyhow::Result<()> {
+    ) -> std::io::Result<()> {
         use std::io::Write;
         for (kind, addr) in bound {
             if self.announce {

@@ -36,12 +36,12 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Duration;
 
-use anyhow::Context;
 use tokio::io::unix::AsyncFd;
 use tokio::io::{Interest, Ready};
 use tokio::sync::Notify;
 
 use super::driver::Shared;
+use super::ServeError;
 
 // --- The pseudo-terminal ---
 
@@ -312,12 +312,14 @@ const READ_BUF: usize = 16 * 1024;
 
 /// Open every configured pseudo-terminal (before the daemon starts: a path that may not be
 /// replaced is an error then, not later).
-pub fn open_all(paths: &[PathBuf]) -> anyhow::Result<Vec<Pty>> {
+pub fn open_all(paths: &[PathBuf]) -> Result<Vec<Pty>, ServeError> {
     paths
         .iter()
         .map(|p| {
-            Pty::open(Some(p))
-                .with_context(|| format!("cannot open a pseudo-terminal at {}", p.display()))
+            Pty::open(Some(p)).map_err(|source| ServeError::OpenPty {
+                path: p.display().to_string(),
+                source,
+            })
         })
         .collect()
 }
@@ -408,7 +410,7 @@ pub fn spawn_all(
     driver: &Shared,
     ptys: Vec<Pty>,
     wake: &Rc<Notify>,
-) -> anyhow::Result<Vec<String>> {
+) -> Result<Vec<String>, ServeError> {
     let mut lines = Vec::new();
     for pty in ptys {
         let pty = Rc::new(pty);
@@ -428,8 +430,10 @@ pub fn spawn_all(
                 Interest::READABLE | Interest::WRITABLE,
             )
         }
-        .map_err(io::Error::from)
-        .with_context(|| format!("cannot watch the pseudo-terminal of {link}"))?;
+        .map_err(|e| ServeError::WatchPty {
+            link: link.clone(),
+            source: io::Error::from(e),
+        })?;
         let index = driver.borrow_mut().add_serial(SerialOut::new(pty));
         tokio::task::spawn_local(serial_task(driver.clone(), index, fd, wake.clone()));
     }

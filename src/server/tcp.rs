@@ -24,13 +24,13 @@ use std::net::SocketAddr;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpListener;
 use tokio::sync::Notify;
 use tokio::sync::{mpsc, watch};
 
 use super::driver::Shared;
+use super::ServeError;
 
 const READ_BUF: usize = 16_384;
 /// How long a closing connection's writer may take to hand over what is queued.
@@ -60,12 +60,15 @@ pub fn fd_room() -> Option<usize> {
 
 /// Bind every configured address, non-blocking (a busy port is an error before anything
 /// starts).
-pub fn bind_all(addrs: &[SocketAddr]) -> anyhow::Result<Vec<std::net::TcpListener>> {
+pub fn bind_all(addrs: &[SocketAddr]) -> Result<Vec<std::net::TcpListener>, ServeError> {
     addrs
         .iter()
         .map(|a| {
-            let s =
-                std::net::TcpListener::bind(a).with_context(|| format!("cannot bind tcp {a}"))?;
+            let s = std::net::TcpListener::bind(a).map_err(|source| ServeError::Bind {
+                proto: "tcp",
+                addr: *a,
+                source,
+            })?;
             s.set_nonblocking(true)?;
             Ok(s)
         })
@@ -201,7 +204,7 @@ pub fn spawn_all(
     driver: &Shared,
     listeners: Vec<std::net::TcpListener>,
     wake: &Rc<Notify>,
-) -> anyhow::Result<Vec<SocketAddr>> {
+) -> Result<Vec<SocketAddr>, ServeError> {
     let mut bound = Vec::new();
     let live = Rc::new(Cell::new(0));
     for l in listeners {

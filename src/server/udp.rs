@@ -16,13 +16,13 @@ use std::net::SocketAddr;
 use std::os::fd::AsRawFd;
 use std::rc::Rc;
 
-use anyhow::Context;
 use tokio::io::Interest;
 use tokio::net::UdpSocket;
 use tokio::sync::Notify;
 
 use super::driver::Shared;
 use super::udp_errors::{self, Unreachable};
+use super::ServeError;
 
 /// Most UDP peers whose receiving socket is remembered (when listening on several).
 const MAX_ROUTES: usize = 4096;
@@ -87,17 +87,27 @@ pub fn size_receive_buffer(s: &std::net::UdpSocket, bytes: usize) -> std::io::Re
 /// Bind every configured address, non-blocking, with a receive buffer of `receive_buffer`
 /// bytes and the kernel's drop counter on every datagram (a busy port is an error before
 /// anything starts). A buffer the kernel caps is logged as a warning.
-pub fn bind_all(addrs: &[SocketAddr], receive_buffer: usize) -> anyhow::Result<Vec<Bound>> {
+pub fn bind_all(addrs: &[SocketAddr], receive_buffer: usize) -> Result<Vec<Bound>, ServeError> {
     addrs
         .iter()
         .map(|a| {
-            let s = std::net::UdpSocket::bind(a).with_context(|| format!("cannot bind udp {a}"))?;
+            let option = |what| {
+                move |source| ServeError::UdpOption {
+                    addr: *a,
+                    what,
+                    source,
+                }
+            };
+            let s = std::net::UdpSocket::bind(a).map_err(|source| ServeError::Bind {
+                proto: "udp",
+                addr: *a,
+                source,
+            })?;
             s.set_nonblocking(true)?;
             // ICMP errors name the peer that does not receive (`udp_errors`).
-            udp_errors::enable(&s, a.is_ipv6())
-                .with_context(|| format!("udp {a}: cannot enable IP_RECVERR"))?;
+            udp_errors::enable(&s, a.is_ipv6()).map_err(option("enable IP_RECVERR"))?;
             let got = size_receive_buffer(&s, receive_buffer)
-                .with_context(|| format!("udp {a}: cannot size the receive buffer"))?;
+                .map_err(option("size the receive buffer"))?;
             // The kernel doubles what it is asked (its overhead) and reports that.
             if got / 2 < receive_buffer {
                 tracing::warn!(
@@ -108,7 +118,7 @@ pub fn bind_all(addrs: &[SocketAddr], receive_buffer: usize) -> anyhow::Result<V
                 );
             }
             setsockopt_int(s.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)
-                .with_context(|| format!("udp {a}: cannot ask for the drop counter"))?;
+                .map_err(option("ask for the drop counter"))?;
             Ok(Bound {
                 socket: s,
                 receive_buffer: got,
@@ -287,7 +297,7 @@ pub fn spawn_all(
     driver: &Shared,
     sockets: Vec<Bound>,
     wake: &Rc<Notify>,
-) -> anyhow::Result<Vec<SocketAddr>> {
+) -> Result<Vec<SocketAddr>, ServeError> {
     let mut bound = Vec::new();
     for b in sockets {
         let send = b.socket.try_clone()?;

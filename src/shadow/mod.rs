@@ -59,7 +59,6 @@ use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::Context as _;
 use vmp_protocol::Peer;
 
 use crate::batch::compare::{self, CompareOptions};
@@ -149,9 +148,52 @@ impl ShadowSettings {
     }
 }
 
-/// Why a shadow cannot start.
+/// Why a shadow cannot start, or could not finish its report.
 #[derive(Debug, thiserror::Error)]
 pub enum ShadowError {
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Kernel(#[from] kernel::KernelError),
+    #[error(transparent)]
+    Serial(#[from] relay::serial::SerialError),
+    /// The `[server.smc3]` settings do not fit the platform.
+    #[error("{origin}: [server.smc3]: {message}")]
+    Smc3 { origin: String, message: String },
+    #[error("cannot bind {proto} {addr}")]
+    Bind {
+        proto: &'static str,
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot create the recording {path}")]
+    CreateRecording {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write {path}")]
+    Write {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("--model-boot {0}: must be a finite number >= 0")]
+    ModelBoot(f64),
+    #[error("cannot start the model thread")]
+    ModelThread(#[source] std::io::Error),
+    #[error("the model thread panicked")]
+    ModelPanicked,
+    #[error("cannot block SIGINT/SIGTERM: {0}")]
+    BlockSignals(std::io::Error),
+    #[error("encoding the report")]
+    EncodeReport(#[source] serde_json::Error),
+    /// The recording failed while the shadow ran (its message).
+    #[error("{0}")]
+    Recording(String),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
     #[error("--real {0:?}: cannot resolve it as HOST:PORT: {1}")]
     Resolve(String, std::io::Error),
     #[error("--real {0:?}: resolves to no address")]
@@ -287,7 +329,7 @@ fn listen_for(
 }
 
 /// `vmp shadow`: start, announce, run until SIGINT/SIGTERM, report.
-pub fn run(args: &ShadowSettings) -> anyhow::Result<ExitCode> {
+pub fn run(args: &ShadowSettings) -> Result<ExitCode, ShadowError> {
     let platform = config::load(&args.config)?;
     // Before any thread starts (they inherit the mask).
     let signals = Signals::block()?;
@@ -333,7 +375,7 @@ pub struct Session {
 impl Session {
     /// Bind or open every endpoint, then start the relay and the model (`args.config` is not
     /// read: `platform` is the file).
-    pub fn start(platform: &Platform, args: &ShadowSettings) -> anyhow::Result<Session> {
+    pub fn start(platform: &Platform, args: &ShadowSettings) -> Result<Session, ShadowError> {
         let settings = platform.server.clone();
         let real = Real::parse(&args.real)?;
         let listen = listen_for(&real, &settings, args, &platform.origin)?;
@@ -466,7 +508,7 @@ impl Session {
             std::thread::Builder::new()
                 .name("shadow-model".into())
                 .spawn(move || side.run(rx, &stop, &counters, epoch, model_cpus))
-                .context("cannot start the model thread")?
+                .map_err(ShadowError::ModelThread)?
         };
         Ok(Session {
             args: args.clone(),
@@ -511,7 +553,7 @@ impl Session {
 
     /// Stop, let the model handle what was queued, write the recording and the report (and
     /// the `vmp compare` table on stdout when `table`); the report as JSON.
-    pub fn finish(mut self, table: bool) -> anyhow::Result<serde_json::Value> {
+    pub fn finish(mut self, table: bool) -> Result<serde_json::Value, ShadowError> {
         self.stop.store(true, Ordering::Relaxed);
         for t in self.threads {
             let _ = t.join();
@@ -521,7 +563,7 @@ impl Session {
         let side = self
             .model_thread
             .join()
-            .map_err(|_| anyhow::anyhow!("the model thread panicked"))?;
+            .map_err(|_| ShadowError::ModelPanicked)?;
         let duration_s = self.epoch.elapsed().as_secs_f64();
         side.finish(
             &self.args,
@@ -541,7 +583,7 @@ struct Signals {
 
 impl Signals {
     /// Block the two signals in this thread (threads started after inherit the mask).
-    fn block() -> anyhow::Result<Signals> {
+    fn block() -> Result<Signals, ShadowError> {
         // SAFETY: sigset manipulation on a set we own; pthread_sigmask on this thread.
         unsafe {
             let mut set: libc::sigset_t = std::mem::zeroed();
@@ -550,9 +592,8 @@ impl Signals {
             libc::sigaddset(&mut set, libc::SIGTERM);
             let rc = libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
             if rc != 0 {
-                return Err(anyhow::anyhow!(
-                    "cannot block SIGINT/SIGTERM: {}",
-                    std::io::Error::from_raw_os_error(rc)
+                return Err(ShadowError::BlockSignals(
+                    std::io::Error::from_raw_os_error(rc),
                 ));
             }
             Ok(Signals { set })
@@ -645,7 +686,7 @@ impl ModelSide {
         settings: &ServerSettings,
         platform: &Platform,
         args: &ShadowSettings,
-    ) -> anyhow::Result<ModelSide> {
+    ) -> Result<ModelSide, ShadowError> {
         let kind = settings.dialect;
         let n = platform.actuator_count();
         let decoder = match &model.dialect {
@@ -661,7 +702,7 @@ impl ModelSide {
         let recorder = Recorder::new(layout, args.record.as_deref())?;
         let boot_s = match args.model_boot {
             Some(b) if b.is_finite() && b >= 0.0 => b,
-            Some(b) => anyhow::bail!("--model-boot {b}: must be a finite number >= 0"),
+            Some(b) => return Err(ShadowError::ModelBoot(b)),
             None => 0.0,
         };
         let boot_ns = (boot_s * 1e9).round() as u64;
@@ -919,7 +960,7 @@ impl ModelSide {
         counters: &RelayCounters,
         duration_s: f64,
         print_table: bool,
-    ) -> anyhow::Result<serde_json::Value> {
+    ) -> Result<serde_json::Value, ShadowError> {
         self.recorder.finish();
         let names = self.recorder.layout.names.clone();
         // Every channel but the state code (its transitions are in the episodes).
@@ -1039,16 +1080,20 @@ impl ModelSide {
             self.counts.undecodable
         );
         if let Some(path) = &args.report {
-            let text = serde_json::to_string_pretty(&doc).context("encoding the report")? + "\n";
+            let text =
+                serde_json::to_string_pretty(&doc).map_err(ShadowError::EncodeReport)? + "\n";
             write_file(path, &text)?;
         }
         if let Some(e) = &self.recorder.error {
-            anyhow::bail!("{e}");
+            return Err(ShadowError::Recording(e.clone()));
         }
         Ok(doc)
     }
 }
 
-fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+fn write_file(path: &Path, text: &str) -> Result<(), ShadowError> {
+    std::fs::write(path, text).map_err(|source| ShadowError::Write {
+        path: path.display().to_string(),
+        source,
+    })
 }

@@ -24,6 +24,8 @@ use crate::config::Platform;
 use crate::server::{platform, DialectKind, ServerSettings, DEMAND_DELAY_TICKS};
 use crate::sim::{Sim, Snapshot};
 
+use super::ShadowError;
+
 /// The model's secret for vmp address-validation tokens (known to the shadow only: its
 /// dialect's challenges never leave the process).
 const MODEL_SECRET: [u8; 16] = *b"vmp-shadow-model";
@@ -37,7 +39,7 @@ pub enum ModelDialect {
 
 impl ModelDialect {
     /// Built as `vmp serve` builds it: the same constructors, settings and platform info.
-    pub fn build(settings: &ServerSettings, p: &Platform) -> anyhow::Result<ModelDialect> {
+    pub fn build(settings: &ServerSettings, p: &Platform) -> Result<ModelDialect, ShadowError> {
         let info = platform::platform_info(p);
         let reach = Box::new(platform::KinematicReach::new(p.kinematics.clone()));
         Ok(match settings.dialect {
@@ -48,8 +50,12 @@ impl ModelDialect {
                 VmpDialect::new(settings.vmp.clone(), info, reach).with_secret(MODEL_SECRET),
             ),
             DialectKind::Smc3 => ModelDialect::Smc3(
-                Smc3Dialect::new(settings.smc3.clone(), info, reach)
-                    .map_err(|e| anyhow::anyhow!("{}: [server.smc3]: {e}", p.origin))?,
+                Smc3Dialect::new(settings.smc3.clone(), info, reach).map_err(|e| {
+                    ShadowError::Smc3 {
+                        origin: p.origin.clone(),
+                        message: e.to_string(),
+                    }
+                })?,
             ),
         })
     }
@@ -144,7 +150,7 @@ const MAX_PENDING: usize = 64;
 const HISTORY: usize = 256;
 
 impl Model {
-    pub fn new(settings: &ServerSettings, p: &Platform) -> anyhow::Result<Model> {
+    pub fn new(settings: &ServerSettings, p: &Platform) -> Result<Model, ShadowError> {
         let dialect = ModelDialect::build(settings, p)?;
         let sim = Sim::new(p);
         let initial_targets = sim.targets().to_vec();

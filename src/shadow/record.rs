@@ -14,6 +14,7 @@ use crate::server::DialectKind;
 use crate::sim::Snapshot;
 
 use super::decode::Observation;
+use super::ShadowError;
 
 /// Rows kept in memory for the final report (about 10 minutes at 1 kHz of feedback); later
 /// rows are still written to the files.
@@ -177,17 +178,23 @@ pub struct Recorder {
 impl Recorder {
     /// `path`: where the real rows go (`R.model.csv` beside it for the model's); none keeps
     /// them in memory only.
-    pub fn new(layout: Layout, path: Option<&Path>) -> anyhow::Result<Recorder> {
-        use anyhow::Context;
+    pub fn new(layout: Layout, path: Option<&Path>) -> Result<Recorder, ShadowError> {
         let (files, paths) = match path {
             Some(p) => {
                 let mp = model_path(p);
-                let open = |q: &Path| -> anyhow::Result<BufWriter<File>> {
-                    let f = File::create(q)
-                        .with_context(|| format!("cannot create the recording {}", q.display()))?;
+                let open = |q: &Path| -> Result<BufWriter<File>, ShadowError> {
+                    let path = || q.display().to_string();
+                    let f = File::create(q).map_err(|source| ShadowError::CreateRecording {
+                        path: path(),
+                        source,
+                    })?;
                     let mut w = BufWriter::new(f);
-                    writeln!(w, "t,{}", layout.names.join(","))
-                        .with_context(|| format!("cannot write {}", q.display()))?;
+                    writeln!(w, "t,{}", layout.names.join(",")).map_err(|source| {
+                        ShadowError::Write {
+                            path: path(),
+                            source,
+                        }
+                    })?;
                     Ok(w)
                 };
                 (Some((open(p)?, open(&mp)?)), Some((p.to_path_buf(), mp)))

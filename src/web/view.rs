@@ -5,9 +5,8 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::Context;
-
 use super::http::{self, Content, HttpConfig, HttpServer};
+use super::replay::ReplayError;
 use super::Recording;
 use crate::config::Platform;
 
@@ -23,9 +22,22 @@ pub fn url_of(addr: SocketAddr) -> String {
     }
 }
 
+/// Why `vmp view` could not serve its file.
+#[derive(Debug, thiserror::Error)]
+pub enum ViewError {
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error("cannot start the HTTP server")]
+    Http(#[source] std::io::Error),
+    #[error("cannot start the tokio runtime")]
+    Runtime(#[source] std::io::Error),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
 /// Read `file`, serve it on `addr`, print `listening http ADDR` (stdout) and the URL (stderr),
 /// and serve until SIGINT or SIGTERM.
-pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> anyhow::Result<()> {
+pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> Result<(), ViewError> {
     let rec = Recording::read(file, platform)?;
     let what = format!(
         "{} ({} rows, {} frames, {:.3} s) on {}",
@@ -42,7 +54,7 @@ pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> anyhow::Result
         Content::Replay(Arc::new(rec)),
         HttpConfig::default(),
     )
-    .context("cannot start the HTTP server")?;
+    .map_err(ViewError::Http)?;
     let bound = server.local_addr();
     {
         let mut out = std::io::stdout().lock();
@@ -60,7 +72,7 @@ pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> anyhow::Result
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .context("cannot start the tokio runtime")?;
+        .map_err(ViewError::Runtime)?;
     rt.block_on(async {
         use tokio::signal::unix::{signal, SignalKind};
         let mut term = signal(SignalKind::terminate())?;
@@ -69,7 +81,7 @@ pub fn run(file: &Path, platform: &Platform, addr: SocketAddr) -> anyhow::Result
             _ = term.recv() => {}
             _ = int.recv() => {}
         }
-        anyhow::Ok(())
+        Ok::<(), std::io::Error>(())
     })?;
     server.stop();
     Ok(())

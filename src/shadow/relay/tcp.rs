@@ -15,6 +15,7 @@ use vmp_protocol::Peer;
 
 use super::udp::is_timeout;
 use super::{Dir, Tap, Tuning, POLL};
+use crate::shadow::ShadowError;
 
 /// How long a new host connection waits for the real controller to accept.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
@@ -22,11 +23,16 @@ const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
 const BUF: usize = 16_384;
 
 /// Bind every listening address, before any thread starts.
-pub fn bind_all(addrs: &[SocketAddr]) -> anyhow::Result<Vec<TcpListener>> {
-    use anyhow::Context;
+pub fn bind_all(addrs: &[SocketAddr]) -> Result<Vec<TcpListener>, ShadowError> {
     addrs
         .iter()
-        .map(|a| TcpListener::bind(a).with_context(|| format!("cannot bind tcp {a}")))
+        .map(|a| {
+            TcpListener::bind(a).map_err(|source| ShadowError::Bind {
+                proto: "tcp",
+                addr: *a,
+                source,
+            })
+        })
         .collect()
 }
 

@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 use vmp_protocol::Peer;
 
 use super::{Dir, Tap, Tuning, POLL};
+use crate::shadow::ShadowError;
 
 /// Host sources given an upstream socket at most; datagrams from further new sources are not
 /// relayed (counted in [`super::RelayCounters::sources_refused`]).
@@ -38,11 +39,16 @@ pub const DEFAULT_SPIN: Duration = Duration::from_micros(0);
 const BUF: usize = 65_536;
 
 /// Bind every listening address (port 0 picks one), before any thread starts.
-pub fn bind_all(addrs: &[SocketAddr]) -> anyhow::Result<Vec<UdpSocket>> {
-    use anyhow::Context;
+pub fn bind_all(addrs: &[SocketAddr]) -> Result<Vec<UdpSocket>, ShadowError> {
     addrs
         .iter()
-        .map(|a| UdpSocket::bind(a).with_context(|| format!("cannot bind udp {a}")))
+        .map(|a| {
+            UdpSocket::bind(a).map_err(|source| ShadowError::Bind {
+                proto: "udp",
+                addr: *a,
+                source,
+            })
+        })
         .collect()
 }
 
