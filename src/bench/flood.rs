@@ -23,11 +23,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail};
 use vmp_protocol::moog::{Command, Mcw};
 use vmp_protocol::vmp::wire::{Frame, Message};
 
-use super::{start, stream, BenchDialect, BenchSettings, Client, Exchange, Samples};
+use super::{start, stream, BenchDialect, BenchError, BenchSettings, Client, Exchange, Samples};
 use crate::config::Platform;
 
 /// What the flooding peer sends.
@@ -107,7 +106,7 @@ fn flood(
     server: SocketAddr,
     rate: f64,
     stop: Arc<AtomicBool>,
-) -> anyhow::Result<FloodReport> {
+) -> Result<FloodReport, BenchError> {
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     let mut buf = vec![0u8; 1472];
@@ -167,11 +166,13 @@ fn phase(
     args: &BenchSettings,
     kind: Option<(FloodKind, f64)>,
     secs: f64,
-) -> anyhow::Result<String> {
+) -> Result<String, BenchError> {
     let srv = start(platform, super::bench_settings(100.0, args))?;
     let mut host = Client::connect(args.dialect, srv.addr, platform.actuator_count(), 100.0)?;
-    host.engage()
-        .map_err(|e| anyhow!("engaging the platform: {e}"))?;
+    host.engage().map_err(|source| BenchError::Engage {
+        whom: "the platform",
+        source,
+    })?;
     let stop = Arc::new(AtomicBool::new(false));
     let wall0 = Instant::now();
     let (self0, me0) = (cpu_s(libc::RUSAGE_SELF), cpu_s(libc::RUSAGE_THREAD));
@@ -199,10 +200,7 @@ fn phase(
     })?;
     stop.store(true, Ordering::Relaxed);
     let fl = match flooder {
-        Some(t) => Some(
-            t.join()
-                .map_err(|_| anyhow!("the flood thread panicked"))??,
-        ),
+        Some(t) => Some(t.join().map_err(|_| BenchError::FloodPanicked)??),
         None => None,
     };
     let wall = wall0.elapsed().as_secs_f64();
@@ -237,20 +235,22 @@ fn phase(
 }
 
 /// Run the flood benchmark: the baseline, then each kind asked for.
-pub fn run(platform: &Platform, args: &BenchSettings, kind: FloodKind) -> anyhow::Result<()> {
+pub fn run(platform: &Platform, args: &BenchSettings, kind: FloodKind) -> Result<(), BenchError> {
     let secs = args.flood_duration;
     if !(secs.is_finite() && secs > 0.0) {
-        bail!("--flood-duration must be finite and > 0");
+        return Err(BenchError::NotPositive {
+            what: "--flood-duration",
+        });
     }
     if let Some(r) = args.flood_rate {
         if !(r.is_finite() && r > 0.0) {
-            bail!("--flood-rate must be finite and > 0");
+            return Err(BenchError::NotPositive {
+                what: "--flood-rate",
+            });
         }
     }
     let settings = super::bench_settings(100.0, args);
-    settings
-        .validate()
-        .map_err(|e| anyhow!("bench-serve options: {e}"))?;
+    settings.validate().map_err(BenchError::Settings)?;
     let kinds = match kind {
         FloodKind::All => vec![FloodKind::Garbage, FloodKind::Valid, FloodKind::Small],
         k => vec![k],

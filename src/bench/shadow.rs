@@ -23,12 +23,11 @@
 //! daemons' and the host's threads and keeps the shadow's off the path's CPU. The setup line names the table and the tap; the shadow's line adds the
 //! tap's kernel drops and malformed packets.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context};
-
-use super::{bench_settings, loadavg, start_on, BenchSettings, Client, Samples};
+use super::{bench_settings, loadavg, start_on, BenchError, BenchSettings, Client, Samples};
 use crate::config::Platform;
 use crate::server::settings::ServerSettings;
 use crate::server::worker;
@@ -154,21 +153,22 @@ impl Setup {
     }
 }
 
-pub fn run(platform: &Platform, args: &BenchSettings) -> anyhow::Result<()> {
+/// Run `--through-shadow` and print its figures.
+pub fn run(platform: &Platform, args: &BenchSettings) -> Result<(), BenchError> {
     let duration = if args.long { 60.0 } else { args.duration };
     if !(duration.is_finite() && duration > 0.0) {
-        bail!("--duration must be finite and > 0");
+        return Err(BenchError::NotPositive { what: "--duration" });
     }
     let rate = args.shadow_rate;
     if !(rate.is_finite() && (1.0..=1000.0).contains(&rate)) {
-        bail!("--shadow-rate must be from 1 to 1000 commands/s, not {rate}");
+        return Err(BenchError::ShadowRate(rate));
     }
     let mut settings = bench_settings(rate, args);
     // One host engages while the other waits: the watchdogs must outlast that.
     settings.vmp.watchdog_ms = 10_000;
     settings.moog.watchdog_s = 10.0;
     let setup = Setup::new(args, &mut settings);
-    settings.validate().context("bench-serve options")?;
+    settings.validate().map_err(BenchError::Settings)?;
     // Every CPU the process may use, for the host thread to get back at the end.
     let allowed = relay::allowed_cpus().unwrap_or_default();
     let n = platform.actuator_count();
@@ -187,103 +187,32 @@ pub fn run(platform: &Platform, args: &BenchSettings) -> anyhow::Result<()> {
     };
     let mut p = platform.clone();
     p.server = settings;
-    if args.forward == Forward::Kernel
-        && (args.shadow_rt_priority != 0 || args.shadow_busy_poll || args.shadow_spin_us != 0)
-    {
-        bail!("--forward kernel: the --shadow-* relay options do not apply (no relay threads)");
-    }
-    let listen = match args.forward {
-        Forward::Relay => "127.0.0.1:0".to_string(),
-        Forward::Kernel => format!("127.0.0.1:{}", crate::shadow::kernel::free_loopback_port()?),
-    };
-    let sargs = ShadowSettings {
-        config: PathBuf::from(&p.origin),
-        real: behind.addr.to_string(),
-        listen: vec![listen],
-        record: None,
-        report: None,
-        window: 10.0,
-        queue: args.shadow_queue,
-        quiet: true,
-        model_boot: None,
-        spin_us: args.shadow_spin_us,
-        rt_priority: setup.shadow.rt_priority,
-        cpu: setup.shadow.cpu,
-        busy_poll: setup.shadow.busy_poll,
-        forward: args.forward,
-    };
-    let shadow = Session::start(&p, &sargs)?;
-    println!(
-        "setup: {}; shadow forward {}: {}; shadow model: nice 10{}",
-        setup.describe(&p.server),
-        args.forward.name(),
-        shadow.relay_settings(),
-        setup
-            .shadow
-            .cpu
-            .map(|c| format!(", off CPU {c}"))
-            .unwrap_or_default()
-    );
+    let shadow = start_shadow(&p, args, &setup, behind.addr)?;
     let Some(&shadow_addr) = shadow.udp.first() else {
-        bail!("the shadow listens on no UDP address");
+        return Err(BenchError::NoShadowUdp);
     };
-    let mut h_direct = Client::connect(args.dialect, direct.addr, n, rate)?;
-    let mut h_shadow = Client::connect(args.dialect, shadow_addr, n, rate)?;
-    let mut h_twin = match &twin {
-        Some(t) => Some(Client::connect(args.dialect, t.addr, n, rate)?),
-        None => None,
+    let mut hosts = Hosts {
+        direct: Client::connect(args.dialect, direct.addr, n, rate)?,
+        shadow: Client::connect(args.dialect, shadow_addr, n, rate)?,
+        twin: match &twin {
+            Some(t) => Some(Client::connect(args.dialect, t.addr, n, rate)?),
+            None => None,
+        },
     };
-    h_direct.engage().context("engaging directly")?;
-    h_shadow.engage().context("engaging through the shadow")?;
-    if let Some(h) = h_twin.as_mut() {
-        h.engage().context("engaging the control")?;
+    let engage = |h: &mut Client, whom| {
+        h.engage()
+            .map_err(|source| BenchError::Engage { whom, source })
+    };
+    engage(&mut hosts.direct, "directly")?;
+    engage(&mut hosts.shadow, "through the shadow")?;
+    if let Some(h) = hosts.twin.as_mut() {
+        engage(h, "the control")?;
     }
     // Last: every thread started so far inherited the main thread's normal scheduling.
     let host_notes = setup.enter_host();
 
     println!("latency phase: {rate} commands/s to each host for {duration} s …");
-    let (mut d, mut s, mut c) = (Samples::default(), Samples::default(), Samples::default());
-    let mut lost_c = 0u64;
-    // Per command k: through − direct, the two exchanges back to back.
-    let mut paired = Samples::default();
-    let (mut lost_d, mut lost_s) = (0u64, 0u64);
-    let total = (duration * rate).round() as u64;
-    let t0 = Instant::now();
-    for k in 0..total {
-        let t = k as f64 / rate;
-        let one = |h: &mut Client, out: &mut Samples, lost: &mut u64| -> anyhow::Result<()> {
-            match h.command(t)? {
-                Some(us) => out.0.push(us),
-                None => *lost += 1,
-            }
-            Ok(())
-        };
-        let (nd, ns) = (d.0.len(), s.0.len());
-        if let Some(h) = h_twin.as_mut() {
-            // Three in rotation: each first, second and third in turn.
-            for slot in 0..3 {
-                match (k + slot) % 3 {
-                    0 => one(&mut h_direct, &mut d, &mut lost_d)?,
-                    1 => one(&mut h_shadow, &mut s, &mut lost_s)?,
-                    _ => one(h, &mut c, &mut lost_c)?,
-                }
-            }
-        } else if k % 2 == 0 {
-            one(&mut h_direct, &mut d, &mut lost_d)?;
-            one(&mut h_shadow, &mut s, &mut lost_s)?;
-        } else {
-            one(&mut h_shadow, &mut s, &mut lost_s)?;
-            one(&mut h_direct, &mut d, &mut lost_d)?;
-        }
-        if let (Some(a), Some(b)) = (d.0.get(nd), s.0.get(ns)) {
-            paired.0.push(b - a);
-        }
-        let due = t0 + Duration::from_secs_f64((k + 1) as f64 / rate);
-        let now = Instant::now();
-        if due > now {
-            std::thread::sleep(due - now);
-        }
-    }
+    let m = measure(&mut hosts, rate, duration)?;
     if setup.host_rt > 0 {
         let _ = worker::realtime(0);
     }
@@ -299,47 +228,168 @@ pub fn run(platform: &Platform, args: &BenchSettings) -> anyhow::Result<()> {
     if let Some(t) = twin {
         t.finish()?;
     }
-
-    println!("{}", d.line("direct to a daemon", lost_d));
-    println!("{}", s.line("through the shadow", lost_s));
-    println!(
-        "added by the shadow    p50 {:>7.1} µs  p99 {:>7.1} µs   (target: p99 ≤ 50 µs)",
-        s.q(0.5) - d.q(0.5),
-        s.q(0.99) - d.q(0.99)
-    );
-    if h_twin.is_some() {
-        println!("{}", c.line("control: a second daemon, direct", lost_c));
-        println!(
-            "control (A/A: direct − direct) p50 {:>7.1} µs  p99 {:>7.1} µs   (what \"added\" reads when nothing is added)",
-            c.q(0.5) - d.q(0.5),
-            c.q(0.99) - d.q(0.99)
-        );
-    }
-    println!(
-        "paired (through − direct, same k) p50 {:>7.1} µs  p90 {:>7.1} µs  p99 {:>7.1} µs",
-        paired.q(0.5),
-        paired.q(0.9),
-        paired.q(0.99)
-    );
-    let tap = match &report["kernel_tap"] {
-        serde_json::Value::Null => String::new(),
-        t => format!(
-            ", tap: {} kernel drops, {} malformed",
-            t["kernel_drops"], t["malformed"]
-        ),
-    };
-    println!(
-        "shadow: {} rows compared, worst {} {} %, {} queue drops{tap}{}{}",
-        report["rows"],
-        report["worst_channel"]["name"],
-        report["worst_channel"]["nrmse_pct"],
-        drops,
-        h_direct.notes(),
-        h_shadow.notes()
-    );
+    m.print(&hosts, &report, drops);
     if !refused.is_empty() {
         println!("REFUSED by the kernel: {}", refused.join("; "));
     }
     println!("load average after {}", loadavg());
     Ok(())
+}
+
+/// The shadow in front of the daemon at `real`, as `setup` places it; its setup line printed.
+fn start_shadow(
+    p: &Platform,
+    args: &BenchSettings,
+    setup: &Setup,
+    real: SocketAddr,
+) -> Result<Session, BenchError> {
+    if args.forward == Forward::Kernel
+        && (args.shadow_rt_priority != 0 || args.shadow_busy_poll || args.shadow_spin_us != 0)
+    {
+        return Err(BenchError::KernelRelayOptions);
+    }
+    let listen = match args.forward {
+        Forward::Relay => "127.0.0.1:0".to_string(),
+        Forward::Kernel => format!("127.0.0.1:{}", crate::shadow::kernel::free_loopback_port()?),
+    };
+    let sargs = ShadowSettings {
+        config: PathBuf::from(&p.origin),
+        real: real.to_string(),
+        listen: vec![listen],
+        record: None,
+        report: None,
+        window: 10.0,
+        queue: args.shadow_queue,
+        quiet: true,
+        model_boot: None,
+        spin_us: args.shadow_spin_us,
+        rt_priority: setup.shadow.rt_priority,
+        cpu: setup.shadow.cpu,
+        busy_poll: setup.shadow.busy_poll,
+        forward: args.forward,
+    };
+    let shadow = Session::start(p, &sargs)?;
+    println!(
+        "setup: {}; shadow forward {}: {}; shadow model: nice 10{}",
+        setup.describe(&p.server),
+        args.forward.name(),
+        shadow.relay_settings(),
+        setup
+            .shadow
+            .cpu
+            .map(|c| format!(", off CPU {c}"))
+            .unwrap_or_default()
+    );
+    Ok(shadow)
+}
+
+/// The hosts: straight to a daemon, through the shadow to a second, and (`--control`)
+/// straight to a third.
+struct Hosts {
+    direct: Client,
+    shadow: Client,
+    twin: Option<Client>,
+}
+
+/// The round trips of each host, their losses, and per command through − direct.
+#[derive(Default)]
+struct Measured {
+    d: Samples,
+    s: Samples,
+    c: Samples,
+    paired: Samples,
+    lost_d: u64,
+    lost_s: u64,
+    lost_c: u64,
+}
+
+/// `rate` commands a second to each host for `duration` s, the hosts' order alternating
+/// (rotating with the control) so that none is always first after the sleep.
+fn measure(hosts: &mut Hosts, rate: f64, duration: f64) -> Result<Measured, BenchError> {
+    let mut m = Measured::default();
+    let total = (duration * rate).round() as u64;
+    let t0 = Instant::now();
+    for k in 0..total {
+        let t = k as f64 / rate;
+        let one = |h: &mut Client, out: &mut Samples, lost: &mut u64| -> Result<(), BenchError> {
+            match h.command(t)? {
+                Some(us) => out.0.push(us),
+                None => *lost += 1,
+            }
+            Ok(())
+        };
+        let (nd, ns) = (m.d.0.len(), m.s.0.len());
+        if let Some(h) = hosts.twin.as_mut() {
+            // Three in rotation: each first, second and third in turn.
+            for slot in 0..3 {
+                match (k + slot) % 3 {
+                    0 => one(&mut hosts.direct, &mut m.d, &mut m.lost_d)?,
+                    1 => one(&mut hosts.shadow, &mut m.s, &mut m.lost_s)?,
+                    _ => one(h, &mut m.c, &mut m.lost_c)?,
+                }
+            }
+        } else if k % 2 == 0 {
+            one(&mut hosts.direct, &mut m.d, &mut m.lost_d)?;
+            one(&mut hosts.shadow, &mut m.s, &mut m.lost_s)?;
+        } else {
+            one(&mut hosts.shadow, &mut m.s, &mut m.lost_s)?;
+            one(&mut hosts.direct, &mut m.d, &mut m.lost_d)?;
+        }
+        if let (Some(a), Some(b)) = (m.d.0.get(nd), m.s.0.get(ns)) {
+            m.paired.0.push(b - a);
+        }
+        let due = t0 + Duration::from_secs_f64((k + 1) as f64 / rate);
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+    }
+    Ok(m)
+}
+
+impl Measured {
+    /// The figures, with the shadow's `report` and its queue `drops`.
+    fn print(&self, hosts: &Hosts, report: &serde_json::Value, drops: u64) {
+        let (d, s, c) = (&self.d, &self.s, &self.c);
+        println!("{}", d.line("direct to a daemon", self.lost_d));
+        println!("{}", s.line("through the shadow", self.lost_s));
+        println!(
+            "added by the shadow    p50 {:>7.1} µs  p99 {:>7.1} µs   (target: p99 ≤ 50 µs)",
+            s.q(0.5) - d.q(0.5),
+            s.q(0.99) - d.q(0.99)
+        );
+        if hosts.twin.is_some() {
+            println!(
+                "{}",
+                c.line("control: a second daemon, direct", self.lost_c)
+            );
+            println!(
+                "control (A/A: direct − direct) p50 {:>7.1} µs  p99 {:>7.1} µs   (what \"added\" reads when nothing is added)",
+                c.q(0.5) - d.q(0.5),
+                c.q(0.99) - d.q(0.99)
+            );
+        }
+        println!(
+            "paired (through − direct, same k) p50 {:>7.1} µs  p90 {:>7.1} µs  p99 {:>7.1} µs",
+            self.paired.q(0.5),
+            self.paired.q(0.9),
+            self.paired.q(0.99)
+        );
+        let tap = match &report["kernel_tap"] {
+            serde_json::Value::Null => String::new(),
+            t => format!(
+                ", tap: {} kernel drops, {} malformed",
+                t["kernel_drops"], t["malformed"]
+            ),
+        };
+        println!(
+            "shadow: {} rows compared, worst {} {} %, {} queue drops{tap}{}{}",
+            report["rows"],
+            report["worst_channel"]["name"],
+            report["worst_channel"]["nrmse_pct"],
+            drops,
+            hosts.direct.notes(),
+            hosts.shadow.notes()
+        );
+    }
 }
