@@ -558,8 +558,16 @@ fn route(ctx: &Ctx, req: &Request) -> Response {
     }
 }
 
+/// A `hz=` the stream does not take.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("hz must be a number from 1 to {max}, got {value:?}")]
+pub struct BadRate {
+    max: f64,
+    value: String,
+}
+
 /// `hz=N` of a query string (default 30), within 1..=max.
-pub fn stream_rate(query: &str, max: f64) -> Result<f64, String> {
+pub fn stream_rate(query: &str, max: f64) -> Result<f64, BadRate> {
     let mut hz = 30.0f64.min(max);
     for pair in query.split('&').filter(|p| !p.is_empty()) {
         let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
@@ -568,7 +576,10 @@ pub fn stream_rate(query: &str, max: f64) -> Result<f64, String> {
                 .parse::<f64>()
                 .ok()
                 .filter(|h| h.is_finite() && (1.0..=max).contains(h))
-                .ok_or_else(|| format!("hz must be a number from 1 to {max}, got {v:?}"))?;
+                .ok_or_else(|| BadRate {
+                    max,
+                    value: v.to_string(),
+                })?;
         }
     }
     Ok(hz)
@@ -600,7 +611,13 @@ async fn stream_route(
         Ok(hz) => hz,
         Err(e) => {
             HttpStats::inc(&ctx.stats.bad_requests);
-            return send(&mut stream, Response::text(400, e + "\n"), head_only, t).await;
+            return send(
+                &mut stream,
+                Response::text(400, format!("{e}\n")),
+                head_only,
+                t,
+            )
+            .await;
         }
     };
     let Some(_slot) = Slot::take(&ctx.stats.streams_active, ctx.config.max_streams) else {
@@ -724,7 +741,7 @@ mod tests {
         assert_eq!(stream_rate("hz=60", 100.0), Ok(60.0));
         assert_eq!(stream_rate("x=1&hz=2.5", 100.0), Ok(2.5));
         for bad in ["hz=0", "hz=101", "hz=NaN", "hz=inf", "hz=", "hz=abc"] {
-            let e = stream_rate(bad, 100.0).unwrap_err();
+            let e = stream_rate(bad, 100.0).unwrap_err().to_string();
             assert!(e.contains("from 1 to 100"), "{bad}: {e}");
         }
     }

@@ -105,12 +105,12 @@ impl Table {
         })
     }
 
-    /// Delete the table now; the error text if nft refused.
-    pub fn delete(&mut self) -> Result<(), String> {
+    /// Delete the table now; why not if nft refused.
+    pub fn delete(&mut self) -> Result<(), KernelError> {
         if self.name.is_empty() {
             return Ok(());
         }
-        let r = nft(&format!("delete table ip {}\n", self.name)).map_err(|e| e.to_string());
+        let r = nft(&format!("delete table ip {}\n", self.name));
         self.name.clear();
         r
     }
