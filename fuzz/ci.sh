@@ -43,6 +43,7 @@ ci_runs() {
         moog_datagram) echo 30000 ;;
         moog_packet) echo 300000 ;;
         smc3_stream) echo 20000 ;;
+        output_string_stream) echo 20000 ;;
         *) echo 20000 ;;
     esac
 }

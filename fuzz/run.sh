@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Build and run every fuzz target (`fuzz-tool list`: vmp, moog, smc3) for SECONDS each
+# Build and run every fuzz target (`fuzz-tool list`: vmp, moog, smc3, output-string) for SECONDS each
 # (default 60), seeded from the vectors.
 # Uses cargo-fuzz (libFuzzer, AddressSanitizer) on the stable toolchain via RUSTC_BOOTSTRAP=1;
 # if cargo-fuzz is missing or the build fails, replays the corpus with the stable fuzz-tool

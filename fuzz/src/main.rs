@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use vmp_protocol::moog::fuzzing as moog;
+use vmp_protocol::output_string::fuzzing as output_string;
 use vmp_protocol::smc3::fuzzing as smc3;
 use vmp_protocol::vmp::fuzzing as vmp;
 use vmp_protocol::vmp::testkit::vector_inputs;
@@ -47,6 +48,10 @@ fn seed_smc3_stream(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
     Ok(one(smc3::stream_seed(text)?))
 }
 
+fn seed_output_string_stream(text: &str) -> Result<Vec<(String, Vec<u8>)>, String> {
+    Ok(one(output_string::stream_seed(text)?))
+}
+
 /// (name, function, vector directory, seeder)
 const TARGETS: &[(&str, Target, &str, Seeder)] = &[
     ("vmp_datagram", vmp::vmp_datagram, "vmp", seed_vmp_datagram),
@@ -64,6 +69,12 @@ const TARGETS: &[(&str, Target, &str, Seeder)] = &[
         seed_moog_packet,
     ),
     ("smc3_stream", smc3::smc3_stream, "smc3", seed_smc3_stream),
+    (
+        "output_string_stream",
+        output_string::output_string_stream,
+        "output-string",
+        seed_output_string_stream,
+    ),
 ];
 
 fn root() -> PathBuf {

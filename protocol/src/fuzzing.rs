@@ -294,6 +294,28 @@ pub fn events_without_rejected(events: &[Event]) -> Vec<&Event> {
         .collect()
 }
 
+/// A stream fed whole (`whole`) and in chunks (`chunked`, with every demand polled after each
+/// chunk in `chunked_demands`) gave the same result: the same latest demand, the same stats and
+/// the same events apart from `Rejected` (emitted once per read, by design; with them, how many
+/// a full queue drops may differ).
+pub fn check_whole_equals_chunked(whole: &Outputs, chunked: &Outputs, chunked_demands: &[Demand]) {
+    assert_eq!(
+        whole.demand_list().last(),
+        chunked_demands.last().cloned(),
+        "chunking changed the latest demand"
+    );
+    let mut sb = chunked.stats.clone();
+    sb.events_dropped = whole.stats.events_dropped;
+    assert_eq!(whole.stats, sb, "chunking changed the stats");
+    if whole.stats.events_dropped == 0 && chunked.stats.events_dropped == 0 {
+        assert_eq!(
+            events_without_rejected(&whole.events),
+            events_without_rejected(&chunked.events),
+            "chunking changed the events"
+        );
+    }
+}
+
 /// The bytes sent to each peer, concatenated in order (stream output compares this way:
 /// how replies are cut into transmits is not part of a byte stream).
 pub fn bytes_per_peer(transmits: &[Transmit]) -> std::collections::BTreeMap<Peer, Vec<u8>> {

@@ -25,6 +25,7 @@ mod allow;
 pub mod fuzzing;
 pub mod moog;
 mod outbox;
+pub mod output_string;
 mod refusal;
 pub mod smc3;
 mod token;
@@ -324,7 +325,7 @@ pub enum Farewell {
 /// is due, then drain [`Dialect::poll_transmit`], [`Dialect::poll_demand`] and
 /// [`Dialect::poll_event`].
 pub trait Dialect: Send {
-    /// Name of the dialect ("vmp", "moog-6dof2000e", "smc3").
+    /// Name of the dialect ("vmp", "moog-6dof2000e", "smc3", "output-string").
     fn name(&self) -> &'static str;
     /// One datagram from `peer`.
     fn handle_datagram(&mut self, now: Instant, peer: Peer, data: &[u8]);

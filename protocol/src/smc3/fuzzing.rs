@@ -17,7 +17,7 @@
 
 use super::{Reply, Smc3Dialect, Smc3Settings};
 use crate::fuzzing::{
-    bytes_per_peer, check_demands_in_limits, drain, events_without_rejected, Outputs,
+    bytes_per_peer, check_demands_in_limits, check_whole_equals_chunked, drain, Outputs,
 };
 use crate::{
     ActuatorInfo, ActuatorKind, Demand, Dialect, Instant, Peer, PlantState, PlatformInfo, Pose,
@@ -218,23 +218,8 @@ pub fn smc3_stream(data: &[u8]) {
         bytes_per_peer(&ob.transmits),
         "chunking changed the replies"
     );
-    assert_eq!(
-        oa.demand_list().last(),
-        demands.last().cloned(),
-        "chunking changed the latest demand"
-    );
-    // `Rejected` events differ with the chunking, and with them how many a full queue drops.
-    let mut sb = ob.stats.clone();
-    sb.events_dropped = oa.stats.events_dropped;
-    assert_eq!(oa.stats, sb, "chunking changed the stats");
+    check_whole_equals_chunked(&oa, &ob, &demands);
     assert_eq!(a.counters(), b.counters(), "chunking changed the counters");
-    if oa.stats.events_dropped == 0 && ob.stats.events_dropped == 0 {
-        assert_eq!(
-            events_without_rejected(&oa.events),
-            events_without_rejected(&ob.events),
-            "chunking changed the events"
-        );
-    }
 }
 
 /// `send-repeat` counts are cut to this in seeds: the flood vector's 100 000 bytes would make

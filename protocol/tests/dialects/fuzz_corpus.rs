@@ -1,4 +1,5 @@
-//! Shared by the `*_fuzz_replay.rs` tests: run a fuzz target over whatever `fuzz/` holds for it.
+//! Shared by the vector and `*_fuzz_replay.rs` tests: the vector files of a dialect, the seeds
+//! of a fuzz target from them, and a fuzz target run over whatever `fuzz/` holds for it.
 
 use std::path::Path;
 
@@ -23,4 +24,42 @@ pub fn replay_dir(target: &str, f: fn(&[u8])) -> usize {
         }
     }
     n
+}
+
+/// The `.vec` files of `protocol/vectors/<dialect>/`, in name order.
+pub fn vector_files(dialect: &str) -> Vec<std::path::PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("vectors")
+        .join(dialect);
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "vec"))
+        .collect();
+    paths.sort();
+    paths
+}
+
+/// The names of the vector files of `dialect` that `listed` leaves out (a new file without a
+/// test would silently not run).
+pub fn unlisted_vectors(dialect: &str, listed: &[&str]) -> Vec<String> {
+    vector_files(dialect)
+        .iter()
+        .filter_map(|p| p.file_stem().and_then(|s| s.to_str()).map(str::to_string))
+        .filter(|stem| !listed.contains(&stem.as_str()))
+        .collect()
+}
+
+/// The seed of every vector file of `dialect` that has one (`seed`: the target's seeder).
+pub fn vector_seeds(
+    dialect: &str,
+    seed: fn(&str) -> Result<Option<Vec<u8>>, String>,
+) -> Vec<Vec<u8>> {
+    vector_files(dialect)
+        .iter()
+        .filter_map(|p| {
+            let text = std::fs::read_to_string(p).expect("vector text");
+            seed(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        })
+        .collect()
 }

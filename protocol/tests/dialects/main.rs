@@ -1,4 +1,4 @@
-//! The sans-IO dialects (vmp, Moog 6DOF2000E, SMC3): conformance vectors, behaviour, settings,
+//! The sans-IO dialects (vmp, Moog 6DOF2000E, SMC3, output strings): conformance vectors, behaviour, settings,
 //! properties, the fuzz targets over their corpora, and the spec documents against the code.
 //! One test binary; one module per topic, shared fixtures first.
 
@@ -11,6 +11,9 @@ mod moog_fuzz_replay;
 mod moog_proptest;
 mod moog_reference_host;
 mod moog_vectors;
+mod output_string_fuzz_replay;
+mod output_string_template;
+mod output_string_vectors;
 mod smc3_fuzz_replay;
 mod smc3_proptest;
 mod smc3_settings;

@@ -45,22 +45,7 @@ vectors!(
 
 #[test]
 fn every_vector_file_has_a_test() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/vectors/smc3");
-    let mut missing = Vec::new();
-    for entry in std::fs::read_dir(dir).expect("vector directory") {
-        let path = entry.expect("entry").path();
-        if path.extension().and_then(|e| e.to_str()) != Some("vec") {
-            continue;
-        }
-        let stem = path
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("")
-            .to_string();
-        if !LISTED.contains(&stem.as_str()) {
-            missing.push(stem);
-        }
-    }
+    let missing = crate::fuzz_corpus::unlisted_vectors("smc3", LISTED);
     assert!(
         missing.is_empty(),
         "vector files without a test: {missing:?}"

@@ -54,21 +54,7 @@ vectors!(
 /// Every vector file has its test (a new file without one would silently not run).
 #[test]
 fn every_vector_file_is_listed() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/vectors/vmp");
-    let mut missing = Vec::new();
-    for entry in std::fs::read_dir(dir).expect("vector directory") {
-        let path = entry.expect("dir entry").path();
-        if path.extension().is_some_and(|e| e == "vec") {
-            let stem = path
-                .file_stem()
-                .and_then(|s| s.to_str())
-                .unwrap_or("")
-                .to_string();
-            if !LISTED.contains(&stem.as_str()) {
-                missing.push(stem);
-            }
-        }
-    }
+    let missing = crate::fuzz_corpus::unlisted_vectors("vmp", LISTED);
     assert!(
         missing.is_empty(),
         "vector files without a test: {missing:?}"
