@@ -29,7 +29,7 @@
 #   VMP_KEEP_IMAGE               1: keep the image afterwards (default: removed)
 #   VMP_SERVE_PORT               vmp protocol UDP port when neither the served file nor
 #                                config/server-default.toml names one (default 7400)
-#   VMP_SERVE_CONFIG             platform file served, inside the image (default /config/t3r3.toml)
+#   VMP_SERVE_CONFIG             platform file served, inside the image (default /config/container.toml)
 #
 # Timing here (2 cores shared): apt-get update + podman ≈ 1 min, docker-compose ≈ 20 s, the static
 # release build from scratch 12.5 min under load (4.5 min of CPU; seconds when up to date), the
@@ -136,7 +136,7 @@ fi
 step "static release binary"
 t=$SECONDS
 # --target: RUSTFLAGS then apply to the vmp binary only, not to build scripts and proc macros.
-if ! RUSTFLAGS="-C target-feature=+crt-static" \
+if ! CARGO_PROFILE_RELEASE_DEBUG=0 CARGO_PROFILE_RELEASE_STRIP=debuginfo RUSTFLAGS="-C target-feature=+crt-static" \
     cargo build --release --locked --target "$TRIPLE" --bin vmp; then
     die "cargo build of the static binary"
 fi
@@ -145,6 +145,11 @@ echo "file: $(file -b "$BIN")"
 check "no ELF interpreter (PT_INTERP)" bash -c "! readelf -lW '$BIN' | grep -q INTERP"
 check "no shared library needed (DT_NEEDED)" bash -c "! readelf -dW '$BIN' | grep -q NEEDED"
 check "ldd: not dynamic" bash -c "ldd '$BIN' 2>&1 | grep -E -q 'not a dynamic executable|statically linked'"
+# The image's binary carries no debug info (the release profile keeps it for local builds):
+# CARGO_PROFILE_RELEASE_DEBUG=0 and STRIP=debuginfo above; the symbols stay, so a backtrace
+# still names its functions.
+check "no debug info (.debug_info)" bash -c "! readelf -SW '$BIN' | grep -q '\\.debug_info'"
+echo "binary size: $(stat -c %s "$BIN") bytes"
 
 # ---------------------------------------------------------------------------------------------
 step "Dockerfiles: one runtime stage"

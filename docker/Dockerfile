@@ -22,7 +22,7 @@ FROM docker.io/library/rust:${RUST_VERSION}-bookworm AS build
 WORKDIR /src
 COPY . .
 # `--target` keeps build scripts and proc macros dynamic; only the vmp binary is linked statically.
-RUN RUSTFLAGS="-C target-feature=+crt-static" \
+RUN CARGO_PROFILE_RELEASE_DEBUG=0 CARGO_PROFILE_RELEASE_STRIP=debuginfo RUSTFLAGS="-C target-feature=+crt-static" \
         cargo build --release --locked --target x86_64-unknown-linux-gnu --bin vmp \
  && install -D -m 0755 target/x86_64-unknown-linux-gnu/release/vmp /out/vmp \
  && ldd /out/vmp 2>&1 | grep -E -q "statically linked|not a dynamic executable" \

@@ -509,12 +509,19 @@ impl Kinematics {
     /// against the travel limits.
     pub fn inverse(&self, pose: &Pose) -> Result<Vec<f64>, IkError> {
         let q = self.inverse_unchecked(pose)?;
+        self.check_travel(&q)?;
+        Ok(q)
+    }
+
+    /// Actuator positions (one per actuator, in its own unit) checked against the travel
+    /// limits: the first one outside its travel is the error.
+    pub fn check_travel(&self, q: &[f64]) -> Result<(), IkError> {
         for (i, (&alpha, &limit)) in q.iter().zip(&self.limits).enumerate() {
             if let Some(e) = self.legs.travel_error(i, alpha, limit) {
                 return Err(e);
             }
         }
-        Ok(q)
+        Ok(())
     }
 
     /// Inverse kinematics without the travel check (still refuses non-finite poses, poses in

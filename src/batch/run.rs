@@ -94,6 +94,15 @@ pub enum InputError {
         #[source]
         source: crate::kinematics::IkError,
     },
+    #[error("{path}:{line} (row {row}, t = {t} s): target outside the travel")]
+    OutOfTravel {
+        path: String,
+        line: usize,
+        row: usize,
+        t: f64,
+        #[source]
+        source: crate::kinematics::IkError,
+    },
     #[error("{path}: no data rows")]
     NoRows { path: String },
 }
@@ -143,7 +152,20 @@ pub fn parse_commands(
             &mut values,
         )?;
         let targets = match kind {
-            InputKind::Targets => values[1..].to_vec(),
+            InputKind::Targets => {
+                let q = values[1..].to_vec();
+                platform
+                    .kinematics
+                    .check_travel(&q)
+                    .map_err(|source| InputError::OutOfTravel {
+                        path: origin.to_string(),
+                        line: lineno,
+                        row: out.times.len() + 1,
+                        t,
+                        source,
+                    })?;
+                q
+            }
             InputKind::Poses => {
                 let pose: Pose = [
                     values[1], values[2], values[3], values[4], values[5], values[6],

@@ -39,7 +39,8 @@ use std::time::Instant;
 pub use exec::{prepare, run_sweep, validate, PrepareError, SweepError, SweepOptions};
 pub use spec::{Mode, SpecError, Sweep, Variant};
 pub use table::{
-    find_min, merge, parse_shard, parse_where, ConditionError, MergeOptions, ShardError, Table,
+    check_query, find_min, merge, parse_shard, parse_where, ConditionError, MergeOptions,
+    ShardError, Table,
     TableError,
 };
 
@@ -122,6 +123,9 @@ pub fn run(args: &SweepSettings) -> Result<ExitCode, SweepRunError> {
         if !sweep.parameters.iter().any(|q| q.path == *p) {
             return Err(SweepRunError::FindMinNotVaried(p.clone()));
         }
+    }
+    if let (Some(p), Some(c)) = (&args.find_min, &conds) {
+        check_query(&sweep.summary_columns(!args.no_timing), p, c)?;
     }
     let jobs = args.jobs.map(|j| j as usize);
     let variants = sweep.variants();

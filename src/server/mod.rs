@@ -383,7 +383,7 @@ impl Network {
         self.announce(&bound, &serial_lines)?;
         if let Some((addr, hub)) = &self.live {
             hub.set_serving();
-            tracing::info!("live view at http://{addr}/ (/metrics, /health)");
+            tracing::info!("{}", live_view_banner(*addr));
         }
         tracing::info!("{}", self.banner);
         driver::timer_loop(self.driver.clone(), wake, self.stop.clone()).await;
@@ -501,4 +501,40 @@ fn summary(r: &ServeReport, conformance: &report::Conformance) -> String {
         out += &format!("\nerror: {e}");
     }
     out
+}
+
+/// The start-up line that names the live view: a URL a person can open. A wildcard bind
+/// (`0.0.0.0`, `[::]`) is not an address to open; it says so and names the loopback URL.
+fn live_view_banner(addr: std::net::SocketAddr) -> String {
+    if addr.ip().is_unspecified() {
+        let local = std::net::SocketAddr::new(
+            if addr.is_ipv4() {
+                std::net::Ipv4Addr::LOCALHOST.into()
+            } else {
+                std::net::Ipv6Addr::LOCALHOST.into()
+            },
+            addr.port(),
+        );
+        format!(
+            "live view at http://{local}/ (/metrics, /health); listening on every interface ({addr}): from another machine use this machine's address"
+        )
+    } else {
+        format!("live view at http://{addr}/ (/metrics, /health)")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::live_view_banner;
+
+    #[test]
+    fn a_wildcard_bind_names_a_url_to_open_and_says_it_listens_everywhere() {
+        let b = live_view_banner("0.0.0.0:7480".parse().unwrap());
+        assert!(b.starts_with("live view at http://127.0.0.1:7480/ "), "{b}");
+        assert!(b.contains("every interface (0.0.0.0:7480)"), "{b}");
+        let b = live_view_banner("[::]:7480".parse().unwrap());
+        assert!(b.starts_with("live view at http://[::1]:7480/ "), "{b}");
+        let b = live_view_banner("127.0.0.1:7480".parse().unwrap());
+        assert_eq!(b, "live view at http://127.0.0.1:7480/ (/metrics, /health)");
+    }
 }

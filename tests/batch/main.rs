@@ -19,3 +19,5 @@ mod sweep_variants;
 // Regressions, one module each, named after what broke.
 // `vmp check` reported a file OK whose `[server]` table `vmp serve` refuses.
 mod regression_check_accepted_a_bad_server_table;
+// `vmp sweep --where` with a column the summary lacks was refused only after every run.
+mod regression_sweep_where_typo_found_after_the_run;

@@ -69,6 +69,24 @@ fn unreachable_pose_names_row_time_and_actuator() {
     assert!(e.contains("cannot move in x"), "{e}");
 }
 
+/// A crank target far outside the travel (3.0 rad = 171.9°, travel ±75°) ran to the end and
+/// exited 0, the machine pinned at its end stop; pose rows were refused and so were such targets
+/// in `serve` and `fit`. Now it is refused the same way, naming the line, row, actuator and travel.
+#[test]
+fn regression_run_accepted_crank_targets_outside_the_travel() {
+    let e = run_err("t,m1,m2,m3\n0,0,0,0\n0.5,3.0,0,0\n");
+    assert!(
+        e.contains(":3 (row 2, t = 0.5 s): target outside the travel: actuator 1: crank angle 171.89° is outside its travel -75.0…75.0°"),
+        "{e}"
+    );
+    // The check is per actuator: the third one named, and a target just inside is taken.
+    let e = run_err("t,m1,m2,m3\n0,0,0,-1.31\n");
+    assert!(
+        e.contains(":2 (row 1, t = 0 s): target outside the travel: actuator 3"),
+        "{e}"
+    );
+}
+
 #[test]
 fn every_k_thins_the_output_and_duration_overrides() {
     let out = tmp("every.csv");

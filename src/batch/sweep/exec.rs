@@ -324,6 +324,19 @@ struct RunResult {
     ticks: u64,
 }
 
+impl Sweep {
+    /// Every column the sweep's summary will have (the actuator count from its first variant
+    /// that loads; an invalid sweep is refused by [`validate`] with its reasons).
+    pub fn summary_columns(&self, timing: bool) -> Vec<String> {
+        let n = self
+            .variants()
+            .first()
+            .and_then(|v| self.platform(v).ok())
+            .map_or(0, |p| p.actuator_count());
+        header(self, n, timing)
+    }
+}
+
 /// The summary's leading columns.
 pub fn header(sweep: &Sweep, n: usize, timing: bool) -> Vec<String> {
     let mut h = vec!["variant".to_string()];

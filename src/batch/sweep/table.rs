@@ -503,6 +503,25 @@ pub fn parse_where(s: &str) -> Result<Vec<Condition>, ConditionError> {
     Ok(out)
 }
 
+/// Check a `--find-min PARAM --where CONDS` query against the columns a summary will have,
+/// so that a typo is found before a sweep runs, not after.
+pub fn check_query(columns: &[String], param: &str, conds: &[Condition]) -> Result<(), TableError> {
+    for name in std::iter::once(param).chain(conds.iter().map(|c| c.column.as_str())) {
+        if !columns.iter().any(|c| c == name) {
+            return Err(not_a_column(name, columns));
+        }
+    }
+    Ok(())
+}
+
+/// `name` is not among `columns`: the error lists the columns it could have been.
+fn not_a_column(name: &str, columns: &[String]) -> TableError {
+    TableError::Query(format!(
+        "`{name}` is not a column of the summary; its columns are: {}",
+        columns.join(", ")
+    ))
+}
+
 /// The answer of `--find-min`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FindMin {
@@ -518,18 +537,14 @@ pub struct FindMin {
 /// condition, the one with the smallest value of `param`.
 pub fn find_min(t: &Table, param: &str, conds: &[Condition]) -> Result<FindMin, TableError> {
     let q = |m: String| TableError::Query(m);
-    let pc = t
-        .column(param)
-        .ok_or_else(|| q(format!("`{param}` is not a column of the summary")))?;
+    let column = |name: &str| t.column(name).ok_or_else(|| not_a_column(name, &t.header));
+    let pc = column(param)?;
     let status = t
         .column("status")
         .ok_or_else(|| q("no `status` column".into()))?;
     let mut cols = Vec::new();
     for c in conds {
-        let i = t
-            .column(&c.column)
-            .ok_or_else(|| q(format!("`{}` is not a column of the summary", c.column)))?;
-        cols.push((i, c));
+        cols.push((column(&c.column)?, c));
     }
     let mut per: BTreeMap<usize, (f64, bool)> = BTreeMap::new();
     for r in &t.rows {
