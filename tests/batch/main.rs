@@ -21,3 +21,5 @@ mod sweep_variants;
 mod regression_check_accepted_a_bad_server_table;
 // `vmp sweep --where` with a column the summary lacks was refused only after every run.
 mod regression_sweep_where_typo_found_after_the_run;
+// A shipped sweep summary had drifted from what its sweep file now gives.
+mod regression_shipped_summary_went_stale;
