@@ -40,8 +40,7 @@ pub use exec::{prepare, run_sweep, validate, PrepareError, SweepError, SweepOpti
 pub use spec::{Mode, SpecError, Sweep, Variant};
 pub use table::{
     check_query, find_min, merge, parse_shard, parse_where, ConditionError, MergeOptions,
-    ShardError, Table,
-    TableError,
+    ShardError, Table, TableError,
 };
 
 /// `vmp sweep`: its settings, one per flag of `vmp sweep --help`.
