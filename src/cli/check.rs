@@ -24,6 +24,7 @@ pub fn run(args: &CheckArgs) -> ExitCode {
                     p.server.dialect.name(),
                     p.server.pacing.name()
                 );
+                print!("{}", vmp::server::output_string::check_lines(&p));
             }
             Err(e) => {
                 super::report_error(&e.into());

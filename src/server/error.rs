@@ -35,6 +35,9 @@ pub enum ServeError {
     /// The `[server.smc3]` settings do not fit the platform.
     #[error("{origin}: [server.smc3]: {message}")]
     Smc3 { origin: String, message: String },
+    /// The `[server.output_string]` settings do not fit the platform.
+    #[error("{origin}: [server.output_string]: {message}")]
+    OutputString { origin: String, message: String },
     #[error("cannot create the recording {path}")]
     Record {
         path: String,

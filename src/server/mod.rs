@@ -19,6 +19,7 @@
 //! - [`log`]: the log (`tracing`; human lines or JSON), with its rate limits.
 //! - [`live`]: the live view's port, hub and server (`[server] http`, [`crate::web`]).
 //! - [`recorder`], [`report`]: the CSV recorder and the host conformance report.
+//! - [`output_string`]: what `vmp check` prints of an output-string `[server]`.
 //!
 //! The benchmark client `vmp bench-serve` is [`crate::bench`], its hosts [`crate::client`].
 
@@ -28,6 +29,7 @@ pub mod driver;
 mod error;
 pub mod live;
 pub mod log;
+pub mod output_string;
 pub mod platform;
 pub mod recorder;
 pub mod report;
@@ -47,6 +49,7 @@ use std::rc::Rc;
 
 use tokio::sync::Notify;
 use vmp_protocol::moog::MoogDialect;
+use vmp_protocol::output_string::OutputStringDialect;
 use vmp_protocol::smc3::Smc3Dialect;
 use vmp_protocol::vmp::VmpDialect;
 use vmp_protocol::{Dialect, PlatformInfo, Stats};
@@ -123,6 +126,14 @@ pub fn build_dialect(
             Smc3Dialect::new(settings.smc3.clone(), info, reach).map_err(|e| ServeError::Smc3 {
                 origin: platform.origin.clone(),
                 message: e.to_string(),
+            })?,
+        ),
+        DialectKind::OutputString => Box::new(
+            OutputStringDialect::new(settings.output_string.clone(), info, reach).map_err(|e| {
+                ServeError::OutputString {
+                    origin: platform.origin.clone(),
+                    message: e.to_string(),
+                }
             })?,
         ),
     })

@@ -10,6 +10,7 @@ use std::path::PathBuf;
 
 use serde::Deserialize;
 use vmp_protocol::moog::MoogSettings;
+use vmp_protocol::output_string::OutputStringSettings;
 use vmp_protocol::smc3::Smc3Settings;
 use vmp_protocol::vmp::VmpSettings;
 use vmp_protocol::AllowList;
@@ -36,6 +37,10 @@ pub enum DialectKind {
     /// (`serial`) and TCP (`socket://host:port`).
     #[serde(rename = "smc3")]
     Smc3,
+    /// The generic controller of a motion program's output string (SimTools, FlyPT Mover,
+    /// SimHub; `protocol/output-string.md`): pseudo-terminals, TCP and UDP.
+    #[serde(rename = "output-string")]
+    OutputString,
 }
 
 /// How the physics thread waits for its next tick.
@@ -70,6 +75,7 @@ impl DialectKind {
             DialectKind::Vmp => "vmp",
             DialectKind::Moog6dof2000e => "moog-6dof2000e",
             DialectKind::Smc3 => "smc3",
+            DialectKind::OutputString => "output-string",
         }
     }
 }
@@ -78,7 +84,8 @@ impl DialectKind {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServerSettings {
-    /// The wire dialect: `"vmp"`, `"moog-6dof2000e"` or `"smc3"`. Default `"vmp"`.
+    /// The wire dialect: `"vmp"`, `"moog-6dof2000e"`, `"smc3"` or `"output-string"`. Default
+    /// `"vmp"`.
     #[serde(default = "default_dialect")]
     pub dialect: DialectKind,
     /// UDP addresses to listen on (`"ip:port"`; port 0 picks a free one). Default
@@ -210,6 +217,10 @@ pub struct ServerSettings {
     /// The scale is checked against the platform when the daemon starts.
     #[serde(default)]
     pub smc3: Smc3Settings,
+    /// Settings of the output-string dialect (`[server.output_string]`; see
+    /// `protocol/output-string.md`, "Settings"), checked against the platform on loading.
+    #[serde(default)]
+    pub output_string: OutputStringSettings,
 }
 
 impl ServerSettings {
@@ -240,6 +251,8 @@ pub fn default_udp() -> Vec<SocketAddr> {
 pub fn default_tcp() -> Vec<SocketAddr> {
     vec![SocketAddr::from(([127, 0, 0, 1], VMP_PORT))]
 }
+/// The default port of the output-string dialect (UDP and TCP).
+pub const OUTPUT_STRING_PORT: u16 = 7420;
 /// The default TCP port of the smc3 dialect (raw SMC3 bytes).
 pub const SMC3_TCP_PORT: u16 = 7410;
 /// The default port of the live view (`[server] http`).
@@ -326,6 +339,7 @@ impl Default for ServerSettings {
             moog: MoogSettings::default(),
             vmp: VmpSettings::default(),
             smc3: Smc3Settings::default(),
+            output_string: OutputStringSettings::default(),
             serial: Vec::new(),
             http: default_http(),
         }
@@ -373,7 +387,8 @@ impl ServerSettings {
     }
 
     /// The listen addresses of the dialect when the file gives none: `smc3` is a byte stream
-    /// (no UDP) on its own TCP port ([`SMC3_TCP_PORT`]); the others keep the named defaults.
+    /// (no UDP) on its own TCP port ([`SMC3_TCP_PORT`]); `output-string` listens on its own
+    /// port ([`OUTPUT_STRING_PORT`], UDP and TCP); the others keep the named defaults.
     pub fn apply_dialect_defaults(&mut self, udp_given: bool, tcp_given: bool) {
         if self.dialect == DialectKind::Smc3 {
             if !udp_given {
@@ -381,6 +396,15 @@ impl ServerSettings {
             }
             if !tcp_given {
                 self.tcp = vec![SocketAddr::from(([127, 0, 0, 1], SMC3_TCP_PORT))];
+            }
+        }
+        if self.dialect == DialectKind::OutputString {
+            let own = SocketAddr::from(([127, 0, 0, 1], OUTPUT_STRING_PORT));
+            if !udp_given {
+                self.udp = vec![own];
+            }
+            if !tcp_given {
+                self.tcp = vec![own];
             }
         }
     }
@@ -395,6 +419,23 @@ impl ServerSettings {
                 key: "smc3".into(),
                 message: e.to_string(),
             })?;
+        }
+        if self.dialect == DialectKind::OutputString {
+            let info = super::platform::platform_info(platform);
+            let bad = |message: String| InvalidSetting {
+                key: "output_string".into(),
+                message,
+            };
+            let r = self
+                .output_string
+                .resolve(&info)
+                .map_err(|e| bad(e.to_string()))?;
+            let streams = !self.tcp.is_empty() || !self.serial.is_empty();
+            if streams && !r.frames_streams() {
+                return Err(bad(
+                    vmp_protocol::output_string::OutputStringSettingsError::Unframeable.to_string(),
+                ));
+            }
         }
         Ok(())
     }
@@ -555,8 +596,8 @@ impl ServerSettings {
                 .validate()
                 .map_err(|e| bad("moog", e.to_string()))?,
             DialectKind::Vmp => self.vmp.validate().map_err(|e| bad("vmp", e.to_string()))?,
-            // Checked against the platform by `Smc3Dialect::new` when the daemon starts.
-            DialectKind::Smc3 => {}
+            // Checked against the platform by `check_fit` when the file is loaded.
+            DialectKind::Smc3 | DialectKind::OutputString => {}
         }
         Ok(())
     }

@@ -160,6 +160,8 @@ pub enum ShadowError {
     /// The `[server.smc3]` settings do not fit the platform.
     #[error("{origin}: [server.smc3]: {message}")]
     Smc3 { origin: String, message: String },
+    #[error("{0}: the output-string controller never answers its host: vmp shadow has nothing to compare")]
+    OpenLoop(String),
     #[error("cannot bind {proto} {addr}")]
     Bind {
         proto: &'static str,

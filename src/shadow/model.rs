@@ -57,6 +57,7 @@ impl ModelDialect {
                     }
                 })?,
             ),
+            DialectKind::OutputString => return Err(ShadowError::OpenLoop(p.origin.clone())),
         })
     }
 
@@ -108,7 +109,7 @@ pub fn state_name(kind: DialectKind, code: u32) -> String {
             c => format!("state {c}"),
         },
         DialectKind::Moog6dof2000e => MachineState::from_code(code).name().to_string(),
-        DialectKind::Smc3 => format!("status {code:#04x}"),
+        DialectKind::Smc3 | DialectKind::OutputString => format!("status {code:#04x}"),
     }
 }
 

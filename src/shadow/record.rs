@@ -49,7 +49,7 @@ impl Layout {
                 names.extend(POSE.iter().map(|s| s.to_string()));
                 names.push("state".into());
             }
-            DialectKind::Smc3 => names.extend(per("thetam")),
+            DialectKind::Smc3 | DialectKind::OutputString => names.extend(per("thetam")),
         }
         let measured = names
             .iter()
@@ -80,7 +80,9 @@ impl Layout {
                 row.extend_from_slice(obs.pose.as_ref()?);
                 row.push(f64::from(obs.state?));
             }
-            DialectKind::Smc3 => row.extend_from_slice(obs.measured.as_deref()?),
+            DialectKind::Smc3 | DialectKind::OutputString => {
+                row.extend_from_slice(obs.measured.as_deref()?)
+            }
         }
         (row.len() == self.names.len()).then_some(row)
     }
@@ -101,7 +103,7 @@ impl Layout {
                 row.extend_from_slice(&s.pose);
                 row.push(f64::from(state));
             }
-            DialectKind::Smc3 => row.extend_from_slice(s.measured()),
+            DialectKind::Smc3 | DialectKind::OutputString => row.extend_from_slice(s.measured()),
         }
         row
     }

@@ -642,6 +642,7 @@ pub fn initial_state(dialect: crate::server::DialectKind) -> &'static str {
         DialectKind::Vmp => vmp_protocol::vmp::State::Parked.name(),
         DialectKind::Moog6dof2000e => vmp_protocol::moog::MachineState::PowerUp.name(),
         DialectKind::Smc3 => "no-host",
+        DialectKind::OutputString => vmp_protocol::output_string::State::Idle.name(),
     }
 }
 

@@ -640,7 +640,7 @@ pub fn state_name(dialect: crate::server::DialectKind, code: u32) -> String {
                 m => Some(m.name()),
             }
         }
-        DialectKind::Moog6dof2000e | DialectKind::Smc3 => None,
+        DialectKind::Moog6dof2000e | DialectKind::Smc3 | DialectKind::OutputString => None,
     };
     known.map_or_else(|| format!("unknown state {code}"), str::to_string)
 }

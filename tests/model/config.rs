@@ -184,3 +184,72 @@ fn reference_platforms_keep_the_reference_controller() {
     let err = config::parse(&text, "f.toml").unwrap_err().to_string();
     assert!(err.contains("controller.derivative_filter_s"), "{err}");
 }
+
+/// `vmp check` prints, for each shipped output-string file, the exact bytes a host sends for
+/// "every axis at centre" (written out here from the format: 511 at 10 bits, 32767 at 16).
+#[test]
+fn check_prints_the_centre_frame_of_every_output_string_config() {
+    for (file, lines) in [
+        (
+            "output-string-2dof.toml",
+            vec![
+                "  output string: [A<Axis1a>][B<Axis2a>]  (10-bit binary, 500000 baud)",
+                "  every axis at centre (10 bytes): 5b 41 01 ff 5d 5b 42 01 ff 5d",
+                "    as text: [A<1><255>][B<1><255>]",
+            ],
+        ),
+        (
+            "t3r3-flypt.toml",
+            vec![
+                "  output string: <255><255>F1<Axis1a>2<Axis2a>3<Axis3a>4<Axis4a>5<Axis5a>6<Axis6a>!  (16-bit binary, 115200 baud)",
+                "  every axis at centre (22 bytes): ff ff 46 31 7f ff 32 7f ff 33 7f ff 34 7f ff 35 7f ff 36 7f ff 21",
+                "  start string: ff ff 53 (<255><255>S)",
+                "  stop string: ff ff 45 (<255><255>E)",
+            ],
+        ),
+        (
+            "t3r3-nullcat.toml",
+            vec![
+                "  every axis at centre (44 bytes): 4e 55 4c 4c 43 41 54 2c 33 32 37 36 37 2c 33 32 37 36 37 2c 33 32 37 36 37 2c 33 32 37 36 37 2c 33 32 37 36 37 2c 33 32 37 36 37 0a",
+                "    as text: NULLCAT,32767,32767,32767,32767,32767,32767<10>",
+            ],
+        ),
+    ] {
+        let out = run_ok(&["check", root().join("config").join(file).to_str().unwrap()]);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("the output-string dialect"), "{file}: {text}");
+        for l in lines {
+            assert!(text.lines().any(|x| x == l), "{file}: no line {l:?} in\n{text}");
+        }
+    }
+}
+
+/// An output-string `[server]` that does not fit is refused on loading, naming the key and why:
+/// a template without literals on a byte stream, an actuator the platform does not have.
+#[test]
+fn a_bad_output_string_server_is_refused_naming_it() {
+    for (server, why) in [
+        (
+            "[server]\ndialect = \"output-string\"\n[server.output_string]\npreset = \"esp32-6dof\"\n",
+            "cannot be framed",
+        ),
+        (
+            "[server]\ndialect = \"output-string\"\ntcp = []\n[server.output_string]\ntemplate = \"[A<Axis7a>]\"\n",
+            "unknown token `<Axis7a>` at column 3",
+        ),
+        (
+            "[server]\ndialect = \"output-string\"\n[server.output_string]\ntemplate = \"A<Axis1a>B<Axis2a>C\"\nbits = 40\n",
+            "bits must be within 7…32",
+        ),
+    ] {
+        let text = format!("{}\n{server}", config::builtin::T3R3);
+        let err = config::parse(&text, "s.toml").unwrap_err().to_string();
+        assert!(err.contains("output_string") && err.contains(why), "{err}");
+    }
+    let ok = format!(
+        "{}\n[server]\ndialect = \"output-string\"\nudp = [\"127.0.0.1:0\"]\ntcp = []\n[server.output_string]\npreset = \"esp32-6dof\"\n",
+        config::builtin::T3R3
+    );
+    let p = config::parse(&ok, "s.toml").unwrap();
+    assert_eq!(p.server.dialect.name(), "output-string");
+}

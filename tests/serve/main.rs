@@ -16,6 +16,7 @@ mod serve_hardening;
 mod serve_moog_reference_host;
 mod serve_moog_sighup_restarts_a_disabled_base;
 mod serve_net;
+mod serve_output_string;
 mod serve_session;
 mod serve_smc3;
 mod serve_vmp;

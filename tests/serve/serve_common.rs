@@ -55,6 +55,8 @@ pub struct Daemon {
     pub tcp: Option<SocketAddr>,
     /// The live view's address (`listening http`), when waited for.
     pub http: Option<SocketAddr>,
+    /// The pseudo-terminal (`listening serial LINK -> SLAVE`): its link.
+    pub serial: Option<PathBuf>,
     pub stderr_path: PathBuf,
 }
 
@@ -79,7 +81,18 @@ impl Daemon {
         Daemon::launch(config, args, tcp, false, nofile)
     }
 
+    /// Same, waiting for the `listening udp`, `listening tcp` and `listening serial` lines.
+    pub fn start_streams(config: &Path, args: &[&str]) -> Daemon {
+        Daemon::launch_all(config, args, [true, true, false, true], None)
+    }
+
     fn launch(config: &Path, args: &[&str], tcp: bool, http: bool, nofile: Option<u64>) -> Daemon {
+        Daemon::launch_all(config, args, [true, tcp, http, false], nofile)
+    }
+
+    /// `wait`: for the udp, tcp, http and serial lines.
+    fn launch_all(config: &Path, args: &[&str], wait: [bool; 4], nofile: Option<u64>) -> Daemon {
+        let [_, tcp, http, serial] = wait;
         use std::os::unix::process::CommandExt;
         let stderr_path = config.with_extension("stderr.log");
         let stderr = std::fs::File::create(&stderr_path).expect("stderr file");
@@ -118,8 +131,12 @@ impl Daemon {
                 }
             }
         });
-        let (mut udp, mut tcp_addr, mut http_addr) = (None, None, None);
-        while udp.is_none() || (tcp && tcp_addr.is_none()) || (http && http_addr.is_none()) {
+        let (mut udp, mut tcp_addr, mut http_addr, mut link) = (None, None, None, None);
+        while udp.is_none()
+            || (tcp && tcp_addr.is_none())
+            || (http && http_addr.is_none())
+            || (serial && link.is_none())
+        {
             let line = match rx.recv_timeout(Duration::from_secs(60)) {
                 Ok(a) => a,
                 Err(_) => {
@@ -129,6 +146,10 @@ impl Daemon {
                 }
             };
             let (kind, addr) = line.split_once(' ').expect("`listening KIND ADDR`");
+            if let Some((l, _slave)) = addr.split_once(" -> ").filter(|_| kind == "serial") {
+                link = Some(PathBuf::from(l));
+                continue;
+            }
             let addr: SocketAddr = addr.parse().expect("a socket address");
             match kind {
                 "udp" => udp = Some(addr),
@@ -142,6 +163,7 @@ impl Daemon {
             udp: udp.expect("udp"),
             tcp: tcp_addr,
             http: http_addr,
+            serial: link,
             stderr_path,
         }
     }
