@@ -290,6 +290,8 @@ pub struct Stats {
     pub replies_withheld: u64,
     /// Address-validation challenges sent (vmp over UDP).
     pub challenges: u64,
+    /// `error bad_version` notices sent to UDP sources that do not validate (vmp §2.2).
+    pub revision_notices: u64,
 }
 
 /// What a peer is to a dialect, for the socket layer's priorities (the commander's traffic

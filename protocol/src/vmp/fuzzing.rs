@@ -19,6 +19,9 @@ pub use crate::fuzzing::{drain, fuzz_peer, Outputs};
 /// control = shutdown.
 struct VmpHarness {
     stream: bool,
+    /// Bytes the stranger (UDP peer [`STRANGER`]) sent and was sent so far.
+    stranger_in: usize,
+    stranger_out: usize,
 }
 
 impl Harness for VmpHarness {
@@ -41,6 +44,29 @@ impl Harness for VmpHarness {
         }
         p
     }
+    /// The stranger is never sent more bytes in all than it sent (vmp.md 2.1).
+    fn check(
+        &mut self,
+        _d: &Self::D,
+        _now: Instant,
+        rec: &common::Record<'_>,
+        step: &Outputs,
+        _before: &crate::Stats,
+    ) {
+        let stranger = fuzz_peer(STRANGER, false);
+        if rec.kind() == common::KIND_INPUT && self.peer(rec.op) == stranger {
+            self.stranger_in += rec.payload.len();
+        }
+        for t in step.transmits.iter().filter(|t| t.peer == stranger) {
+            self.stranger_out += t.payload.len();
+        }
+        assert!(
+            self.stranger_out <= self.stranger_in,
+            "an unproved source was sent {} bytes for {}",
+            self.stranger_out,
+            self.stranger_in
+        );
+    }
 }
 
 /// Drive any dialect with records (see the module doc) and the vmp fixture's plant. `stream`
@@ -51,26 +77,36 @@ pub fn drive_records(
     stream: bool,
     out: &mut Outputs,
 ) {
-    common::drive_records(&mut VmpHarness { stream }, d, data, out);
+    let mut h = VmpHarness {
+        stream,
+        stranger_in: 0,
+        stranger_out: 0,
+    };
+    common::drive_records(&mut h, d, data, out);
 }
 
 /// The datagram target's peers 0, 1 and 2 start with their address proved (so the fuzzer
 /// reaches every state); peer 3 is a stranger that never can be (it would have to guess a
-/// 64-bit token): everything it gets must be a 16-byte challenge.
+/// 64-bit token): everything it gets must be a 16-byte challenge or a 32-byte revision
+/// notice (`error bad_version`, §2.2), never more bytes in all than it sent.
 const STRANGER: u8 = 3;
 
 /// Invariants of the vmp fixture's outputs: every transmit parses as a controller message,
 /// every demand is finite and within the actuator limits; the stranger (UDP peer 3) gets
-/// nothing but challenges, never more than the smallest message it could have sent.
+/// nothing but challenges and revision notices (the harness checks it is never sent more
+/// bytes than it sent).
 pub fn check_vmp_outputs(out: &Outputs) {
     let info = fixture_info();
     let stranger = fuzz_peer(STRANGER, false);
     for t in &out.transmits {
         if t.peer == stranger {
-            let challenge = wire::parse(&t.payload)
-                .is_ok_and(|f| matches!(f.message, wire::Message::Challenge { .. }));
+            let allowed = wire::parse(&t.payload).is_ok_and(|f| match f.message {
+                wire::Message::Challenge { .. } => t.payload.len() == wire::challenge_field::LEN,
+                wire::Message::Error(e) => e.code == wire::ErrorCode::BadVersion,
+                _ => false,
+            });
             assert!(
-                challenge && t.payload.len() == wire::challenge_field::LEN,
+                allowed,
                 "an unproved source got {} bytes: {:02x?}",
                 t.payload.len(),
                 t.payload

@@ -17,5 +17,7 @@ mod settings;
 pub mod testkit;
 pub mod wire;
 
-pub use dialect::{fault_name, Rule, State, VmpDialect, MAX_PEERS};
+pub use dialect::{
+    fault_name, Rule, State, VmpDialect, MAX_PEERS, NOTICE_AFTER_MS, NOTICE_PERIOD_MS,
+};
 pub use settings::{SettingsError, VmpSettings};

@@ -646,6 +646,7 @@ impl VectorRun {
                         "violations" => s.violations,
                         "replies_withheld" => s.replies_withheld,
                         "challenges" => s.challenges,
+                        "revision_notices" => s.revision_notices,
                         _ => return Err(format!("unknown stat {k:?}")),
                     };
                     if got != want {

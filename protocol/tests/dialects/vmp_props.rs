@@ -81,6 +81,8 @@ fn description() -> impl Strategy<Value = Description> {
                     name,
                     actuators: acts,
                     sensor_position: sensor,
+                    // Revision 4's field, only after the sensing point; with and without.
+                    validation_lifetime_ms: sensor.and((wd % 2 == 0).then_some(wd / 2 + 100)),
                 }
             },
         )
@@ -206,39 +208,50 @@ proptest! {
         prop_assert_eq!(r.push(&f.emit_framed()), vec![Reassembled::Message(bytes)]);
     }
 
-    /// The description grows only at its end (vmp.md 5.2): this revision is the first one plus
-    /// the sensing point, every earlier field at its old offset; a first-revision description
-    /// parses without a sensing point; bytes a later revision appends are ignored; a
-    /// description cut inside the sensing point is refused.
+    /// The description grows only at its end (vmp.md 5.2): revision 4 is revision 2 (the first
+    /// plus the sensing point) plus the proof's lifetime, every earlier field at its old
+    /// offset; a first- or second-revision description parses without the later fields;
+    /// bytes a later revision appends are ignored; a description cut inside the sensing point
+    /// or the lifetime is refused.
     #[test]
     fn a_description_grows_only_at_its_end(
         d in description(),
+        lifetime in 100u32..3_600_000,
         tail in prop::collection::vec(any::<u8>(), 1..40),
     ) {
         let now = Description {
             sensor_position: Some(d.sensor_position.unwrap_or([0.25, -0.125, 0.75])),
+            validation_lifetime_ms: Some(lifetime),
             ..d.clone()
         };
-        let first = Description { sensor_position: None, ..d };
-        let now_bytes = Frame::new(1, 2, Message::Description(now.clone())).emit();
-        let first_bytes = Frame::new(1, 2, Message::Description(first.clone())).emit();
-        prop_assert_eq!(now_bytes.len(), first_bytes.len() + wire::description_field::SENSOR_LEN);
-        prop_assert_eq!(&now_bytes[..first_bytes.len()], &first_bytes[..]);
+        let second = Description { validation_lifetime_ms: None, ..now.clone() };
+        let first = Description { sensor_position: None, validation_lifetime_ms: None, ..d };
+        let emit = |d: &Description| Frame::new(1, 2, Message::Description(d.clone())).emit();
+        let (now_bytes, second_bytes, first_bytes) = (emit(&now), emit(&second), emit(&first));
+        let f = wire::description_field::SENSOR_LEN;
+        let l = wire::description_field::LIFETIME_LEN;
+        prop_assert_eq!(second_bytes.len(), first_bytes.len() + f);
+        prop_assert_eq!(now_bytes.len(), second_bytes.len() + l);
+        prop_assert_eq!(&now_bytes[..second_bytes.len()], &second_bytes[..]);
+        prop_assert_eq!(&second_bytes[..first_bytes.len()], &first_bytes[..]);
         let body = |b: &[u8]| wire::parse(b).map(|f| f.message);
         prop_assert_eq!(body(&first_bytes), Ok(Message::Description(first)));
+        prop_assert_eq!(body(&second_bytes), Ok(Message::Description(second)));
         let mut longer = now_bytes.clone();
         longer.extend_from_slice(&tail);
         prop_assert_eq!(body(&longer), Ok(Message::Description(now)));
-        for cut in 1..wire::description_field::SENSOR_LEN {
-            let short = &now_bytes[..now_bytes.len() - cut];
-            prop_assert_eq!(
-                body(short),
-                Err(wire::DecodeError::BadLength {
-                    code: 0x82,
-                    expected: now_bytes.len(),
-                    got: short.len(),
-                })
-            );
+        for (full, cuts) in [(&second_bytes, 1..f), (&now_bytes, 1..l)] {
+            for cut in cuts {
+                let short = &full[..full.len() - cut];
+                prop_assert_eq!(
+                    body(short),
+                    Err(wire::DecodeError::BadLength {
+                        code: 0x82,
+                        expected: full.len(),
+                        got: short.len(),
+                    })
+                );
+            }
         }
     }
 

@@ -21,6 +21,7 @@ macro_rules! vectors {
 vectors!(
     address_validation,
     allow_list,
+    challenged_message_resent,
     command_before_engage,
     declared_rate,
     declared_rate_hold,
@@ -36,11 +37,14 @@ vectors!(
     pose_accepted,
     pose_step_limit,
     reset_during_fault_ramp,
+    revalidate_unprompted,
+    revision_notice,
     sequence,
     shutdown,
     shutdown_parked,
     single_commander,
     step_too_large,
+    stream_after_revalidation,
     stream_needs_proof,
     subscribe_stream,
     subscription_lapses,
@@ -48,6 +52,7 @@ vectors!(
     tcp_commander_disconnect,
     tcp_frame_too_long,
     tcp_framing,
+    validate_is_not_heard,
     watchdog,
 );
 

@@ -90,7 +90,7 @@ def error(seq, now_ms, echo, code, refers, arg=0):
 
 
 def description(seq, now_ms, echo, watchdog_ms=500, max_step=0.1, lin=0.02, ang=0.05,
-                rate=100.0, stream=500.0):
+                rate=100.0, stream=500.0, lifetime_ms=10000):
     es, et = echo
     b = hdr(T_DESCRIPTION, seq, now_ms * 1_000_000)
     b += struct.pack("<IQBBH", es, et, 6, 0x3F, 6)
@@ -107,6 +107,8 @@ def description(seq, now_ms, echo, watchdog_ms=500, max_step=0.1, lin=0.02, ang=
         b += bytes([0]) + b"".join(map(d, [-1.3, 1.3, 8.0, 200.0, 0.0, -0.25]))
     # The sensing point, plate frame (vmp.md 5.2: appended after the actuator records).
     b += b"".join(map(d, [0.25, -0.125, 0.75]))
+    # The proof's lifetime, ms (vmp.md 5.2, revision 4: appended after the sensing point).
+    b += struct.pack("<I", lifetime_ms)
     return b
 
 
@@ -915,9 +917,169 @@ def _():
     ]
 
 
+# Revision 4 (vmp.md §2.1-§2.2, "Compatibility"): one vector per rule that revision stated.
+
+@vector("challenged_message_resent", "A challenged message was not acted on and not numbered: after validate the host sends it again with the same sequence number and it is acted on, not refused stale (vmp.md 2.1 step 3).")
+def _():
+    return [
+        "settings engage_time_s=0 park_time_s=0",
+        "plant",
+        f"in {A} {hx(empty(T_ENGAGE, 5, 0x55))}",
+        f"out-challenge {A} 5",
+        "no-event",
+        # The validate's own sequence number takes no part in the numbering (here lower).
+        f"in-validate {A} 1 2",
+        f"out {A} {hx(feedback(1, 0, (1, 2), 'parked', plant_time=0.0))}",
+        f"in {A} {hx(empty(T_ENGAGE, 5, 0x55))}",
+        "event state parked engaging",
+        "event state engaging engaged",
+        "event command engage",
+        f"out {A} {hx(feedback(2, 0, (5, 0x55), 'engaged', F_COMMANDER, setpoint=[0.0]*6, plant_time=0.0))}",
+        "last-demand 0 0 0 0 0 0",
+        "state engaged",
+        "stats violations=0 challenges=1",
+    ]
+
+
+@vector("stream_after_revalidation", "A stream the lapse of its proof stopped does not come back with a new validate: the host subscribes again (vmp.md 4.4).")
+def _():
+    return [
+        "settings validation_lifetime_ms=1000 subscription_timeout_ms=60000",
+        f"in {A} {hx(empty(T_POLL, 1, 1))}",
+        f"out-challenge {A} 1",
+        f"in-validate {A} 2 2",
+        f"out {A} {hx(feedback(1, 0, (2, 2), 'parked'))}",
+        f"in {A} {hx(subscribe(3, 3, 2))}",
+        "event command subscribe 2",
+        f"out {A} {hx(feedback(2, 0, (3, 3), 'parked'))}",
+        "at 500",
+        f"out {A} {hx(feedback(3, 500, (3, 3), 'parked', F_STREAMED))}",
+        # The proof lapses at 1000: the stream stops.
+        "at 1000",
+        "no-out",
+        f"in {A} {hx(empty(T_POLL, 4, 4))}",
+        f"out-challenge {A} 4",
+        "at 1100",
+        f"in-validate {A} 5 5",
+        f"out {A} {hx(feedback(4, 1100, (5, 5), 'parked'))}",
+        "at 1500",
+        "no-out",
+        "timeout none",
+        f"in {A} {hx(subscribe(6, 6, 2))}",
+        "event command subscribe 2",
+        f"out {A} {hx(feedback(5, 1500, (6, 6), 'parked'))}",
+        "at 2000",
+        f"out {A} {hx(feedback(6, 2000, (6, 6), 'parked', F_STREAMED))}",
+    ]
+
+
+@vector("revalidate_unprompted", "The description carries validation_lifetime_ms; an unprompted validate with the last token renews the proof while the token is valid (one to two lifetimes); an expired or wrong token is answered with a new challenge and cancels no proof (vmp.md 2.1, 4.5).")
+def _():
+    return [
+        "settings validation_lifetime_ms=1000",
+        f"in {A} {hx(empty(T_DESCRIBE, 1, 1))}",
+        f"out-challenge {A} 1",
+        f"in-validate {A} 2 2",
+        f"out {A} {hx(feedback(1, 0, (2, 2), 'parked'))}",
+        f"in {A} {hx(empty(T_DESCRIBE, 3, 3))}",
+        f"out {A} {hx(description(2, 0, (3, 3), lifetime_ms=1000))}",
+        # Renewed before it lapses, with the same token (made in window 0, good until 2000).
+        "at 900",
+        f"in-validate {A} 4 4",
+        f"out {A} {hx(feedback(3, 900, (4, 4), 'parked'))}",
+        "at 1800",
+        f"in-validate {A} 5 5",
+        f"out {A} {hx(feedback(4, 1800, (5, 5), 'parked'))}",
+        # Window 2: the token has expired. A new challenge; the proof (until 2800) stands.
+        "at 2500",
+        f"in-validate {A} 6 6",
+        "event rejected",
+        f"out-challenge {A} 6",
+        f"in {A} {hx(empty(T_POLL, 7, 7))}",
+        f"out {A} {hx(feedback(5, 2500, (7, 7), 'parked'))}",
+        # A wrong token cancels nothing either.
+        f"in-validate {A} 8 8 wrong",
+        "event rejected",
+        f"out-challenge {A} 8",
+        f"in {A} {hx(empty(T_POLL, 9, 9))}",
+        f"out {A} {hx(feedback(6, 2500, (9, 9), 'parked'))}",
+        # The fresh token renews it.
+        f"in-validate {A} 10 10",
+        f"out {A} {hx(feedback(7, 2500, (10, 10), 'parked'))}",
+        "at 3400",
+        f"in {A} {hx(empty(T_POLL, 11, 11))}",
+        f"out {A} {hx(feedback(8, 3400, (11, 11), 'parked'))}",
+        "stats challenges=3",
+    ]
+
+
+@vector("validate_is_not_heard", "A validate sets the echo of the streamed feedback but does not keep a subscription alive (nor feed the watchdog): a subscriber polls (vmp.md 4.5).")
+def _():
+    return [
+        "settings subscription_timeout_ms=1000",
+        f"in {A} {hx(empty(T_POLL, 1, 1))}",
+        f"out-challenge {A} 1",
+        f"in-validate {A} 2 2",
+        f"out {A} {hx(feedback(1, 0, (2, 2), 'parked'))}",
+        f"in {A} {hx(subscribe(3, 3, 4))}",
+        "event command subscribe 4",
+        f"out {A} {hx(feedback(2, 0, (3, 3), 'parked'))}",
+        "at 250",
+        f"out {A} {hx(feedback(3, 250, (3, 3), 'parked', F_STREAMED))}",
+        "at 300",
+        f"in-validate {A} 9 9",
+        f"out {A} {hx(feedback(4, 300, (9, 9), 'parked'))}",
+        "at 750",
+        f"out {A} {hx(feedback(5, 500, (9, 9), 'parked', F_STREAMED))}",
+        f"out {A} {hx(feedback(6, 750, (9, 9), 'parked', F_STREAMED))}",
+        # 1000 ms after the subscribe, the last message that was not a validate: lapsed.
+        "at 1500",
+        "no-out",
+        "timeout none",
+    ]
+
+
+@vector("revision_notice", "A UDP source challenged for a second without validating (a revision-1 or -2 host) is told with error bad_version (arg 1, its message echoed), at most once a second, and never sent more bytes than it sent; a validate ends it (vmp.md 2.2).")
+def _():
+    lines = [
+        f"in {A} {hx(empty(T_DESCRIBE, 1, 1))}",
+        f"out-challenge {A} 1",
+        "at 500",
+        f"in {A} {hx(empty(T_DESCRIBE, 2, 2))}",
+        f"out-challenge {A} 2",
+        # A second on: 16 bytes of credit, 32 kept for the notice: nothing.
+        "at 1000",
+        f"in {A} {hx(empty(T_DESCRIBE, 3, 3))}",
+        "no-out",
+        "at 1100",
+        f"in {A} {hx(empty(T_DESCRIBE, 4, 4))}",
+        f"out {A} {hx(error(0, 1100, (4, 4), 'bad_version', T_DESCRIBE, 1))}",
+    ]
+    # Credit 0 again: two messages unanswered, then challenges with 32 bytes in reserve.
+    for k, out in [(5, None), (6, None), (7, "c"), (8, "c")]:
+        lines.append(f"at {1100 + 100 * (k - 4)}")
+        lines.append(f"in {A} {hx(empty(T_DESCRIBE, k, k))}")
+        lines.append(f"out-challenge {A} {k}" if out else "no-out")
+    lines += [
+        # A pose (64 bytes) a second after the first notice: the next notice.
+        "at 2100",
+        f"in {A} {hx(pose(9, 9, [0.0] * 6))}",
+        f"out {A} {hx(error(0, 2100, (9, 9), 'bad_version', T_POSE, 1))}",
+        "stats revision_notices=2 challenges=4 replies_withheld=3",
+        f"in {A} {hx(empty(T_DESCRIBE, 10, 10))}",
+        f"out-challenge {A} 10",
+        f"in-validate {A} 11 11",
+        f"out {A} {hx(feedback(1, 2100, (11, 11), 'parked'))}",
+        "no-event",
+    ]
+    return lines
+
+
 # Vectors whose UDP peers prove their address themselves (the others' UDP peers start proved,
 # a `validated` line each: the handshake is not their subject).
-SELF_VALIDATING = {"address_validation", "stream_needs_proof"}
+SELF_VALIDATING = {"address_validation", "stream_needs_proof", "challenged_message_resent",
+                   "stream_after_revalidation", "revalidate_unprompted", "validate_is_not_heard",
+                   "revision_notice"}
 
 
 def with_validation(name, lines):

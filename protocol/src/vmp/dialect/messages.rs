@@ -48,7 +48,8 @@ impl VmpDialect {
                         return self.on_validate(now, peer, &frame, token);
                     }
                     if !self.is_proved(&peer, now) {
-                        return self.challenge(now, peer, frame.seq);
+                        let (echo, ty) = ((frame.seq, frame.time), frame.message.msg_type());
+                        return self.challenge(now, peer, echo, u8::from(ty), bytes.len());
                     }
                     self.handle_frame(now, peer, bytes, frame);
                 } else {

@@ -14,6 +14,8 @@ mod streams;
 mod validation;
 
 use motion::Ramp;
+use validation::Unproved;
+pub use validation::{NOTICE_AFTER_MS, NOTICE_PERIOD_MS};
 
 use std::collections::BTreeMap;
 
@@ -188,6 +190,8 @@ pub struct VmpDialect {
     /// shutdown); `None` once told.
     farewell: Option<Vec<Peer>>,
     tokens: AddressTokens,
+    /// UDP addresses challenged and not yet proved (§2.2), at most [`MAX_PEERS`].
+    unproved: BTreeMap<std::net::SocketAddr, Unproved>,
     out: Outbox,
 }
 
@@ -232,6 +236,7 @@ impl VmpDialect {
             shutting_down: false,
             farewell: None,
             tokens: AddressTokens::new(DEFAULT_SECRET, lifetime_ns),
+            unproved: BTreeMap::new(),
             out: Outbox::default(),
         }
     }

@@ -100,6 +100,7 @@ impl VmpDialect {
                 })
                 .collect(),
             sensor_position: Some(i.sensor_position),
+            validation_lifetime_ms: Some(s.validation_lifetime_ms.min(u32::MAX as u64) as u32),
         }
     }
 

@@ -56,9 +56,10 @@ impl Frame {
                     cut_utf8(&d.name, 255).len(),
                     d.actuators.len().min(MAX_ACTUATORS),
                 );
-                match d.sensor_position {
-                    Some(_) => description_field::len(name_len, n),
-                    None => description_field::base_len(name_len, n),
+                match (d.sensor_position, d.validation_lifetime_ms) {
+                    (Some(_), Some(_)) => description_field::len4(name_len, n),
+                    (Some(_), None) => description_field::len(name_len, n),
+                    (None, _) => description_field::base_len(name_len, n),
                 }
             }
             Message::Error(_) => error_field::LEN,
@@ -169,6 +170,9 @@ pub(super) fn emit_description(b: &mut [u8], d: &Description) {
     }
     if let Some(p) = &d.sensor_position {
         wr_f64s(b, f::sensor(name.len(), n), p);
+        if let Some(ms) = d.validation_lifetime_ms {
+            wr_u32(b, f::lifetime(name.len(), n), ms);
+        }
     }
 }
 

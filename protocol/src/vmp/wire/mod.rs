@@ -185,9 +185,19 @@ pub mod description_field {
         base_len(name_len, n)
     }
     pub const SENSOR_LEN: usize = 24;
-    /// Length of a description of this revision.
+    /// Length of a description of the second and third revisions (ends after the sensing
+    /// point).
     pub const fn len(name_len: usize, n: usize) -> usize {
         base_len(name_len, n) + SENSOR_LEN
+    }
+    /// `validation_lifetime_ms`, u32 (revision 4), right after the sensing point.
+    pub const fn lifetime(name_len: usize, n: usize) -> usize {
+        len(name_len, n)
+    }
+    pub const LIFETIME_LEN: usize = 4;
+    /// Length of a description of this revision (4).
+    pub const fn len4(name_len: usize, n: usize) -> usize {
+        len(name_len, n) + LIFETIME_LEN
     }
 }
 
@@ -476,6 +486,9 @@ pub struct Description {
     /// frame (m). `None` in a description of the first revision, which ends after the
     /// actuator records.
     pub sensor_position: Option<[f64; 3]>,
+    /// How long a UDP host's address proof lasts, ms (§2.1). `None` in a description of a
+    /// revision before 4 (and never without a sensing point: fields are appended in order).
+    pub validation_lifetime_ms: Option<u32>,
 }
 
 /// Error reply (0x83).

@@ -189,19 +189,28 @@ pub(super) fn parse_description(b: &[u8], code: u8) -> Result<Description, Decod
     let n = actuator_count(b, code, f::NAME, f::COUNT.start)?;
     let name_len = b[f::NAME_LEN] as usize;
     let len = b.len();
-    // A first-revision description ends after the actuator records; this revision appends the
-    // sensing point; bytes after that belong to later revisions and are ignored.
+    // A first-revision description ends after the actuator records; the second appends the
+    // sensing point, the fourth the proof's lifetime; bytes after that belong to later
+    // revisions and are ignored. A description that ends inside a field is malformed.
     let base = f::base_len(name_len, n);
-    let sensor_position = if len == base {
-        None
-    } else if len >= f::len(name_len, n) {
-        Some(rd_f64s::<3>(b, f::sensor(name_len, n)))
+    let bad = |expected: usize| DecodeError::BadLength {
+        code,
+        expected,
+        got: len,
+    };
+    let (sensor_position, validation_lifetime_ms) = if len == base {
+        (None, None)
+    } else if len < f::len(name_len, n) {
+        return Err(bad(f::len(name_len, n)));
+    } else if len == f::len(name_len, n) {
+        (Some(rd_f64s::<3>(b, f::sensor(name_len, n))), None)
+    } else if len < f::len4(name_len, n) {
+        return Err(bad(f::len4(name_len, n)));
     } else {
-        return Err(DecodeError::BadLength {
-            code,
-            expected: f::len(name_len, n),
-            got: len,
-        });
+        (
+            Some(rd_f64s::<3>(b, f::sensor(name_len, n))),
+            Some(rd_u32(b, f::lifetime(name_len, n))),
+        )
     };
     let name = std::str::from_utf8(&b[f::NAME..f::NAME + name_len])
         .map_err(|_| DecodeError::BadField { field: "name" })?
@@ -242,5 +251,6 @@ pub(super) fn parse_description(b: &[u8], code: u8) -> Result<Description, Decod
         name,
         actuators,
         sensor_position,
+        validation_lifetime_ms,
     })
 }
