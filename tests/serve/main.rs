@@ -10,6 +10,7 @@ mod serve_common;
 // `vmp fit` against a live daemon (issue 14).
 mod fit_live;
 
+mod serve_clients;
 mod serve_config;
 mod serve_faults;
 mod serve_hardening;

@@ -200,6 +200,14 @@ impl Daemon {
     pub fn stderr(&self) -> String {
         std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
     }
+
+    /// SIGTERM, then wait (20 s at most) for a clean exit; returns stderr.
+    pub fn terminate(self) -> String {
+        self.signal(libc::SIGTERM);
+        let (st, err) = self.wait(Duration::from_secs(20));
+        assert!(st.success(), "{err}");
+        err
+    }
 }
 
 impl Drop for Daemon {
