@@ -10,6 +10,9 @@
 //! - [`bench`]: `vmp bench-serve`, the daemon's latency and memory on this machine.
 //! - [`error`]: what the rooms' errors share (an error with its causes in one line).
 //! - [`web`]: the live view in the browser, `/metrics`, `/health`, and `vmp view`.
+//! - [`sys`]: the one room that talks to the operating system (every `unsafe` is there).
+
+#![deny(unsafe_code)]
 
 pub mod batch;
 pub mod bench;
@@ -20,4 +23,6 @@ pub mod kinematics;
 pub mod server;
 pub mod shadow;
 pub mod sim;
+#[allow(unsafe_code)]
+pub mod sys;
 pub mod web;

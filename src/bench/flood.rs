@@ -28,6 +28,7 @@ use vmp_protocol::vmp::wire::{Frame, Message};
 
 use super::{start, stream, BenchDialect, BenchError, BenchSettings, Client, Exchange, Samples};
 use crate::config::Platform;
+use crate::sys::resource::{self, Who};
 
 /// What the flooding peer sends.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
@@ -62,16 +63,9 @@ impl FloodKind {
     }
 }
 
-/// CPU time of the calling thread (`who` = RUSAGE_THREAD) or of the process (RUSAGE_SELF), s.
-fn cpu_s(who: i32) -> f64 {
-    // SAFETY: getrusage fills a struct we own.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: as above; `who` is RUSAGE_SELF or RUSAGE_THREAD.
-    if unsafe { libc::getrusage(who, &mut u) } != 0 {
-        return f64::NAN;
-    }
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
+/// CPU time of the calling thread or of the process, s (NaN if it cannot be read).
+fn cpu_s(who: Who) -> f64 {
+    resource::cpu_seconds(who).unwrap_or(f64::NAN)
 }
 
 /// A small deterministic generator (xorshift64*) for the flood's bytes.
@@ -111,7 +105,7 @@ fn flood(
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     let mut buf = vec![0u8; 1472];
     let t0 = Instant::now();
-    let cpu0 = cpu_s(libc::RUSAGE_THREAD);
+    let cpu0 = cpu_s(Who::Thread);
     let mut sent = 0u64;
     let mut seq = 0u32;
     let moog = Command::new(Mcw::NewPosition, [0.0, 0.0, -0.2286, 0.0, 0.0, 0.0]).to_bytes();
@@ -155,7 +149,7 @@ fn flood(
     Ok(FloodReport {
         sent,
         secs: t0.elapsed().as_secs_f64(),
-        cpu_s: cpu_s(libc::RUSAGE_THREAD) - cpu0,
+        cpu_s: cpu_s(Who::Thread) - cpu0,
     })
 }
 
@@ -175,7 +169,7 @@ fn phase(
     })?;
     let stop = Arc::new(AtomicBool::new(false));
     let wall0 = Instant::now();
-    let (self0, me0) = (cpu_s(libc::RUSAGE_SELF), cpu_s(libc::RUSAGE_THREAD));
+    let (self0, me0) = (cpu_s(Who::Process), cpu_s(Who::Thread));
     let flooder = kind.map(|(k, rate)| {
         let (stop, dialect, addr) = (stop.clone(), args.dialect, srv.addr);
         std::thread::spawn(move || flood(k, dialect, addr, rate, stop))
@@ -204,8 +198,8 @@ fn phase(
         None => None,
     };
     let wall = wall0.elapsed().as_secs_f64();
-    let me = cpu_s(libc::RUSAGE_THREAD) - me0;
-    let daemon_cpu = cpu_s(libc::RUSAGE_SELF) - self0 - me - fl.as_ref().map_or(0.0, |f| f.cpu_s);
+    let me = cpu_s(Who::Thread) - me0;
+    let daemon_cpu = cpu_s(Who::Process) - self0 - me - fl.as_ref().map_or(0.0, |f| f.cpu_s);
     let rep = srv.finish()?;
     let c = &rep.counters;
     let label = match kind {

@@ -35,9 +35,9 @@ use super::stop::StopHandle;
 use super::tcp::{ConnTasks, TcpOut, TcpSend};
 use super::timer::Timer;
 use super::udp::{self, UdpOut};
-use super::udp_errors::{self, Unreachable};
 use super::worker::{DemandQueue, DemandSlot, Record, WorkerShared, DEMAND_DELAY_TICKS};
 use crate::sim::{Snapshot, MAX_ACTUATORS};
+use crate::sys::socket::{is_icmp_report, Unreachable};
 use crate::web::LiveFeed;
 
 /// Timing of the driver's own chores.
@@ -617,7 +617,7 @@ impl Driver {
     /// A UDP socket's receive failed. An ICMP error it reports (a peer's port unreachable…) is
     /// read from the error queues ([`Driver::on_unreachable`]); any other error is logged.
     pub fn on_udp_recv_error(&mut self, e: &std::io::Error) {
-        if !udp_errors::is_icmp_report(e) {
+        if !is_icmp_report(e) {
             self.on_recv_error("udp receive", e);
         }
         self.read_unreachable();
@@ -659,7 +659,7 @@ impl Driver {
                 Err(udp::SendError::NoSocket) => self.counters.send_errors += 1,
                 // The socket reports a queued ICMP error once, on whichever call comes first:
                 // read which peer it names (not necessarily `addr`) and go on.
-                Err(udp::SendError::Io(e)) if udp_errors::is_icmp_report(&e) => {
+                Err(udp::SendError::Io(e)) if is_icmp_report(&e) => {
                     self.counters.send_errors += 1;
                     for u in self.udp.unreachable() {
                         self.on_unreachable(now, u);

@@ -39,7 +39,6 @@ pub mod stop;
 pub mod tcp;
 pub mod timer;
 pub mod udp;
-pub mod udp_errors;
 pub mod worker;
 
 use std::cell::RefCell;
@@ -175,7 +174,7 @@ pub type OnListen = Box<dyn FnMut(&'static str, SocketAddr) + Send>;
 struct Endpoints {
     udp: Vec<udp::Bound>,
     tcp: Vec<std::net::TcpListener>,
-    serial: Vec<serial::Pty>,
+    serial: Vec<crate::sys::pty::Pty>,
     /// The live view's; none when off or when it cannot be bound ([`live::bind`]).
     http: Option<std::net::TcpListener>,
 }

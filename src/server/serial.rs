@@ -14,27 +14,13 @@
 //!   5-byte chunks would lose sync for ever); a transmit that does not fit is dropped whole and
 //!   counted. The driver never blocks on a port.
 //!
-//! ## The pseudo-terminal
-//!
-//! The daemon holds the master side; the slave's path is published as a stable symlink (e.g.
-//! `/tmp/vmp-smc3`) so that a host program configured with that path opens it as it would open
-//! `/dev/ttyUSB0`. The slave is put in raw mode (no echo, no line discipline, 8N1) so bytes pass
-//! unchanged; the baud rate a host sets is accepted and has no effect.
-//!
-//! The master is non-blocking. Once a host has opened the slave and closed it again, reading the
-//! master fails with `EIO` on Linux until the next host opens it: [`Pty::read`] reports that as
-//! [`ReadOutcome::Closed`], so the driver can tell the dialect the host went away and poll again
-//! later (the next host that opens the path is a new connection). Before the first host opens
-//! it, the master just has nothing to read.
+//! The pseudo-terminal itself (raw mode, the published symlink and its lock, `EIO` once the
+//! host closed the port) is [`crate::sys::pty`].
 
 use std::collections::VecDeque;
-use std::ffi::CStr;
 use std::io;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
-use std::os::unix::fs::OpenOptionsExt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::rc::Rc;
-use std::time::Duration;
 
 use tokio::io::unix::AsyncFd;
 use tokio::io::{Interest, Ready};
@@ -42,267 +28,10 @@ use tokio::sync::Notify;
 
 use super::driver::Shared;
 use super::ServeError;
-
-// --- The pseudo-terminal ---
-
-/// The master side of a pseudo-terminal, with its published symlink.
-#[derive(Debug)]
-pub struct Pty {
-    master: OwnedFd,
-    slave_path: PathBuf,
-    link: Option<PathBuf>,
-    /// The lock beside the link ([`LinkLock`]), held while the link is ours.
-    lock: Option<LinkLock>,
-}
-
-/// The lock file of a published link: `LINK.lock`, holding the daemon's pid, under an
-/// exclusive `flock` for as long as the daemon serves the link. A second daemon given the same
-/// path finds it locked and refuses to start, naming that pid (as a second bind of a port is
-/// refused); a lock left by a process that died is no longer locked (the kernel drops a flock
-/// with its last descriptor) and is taken over.
-#[derive(Debug)]
-pub struct LinkLock {
-    /// Open for as long as the lock is held (its flock goes with its descriptor).
-    _file: std::fs::File,
-    path: PathBuf,
-}
-
-impl LinkLock {
-    /// The lock file's path for `link`: the link's name with `.lock` appended.
-    pub fn path_for(link: &Path) -> PathBuf {
-        let mut s = link.as_os_str().to_os_string();
-        s.push(".lock");
-        PathBuf::from(s)
-    }
-
-    /// Take the lock of `link`, or say who holds it.
-    pub fn take(link: &Path) -> io::Result<LinkLock> {
-        use std::io::{Read, Seek, Write};
-        let path = LinkLock::path_for(link);
-        let mut file = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .custom_flags(libc::O_CLOEXEC | libc::O_NOFOLLOW)
-            .open(&path)?;
-        // SAFETY: flock on a descriptor we own and keep open.
-        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if rc != 0 {
-            let e = io::Error::last_os_error();
-            if e.raw_os_error() != Some(libc::EWOULDBLOCK) {
-                return Err(e);
-            }
-            let mut text = String::new();
-            let _ = file.read_to_string(&mut text);
-            let holder = match text.trim().parse::<u32>() {
-                Ok(pid) => {
-                    let comm = std::fs::read_to_string(format!("/proc/{pid}/comm"))
-                        .map(|c| format!(" ({})", c.trim()))
-                        .unwrap_or_default();
-                    format!("process {pid}{comm}")
-                }
-                Err(_) => "another process".to_string(),
-            };
-            return Err(io::Error::new(
-                io::ErrorKind::AddrInUse,
-                format!(
-                    "{} is served by {holder}: it holds {}",
-                    link.display(),
-                    path.display()
-                ),
-            ));
-        }
-        file.set_len(0)?;
-        file.seek(io::SeekFrom::Start(0))?;
-        writeln!(file, "{}", std::process::id())?;
-        file.flush()?;
-        Ok(LinkLock { _file: file, path })
-    }
-}
-
-impl Drop for LinkLock {
-    fn drop(&mut self) {
-        // Removed while still locked (the descriptor closes after): a daemon waiting to start
-        // finds no lock, or one it can take.
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// What a non-blocking read of the master gave.
-#[derive(Debug, PartialEq, Eq)]
-pub enum ReadOutcome {
-    /// This many bytes were read into the buffer.
-    Data(usize),
-    /// Nothing to read now.
-    WouldBlock,
-    /// No process has the slave open (the host closed the port).
-    Closed,
-}
-
-fn cvt(rc: libc::c_int) -> io::Result<libc::c_int> {
-    if rc < 0 {
-        Err(io::Error::last_os_error())
-    } else {
-        Ok(rc)
-    }
-}
-
-impl Pty {
-    /// Open a new pseudo-terminal in raw mode and, if `link` is given, point that path at its
-    /// slave (replacing an existing symlink there, refusing to replace anything else).
-    pub fn open(link: Option<&Path>) -> io::Result<Pty> {
-        // SAFETY: plain libc calls on file descriptors this function owns; every return code is
-        // checked, and the fd is wrapped in an OwnedFd at once.
-        let master = unsafe {
-            let fd = cvt(libc::posix_openpt(
-                libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK,
-            ))?;
-            let master = OwnedFd::from_raw_fd(fd);
-            cvt(libc::grantpt(fd))?;
-            cvt(libc::unlockpt(fd))?;
-            master
-        };
-        let slave_path = slave_name(master.as_raw_fd())?;
-        set_raw(master.as_raw_fd())?;
-        // The lock first: a link another daemon serves is not touched.
-        let lock = link.map(LinkLock::take).transpose()?;
-        let link = match link {
-            None => None,
-            Some(l) => {
-                match std::fs::symlink_metadata(l) {
-                    Ok(m) if m.file_type().is_symlink() => std::fs::remove_file(l)?,
-                    Ok(_) => {
-                        return Err(io::Error::new(
-                            io::ErrorKind::AlreadyExists,
-                            format!(
-                                "{} exists and is not a symlink: not replacing it",
-                                l.display()
-                            ),
-                        ))
-                    }
-                    Err(e) if e.kind() == io::ErrorKind::NotFound => {}
-                    Err(e) => return Err(e),
-                }
-                std::os::unix::fs::symlink(&slave_path, l)?;
-                Some(l.to_path_buf())
-            }
-        };
-        Ok(Pty {
-            master,
-            slave_path,
-            link,
-            lock,
-        })
-    }
-
-    /// The slave device (e.g. `/dev/pts/3`).
-    pub fn slave_path(&self) -> &Path {
-        &self.slave_path
-    }
-
-    /// The published symlink, if any.
-    pub fn link(&self) -> Option<&Path> {
-        self.link.as_deref()
-    }
-
-    pub fn as_raw_fd(&self) -> RawFd {
-        self.master.as_raw_fd()
-    }
-
-    /// Non-blocking read from the master.
-    pub fn read(&self, buf: &mut [u8]) -> io::Result<ReadOutcome> {
-        // SAFETY: reads into a buffer we own, of its length.
-        let n = unsafe { libc::read(self.master.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) };
-        if n > 0 {
-            return Ok(ReadOutcome::Data(n as usize));
-        }
-        if n == 0 {
-            return Ok(ReadOutcome::Closed);
-        }
-        let e = io::Error::last_os_error();
-        match e.raw_os_error() {
-            Some(libc::EAGAIN) => Ok(ReadOutcome::WouldBlock),
-            Some(libc::EIO) => Ok(ReadOutcome::Closed),
-            Some(libc::EINTR) => Ok(ReadOutcome::WouldBlock),
-            _ => Err(e),
-        }
-    }
-
-    /// Non-blocking write to the master; returns how many bytes were taken (0 when the
-    /// terminal's buffer is full or nobody has the slave open).
-    pub fn write(&self, data: &[u8]) -> io::Result<usize> {
-        // SAFETY: writes from a buffer we own, of its length.
-        let n = unsafe { libc::write(self.master.as_raw_fd(), data.as_ptr().cast(), data.len()) };
-        if n >= 0 {
-            return Ok(n as usize);
-        }
-        let e = io::Error::last_os_error();
-        match e.raw_os_error() {
-            Some(libc::EAGAIN) | Some(libc::EIO) | Some(libc::EINTR) => Ok(0),
-            _ => Err(e),
-        }
-    }
-
-    /// Drop the replies the previous host left unread, so that the next host does not read
-    /// them. They wait in the *slave's* input queue, which only a flush on the slave side
-    /// reaches (`tcflush` on the master, in either direction, leaves them there, and its input
-    /// flush would drop what the next host has already sent). So the slave is opened for the
-    /// moment of the flush and closed again; the master's input queue, the next host's
-    /// commands, is not touched.
-    pub fn flush(&self) -> io::Result<()> {
-        let slave = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
-            .open(&self.slave_path)?;
-        // SAFETY: tcflush on a descriptor we own and keep open for the call.
-        cvt(unsafe { libc::tcflush(slave.as_raw_fd(), libc::TCIFLUSH) })?;
-        Ok(())
-    }
-}
-
-impl Drop for Pty {
-    fn drop(&mut self) {
-        if let Some(l) = &self.link {
-            // Only remove the link if it still points at our slave.
-            if std::fs::read_link(l).ok().as_deref() == Some(self.slave_path.as_path()) {
-                let _ = std::fs::remove_file(l);
-            }
-        }
-        // The link is gone: now the lock.
-        self.lock.take();
-    }
-}
-
-fn slave_name(fd: RawFd) -> io::Result<PathBuf> {
-    let mut buf = [0 as libc::c_char; 128];
-    // SAFETY: ptsname_r writes a NUL-terminated name into our buffer of the given length.
-    let rc = unsafe { libc::ptsname_r(fd, buf.as_mut_ptr(), buf.len()) };
-    if rc != 0 {
-        return Err(io::Error::from_raw_os_error(rc));
-    }
-    // SAFETY: ptsname_r succeeded, so buf holds a NUL-terminated string.
-    let name = unsafe { CStr::from_ptr(buf.as_ptr()) };
-    Ok(PathBuf::from(name.to_string_lossy().into_owned()))
-}
-
-/// Raw mode on the terminal (applies to the slave's line discipline).
-fn set_raw(fd: RawFd) -> io::Result<()> {
-    // SAFETY: tcgetattr/cfmakeraw/tcsetattr on our own fd with a termios we own.
-    unsafe {
-        let mut t: libc::termios = std::mem::zeroed();
-        cvt(libc::tcgetattr(fd, &mut t))?;
-        libc::cfmakeraw(&mut t);
-        cvt(libc::tcsetattr(fd, libc::TCSANOW, &t))?;
-    }
-    Ok(())
-}
+use crate::sys::pty::{self, Pty, ReadOutcome, SharedPty, CLOSED_POLL};
 
 // --- The transport ---
 
-/// While no host has the port open, look again this often.
-pub const CLOSED_POLL: Duration = Duration::from_millis(20);
 /// Reply bytes that may wait for a port whose host does not read (4 KiB is what a Linux
 /// terminal itself buffers; this is on top). Transmits beyond are dropped whole and counted.
 pub const MAX_SERIAL_PENDING: usize = 16 * 1024;
@@ -395,15 +124,6 @@ impl SerialOut {
     }
 }
 
-/// The master's descriptor for [`AsyncFd`] (the [`Pty`] is shared with the [`SerialOut`]).
-struct PtyFd(Rc<Pty>);
-
-impl AsRawFd for PtyFd {
-    fn as_raw_fd(&self) -> RawFd {
-        self.0.as_raw_fd()
-    }
-}
-
 /// Hand every port to the driver and start its task; returns the `listening serial LINK ->
 /// /dev/pts/N` lines to announce.
 pub fn spawn_all(
@@ -422,18 +142,14 @@ pub fn spawn_all(
             "listening serial {link} -> {}",
             pty.slave_path().display()
         ));
-        // SAFETY: PtyFd holds an Rc of the Pty, whose OwnedFd stays open and unchanged for as
-        // long as this AsyncFd lives.
-        let fd = unsafe {
-            AsyncFd::register_with_interest(
-                PtyFd(pty.clone()),
-                Interest::READABLE | Interest::WRITABLE,
-            )
-        }
-        .map_err(|e| ServeError::WatchPty {
-            link: link.clone(),
-            source: io::Error::from(e),
-        })?;
+        // The Pty is shared with the SerialOut.
+        let fd =
+            pty::watch(pty.clone(), Interest::READABLE | Interest::WRITABLE).map_err(|source| {
+                ServeError::WatchPty {
+                    link: link.clone(),
+                    source,
+                }
+            })?;
         let index = driver.borrow_mut().add_serial(SerialOut::new(pty));
         tokio::task::spawn_local(serial_task(driver.clone(), index, fd, wake.clone()));
     }
@@ -441,7 +157,7 @@ pub fn spawn_all(
 }
 
 /// Serve one port for ever.
-async fn serial_task(driver: Shared, index: u32, fd: AsyncFd<PtyFd>, wake: Rc<Notify>) {
+async fn serial_task(driver: Shared, index: u32, fd: AsyncFd<SharedPty>, wake: Rc<Notify>) {
     let mut buf = vec![0u8; READ_BUF];
     loop {
         let interest = if driver.borrow().serial_pending(index) {
@@ -510,7 +226,7 @@ async fn serial_task(driver: Shared, index: u32, fd: AsyncFd<PtyFd>, wake: Rc<No
 async fn wait_for_host(
     driver: &Shared,
     index: u32,
-    fd: &AsyncFd<PtyFd>,
+    fd: &AsyncFd<SharedPty>,
     buf: &mut [u8],
     wake: &Rc<Notify>,
 ) {
@@ -532,54 +248,7 @@ async fn wait_for_host(
 mod tests {
     use super::*;
     use std::io::{Read, Write};
-
-    #[test]
-    fn bytes_pass_both_ways_unchanged_through_the_symlink() {
-        let dir = std::env::temp_dir().join(format!("vmp-pty-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let link = dir.join("tty");
-        let pty = Pty::open(Some(&link)).unwrap();
-        let mut buf = [0u8; 64];
-        // Nobody has opened the slave yet: nothing to read (Linux gives EIO only after a hangup).
-        assert_eq!(pty.read(&mut buf).unwrap(), ReadOutcome::WouldBlock);
-        let mut host = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .custom_flags(libc::O_NOCTTY)
-            .open(&link)
-            .unwrap();
-        assert_eq!(pty.read(&mut buf).unwrap(), ReadOutcome::WouldBlock);
-        // Every byte value, including CR, LF, ^C and 0xFF, passes unchanged (raw mode).
-        let all: Vec<u8> = (0..=255u8).collect();
-        host.write_all(&all[..64]).unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(20));
-        let ReadOutcome::Data(n) = pty.read(&mut buf).unwrap() else {
-            panic!("no data")
-        };
-        assert_eq!(&buf[..n], &all[..n]);
-        assert_eq!(pty.write(&all[200..]).unwrap(), 56);
-        let mut back = [0u8; 56];
-        host.read_exact(&mut back).unwrap();
-        assert_eq!(&back[..], &all[200..]);
-        drop(host);
-        std::thread::sleep(std::time::Duration::from_millis(20));
-        assert_eq!(pty.read(&mut buf).unwrap(), ReadOutcome::Closed);
-        drop(pty);
-        assert!(
-            std::fs::symlink_metadata(&link).is_err(),
-            "link removed on drop"
-        );
-    }
-
-    #[test]
-    fn refuses_to_replace_a_regular_file() {
-        let path = std::env::temp_dir().join(format!("vmp-pty-file-{}", std::process::id()));
-        std::fs::write(&path, b"not a tty").unwrap();
-        let err = Pty::open(Some(&path)).unwrap_err();
-        assert_eq!(err.kind(), io::ErrorKind::AlreadyExists);
-        assert_eq!(std::fs::read(&path).unwrap(), b"not a tty");
-        let _ = std::fs::remove_file(path);
-    }
+    use std::time::Duration;
 
     /// A host that does not read: transmits queue up to the bound, then are dropped whole;
     /// when the host reads, what arrives is whole frames in order, none cut.
@@ -589,12 +258,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let link = dir.join("tty");
         let pty = Rc::new(Pty::open(Some(&link)).unwrap());
-        let mut host = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
-            .open(&link)
-            .unwrap();
+        let mut host = pty::open_terminal(&link, true).unwrap();
         let mut out = SerialOut::new(pty.clone());
         // Transmits of 3 frames (15 bytes), numbered, until the queue is full.
         let frame = |k: u32| {
@@ -658,14 +322,7 @@ mod tests {
             std::fs::create_dir_all(&dir).unwrap();
             let link = dir.join("tty");
             let pty = Rc::new(Pty::open(Some(&link)).unwrap());
-            let open_host = || {
-                std::fs::OpenOptions::new()
-                    .read(true)
-                    .write(true)
-                    .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
-                    .open(&link)
-                    .unwrap()
-            };
+            let open_host = || pty::open_terminal(&link, true).unwrap();
             let settle = || std::thread::sleep(Duration::from_millis(20));
             let mut buf = [0u8; 64];
             // The old host leaves a reply unread and closes the port.

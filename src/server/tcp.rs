@@ -46,13 +46,7 @@ pub const CLOSING_SLACK: usize = 16;
 /// The most connections the descriptor limit leaves room for (`RLIMIT_NOFILE`'s soft limit
 /// less [`RESERVED_FDS`] and [`CLOSING_SLACK`]); `None` when the limit cannot be read.
 pub fn fd_room() -> Option<usize> {
-    // SAFETY: getrlimit fills a struct we own.
-    let mut r: libc::rlimit = unsafe { std::mem::zeroed() };
-    // SAFETY: as above.
-    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut r) } != 0 {
-        return None;
-    }
-    let room = (r.rlim_cur as u64)
+    let room = crate::sys::resource::open_files_limit()?
         .saturating_sub(RESERVED_FDS + CLOSING_SLACK as u64)
         .max(1);
     Some(usize::try_from(room).unwrap_or(usize::MAX))

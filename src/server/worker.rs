@@ -22,6 +22,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::sim::{Sim, Snapshot, MAX_ACTUATORS};
+use crate::sys::sched::{rt_throttled, tighten_timer_slack};
+// The bench and the tests set their threads up as the worker does.
+pub use crate::sys::sched::{lock_memory, pin_to_cpu, realtime};
 
 /// The drive's command latency, in ticks: a demand the dialect made while the latest snapshot
 /// it had was that of tick k is applied by the physics at tick k + `DEMAND_DELAY_TICKS` (its
@@ -310,79 +313,6 @@ impl Drop for Worker {
     }
 }
 
-/// Let the kernel wake this thread as close to the requested time as it can (Linux timer
-/// slack defaults to 50 µs).
-fn tighten_timer_slack() {
-    #[cfg(target_os = "linux")]
-    // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer argument and touches no memory.
-    unsafe {
-        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0);
-    }
-}
-
-/// A libc call's return code as a result: 0 is success, else the error text of `errno`.
-#[cfg(target_os = "linux")]
-fn os_result(rc: libc::c_int) -> Result<(), String> {
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error().to_string())
-    }
-}
-
-/// Pin the calling thread to `cpu` (Linux); the error text if the kernel refuses.
-pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
-    #[cfg(target_os = "linux")]
-    {
-        if cpu >= libc::CPU_SETSIZE as usize {
-            return Err(format!("CPU {cpu} is beyond the CPU set size"));
-        }
-        // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes inside it (cpu is below
-        // CPU_SETSIZE, checked above); sched_setaffinity reads size_of::<cpu_set_t>() bytes of it.
-        os_result(unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        })
-    }
-    #[cfg(not(target_os = "linux"))]
-    {
-        let _ = cpu;
-        Err("CPU pinning is only supported on Linux".into())
-    }
-}
-
-/// Lock the process's memory, present and future (`mlockall`), so no page fault stalls the
-/// physics thread; the error text if the kernel refuses (RLIMIT_MEMLOCK, no CAP_IPC_LOCK).
-pub fn lock_memory() -> Result<(), String> {
-    #[cfg(target_os = "linux")]
-    {
-        // With a finite RLIMIT_MEMLOCK, MCL_FUTURE makes every allocation past the limit fail
-        // (the process would abort later, not now): lock only without one, or as root.
-        let mut lim = libc::rlimit {
-            rlim_cur: 0,
-            rlim_max: 0,
-        };
-        // SAFETY: getrlimit writes one rlimit struct, which `lim` is.
-        os_result(unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim) })?;
-        // SAFETY: geteuid takes nothing and cannot fail.
-        let root = unsafe { libc::geteuid() } == 0;
-        if lim.rlim_cur != libc::RLIM_INFINITY && !root {
-            return Err(format!(
-                "RLIMIT_MEMLOCK is {} KiB; raise it to unlimited (`ulimit -l unlimited`, \
-                 `--ulimit memlock=-1`) so later allocations cannot fail",
-                lim.rlim_cur / 1024
-            ));
-        }
-        // SAFETY: mlockall takes flags only and touches no memory of ours.
-        os_result(unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) })
-    }
-    #[cfg(not(target_os = "linux"))]
-    {
-        Err("memory locking is only supported on Linux".into())
-    }
-}
-
 /// Set the calling thread up as a paced thread: tight timer slack, then `config`'s CPU and
 /// priority; returns the warnings (a refused pin or priority), for the caller to print.
 fn prepare(config: &WorkerConfig, what: &str) -> Vec<String> {
@@ -415,14 +345,6 @@ fn prepare(config: &WorkerConfig, what: &str) -> Vec<String> {
         }
     }
     notes
-}
-
-/// Whether the kernel throttles real-time threads that never sleep (Linux: the
-/// `sched_rt_runtime_us` sysctl is not -1; unknown counts as throttled).
-fn rt_throttled() -> bool {
-    std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
-        .map(|s| s.trim() != "-1")
-        .unwrap_or(true)
 }
 
 /// What [`pacer_baseline`] measured: the lateness of an empty loop paced exactly as the worker.
@@ -465,29 +387,6 @@ pub fn pacer_baseline(
         })?;
     t.join()
         .map_err(|_| std::io::Error::other("the pacer thread panicked"))
-}
-
-/// Ask for SCHED_FIFO at `prio` for the calling thread (0: back to normal scheduling); the
-/// error text if the kernel refuses.
-pub fn realtime(prio: u8) -> Result<(), String> {
-    #[cfg(target_os = "linux")]
-    {
-        let param = libc::sched_param {
-            sched_priority: i32::from(prio),
-        };
-        let policy = if prio == 0 {
-            libc::SCHED_OTHER
-        } else {
-            libc::SCHED_FIFO
-        };
-        // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param struct.
-        os_result(unsafe { libc::sched_setscheduler(0, policy, &param) })
-    }
-    #[cfg(not(target_os = "linux"))]
-    {
-        let _ = prio;
-        Err("real-time scheduling is only supported on Linux".into())
-    }
 }
 
 /// Sleep until `spin` before `deadline`, then spin until it; with `busy`, spin all the way.

@@ -64,6 +64,8 @@ use vmp_protocol::Peer;
 use crate::batch::compare::{self, CompareOptions};
 use crate::config::{self, Platform};
 use crate::server::{DialectKind, ServerSettings};
+use crate::sys::sched;
+use crate::sys::signal::Signals;
 use decode::{DecodeCounts, Decoder};
 use model::{Model, ModelDialect};
 use record::{Layout, Recorder};
@@ -221,7 +223,7 @@ fn check_tuning(t: &relay::Tuning) -> Result<Option<Vec<usize>>, ShadowError> {
     let Some(cpu) = t.cpu else {
         return Ok(None);
     };
-    let allowed = relay::allowed_cpus().unwrap_or_default();
+    let allowed = sched::allowed_cpus().unwrap_or_default();
     if !allowed.contains(&cpu) {
         let list: Vec<String> = allowed.iter().map(|c| c.to_string()).collect();
         return Err(ShadowError::Cpu {
@@ -334,7 +336,7 @@ fn listen_for(
 pub fn run(args: &ShadowSettings) -> Result<ExitCode, ShadowError> {
     let platform = config::load(&args.config)?;
     // Before any thread starts (they inherit the mask).
-    let signals = Signals::block()?;
+    let signals = Signals::block().map_err(|e| ShadowError::BlockSignals(e.into()))?;
     let session = Session::start(&platform, args)?;
     {
         let mut out = std::io::stdout().lock();
@@ -578,42 +580,6 @@ impl Session {
     }
 }
 
-/// SIGINT and SIGTERM, blocked in every thread and taken with `sigtimedwait` by the main one.
-struct Signals {
-    set: libc::sigset_t,
-}
-
-impl Signals {
-    /// Block the two signals in this thread (threads started after inherit the mask).
-    fn block() -> Result<Signals, ShadowError> {
-        // SAFETY: sigset manipulation on a set we own; pthread_sigmask on this thread.
-        unsafe {
-            let mut set: libc::sigset_t = std::mem::zeroed();
-            libc::sigemptyset(&mut set);
-            libc::sigaddset(&mut set, libc::SIGINT);
-            libc::sigaddset(&mut set, libc::SIGTERM);
-            let rc = libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
-            if rc != 0 {
-                return Err(ShadowError::BlockSignals(
-                    std::io::Error::from_raw_os_error(rc),
-                ));
-            }
-            Ok(Signals { set })
-        }
-    }
-
-    /// True if one of them arrived within `timeout`.
-    fn wait(&self, timeout: Duration) -> bool {
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
-        // SAFETY: sigtimedwait on our set, with a timespec we own; the siginfo is not asked for.
-        let rc = unsafe { libc::sigtimedwait(&self.set, std::ptr::null_mut(), &ts) };
-        rc > 0
-    }
-}
-
 /// Everything the model thread owns.
 struct ModelSide {
     kind: DialectKind,
@@ -643,7 +609,7 @@ struct ModelSide {
 const MODEL_POLL: Duration = Duration::from_millis(5);
 
 /// The model thread's nice value (relative priority below the relay threads').
-const MODEL_NICE: libc::c_int = 10;
+const MODEL_NICE: i32 = 10;
 
 /// How long the model side holds an event before it handles it, so that the events of the
 /// relay's threads are handled in the order of their timestamps (a reply's copy can reach the
@@ -745,15 +711,11 @@ impl ModelSide {
         // The relay's threads come first for the CPU: the model catches up (its queue holds
         // the copies), the traffic must not wait: normal scheduling whatever its parent had,
         // niced.
-        let _ = crate::server::worker::realtime(0);
-        // SAFETY: setpriority on this thread's own id.
-        unsafe {
-            let tid = libc::gettid();
-            let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, MODEL_NICE);
-        }
+        let _ = sched::realtime(0);
+        sched::nice_thread(MODEL_NICE);
         // Off the relay's CPU (`--cpu`).
         if let Some(cpus) = cpus {
-            if let Err(e) = relay::restrict_to(&cpus) {
+            if let Err(e) = sched::restrict_to(&cpus) {
                 tracing::warn!("shadow: the model thread not kept off the relay's CPU ({e})");
             }
         }

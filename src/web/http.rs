@@ -586,17 +586,9 @@ pub fn stream_rate(query: &str, max: f64) -> Result<f64, BadRate> {
 }
 
 fn set_send_buffer(stream: &TcpStream, bytes: i32) {
-    use std::os::fd::AsRawFd;
-    // SAFETY: a valid socket descriptor and a pointer to an int of the size given.
-    unsafe {
-        libc::setsockopt(
-            stream.as_raw_fd(),
-            libc::SOL_SOCKET,
-            libc::SO_SNDBUF,
-            (&bytes as *const i32).cast(),
-            std::mem::size_of::<i32>() as libc::socklen_t,
-        );
-    }
+    use std::os::fd::AsFd;
+    // Best effort: the kernel's default buffer serves too, only with more in flight.
+    let _ = crate::sys::socket::set_send_buffer(stream.as_fd(), bytes);
 }
 
 async fn stream_route(

@@ -240,9 +240,7 @@ pub fn process_memory() -> Option<ProcessMemory> {
     let mut it = s.split_whitespace().map(|x| x.parse::<u64>().ok());
     let size = it.next()??;
     let resident = it.next()??;
-    // SAFETY: sysconf has no preconditions; it returns -1 on error.
-    let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
-    let page = u64::try_from(page).ok().filter(|p| *p > 0)?;
+    let page = crate::sys::resource::page_size()?;
     Some(ProcessMemory {
         resident: resident * page,
         virtual_: size * page,

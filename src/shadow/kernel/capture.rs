@@ -22,6 +22,7 @@ use super::packet::{parse, Parsed, Proto};
 use super::stream::{StreamEvent, Streams};
 use super::{Classifier, KernelError, View};
 use crate::shadow::relay::Tap;
+use crate::sys::packet::BpfInsn;
 
 /// How long the tap thread sleeps between two drains.
 pub const DRAIN_EVERY: Duration = Duration::from_millis(1);
@@ -110,7 +111,7 @@ pub fn spawn(
             .name("shadow-tap".into())
             .spawn(move || {
                 if let Some(cpus) = cpus {
-                    if let Err(e) = crate::shadow::relay::restrict_to(&cpus) {
+                    if let Err(e) = crate::sys::sched::restrict_to(&cpus) {
                         tracing::warn!(
                             "shadow: the tap thread not kept off the traffic's CPU ({e})"
                         );
@@ -129,7 +130,7 @@ pub fn spawn(
 
 /// The classic BPF program of the tap's filter: IPv4 UDP or TCP with a source or destination
 /// port among `ports`, or a fragment after the first; everything else is not queued.
-pub fn filter(ports: &[u16]) -> Vec<(u16, u8, u8, u32)> {
+pub fn filter(ports: &[u16]) -> Vec<BpfInsn> {
     // Opcodes (linux/filter.h).
     const LDB_ABS: u16 = 0x30;
     const LDH_ABS: u16 = 0x28;
@@ -182,145 +183,33 @@ pub fn filter(ports: &[u16]) -> Vec<(u16, u8, u8, u32)> {
 
 #[cfg(target_os = "linux")]
 mod linux {
-    use std::io;
-    use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
     use std::sync::atomic::Ordering;
     use std::time::Instant;
 
     use super::{filter, Sink, DRAIN_EVERY, RCVBUF, STATS_EVERY, TAP_NICE};
     use crate::shadow::kernel::View;
-
-    const SOL_PACKET: libc::c_int = 263;
-    const PACKET_STATISTICS: libc::c_int = 6;
-    const PACKET_HOST: u8 = 0;
-    const PACKET_OUTGOING: u8 = 4;
-    const ETH_P_IP: u16 = 0x0800;
-
-    #[repr(C)]
-    #[derive(Default)]
-    struct TpacketStats {
-        tp_packets: u32,
-        tp_drops: u32,
-    }
+    use crate::sys::packet::{Direction, PacketTap};
+    use crate::sys::resource::realtime_ns;
 
     pub struct Socket {
-        fd: OwnedFd,
-        lo: i32,
-    }
-
-    fn check(rc: libc::c_int) -> io::Result<()> {
-        if rc < 0 {
-            Err(io::Error::last_os_error())
-        } else {
-            Ok(())
-        }
-    }
-
-    fn setsockopt<T>(
-        fd: libc::c_int,
-        level: libc::c_int,
-        name: libc::c_int,
-        v: &T,
-    ) -> io::Result<()> {
-        // SAFETY: `v` is a live value of the size given.
-        check(unsafe {
-            libc::setsockopt(
-                fd,
-                level,
-                name,
-                (v as *const T).cast(),
-                std::mem::size_of::<T>() as libc::socklen_t,
-            )
-        })
+        tap: PacketTap,
     }
 
     impl Socket {
         /// The socket, its filter attached before it is bound (so nothing unfiltered is
         /// queued), its buffer and timestamps set.
-        pub fn open(ports: &[u16]) -> io::Result<Socket> {
-            // SAFETY: socket(2) with constant arguments; the fd is owned at once.
-            let raw =
-                unsafe { libc::socket(libc::AF_PACKET, libc::SOCK_DGRAM | libc::SOCK_CLOEXEC, 0) };
-            check(raw)?;
-            // SAFETY: a fresh descriptor nobody else owns.
-            let fd = unsafe { OwnedFd::from_raw_fd(raw) };
-            let f = fd.as_raw_fd();
-            let mut code: Vec<libc::sock_filter> = filter(ports)
-                .into_iter()
-                .map(|(code, jt, jf, k)| libc::sock_filter { code, jt, jf, k })
-                .collect();
-            let prog = libc::sock_fprog {
-                len: code.len() as libc::c_ushort,
-                filter: code.as_mut_ptr(),
-            };
-            setsockopt(f, libc::SOL_SOCKET, libc::SO_ATTACH_FILTER, &prog)?;
-            let size = RCVBUF as libc::c_int;
-            if setsockopt(f, libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, &size).is_err() {
-                setsockopt(f, libc::SOL_SOCKET, libc::SO_RCVBUF, &size)?;
-            }
-            let one: libc::c_int = 1;
-            setsockopt(f, libc::SOL_SOCKET, libc::SO_TIMESTAMPNS, &one)?;
-            // SAFETY: a zeroed sockaddr_ll is valid; bind reads its size.
-            let rc = unsafe {
-                let mut sll: libc::sockaddr_ll = std::mem::zeroed();
-                sll.sll_family = libc::AF_PACKET as libc::c_ushort;
-                sll.sll_protocol = ETH_P_IP.to_be();
-                sll.sll_ifindex = 0;
-                libc::bind(
-                    f,
-                    (&sll as *const libc::sockaddr_ll).cast(),
-                    std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t,
-                )
-            };
-            check(rc)?;
-            // SAFETY: a NUL-terminated name.
-            let lo = unsafe { libc::if_nametoindex(c"lo".as_ptr()) } as i32;
-            Ok(Socket { fd, lo })
+        pub fn open(ports: &[u16]) -> std::io::Result<Socket> {
+            Ok(Socket {
+                tap: PacketTap::open(&filter(ports), RCVBUF)?,
+            })
         }
-
-        /// The kernel's drops since the last call.
-        fn drops(&self) -> u64 {
-            let mut st = TpacketStats::default();
-            let mut len = std::mem::size_of::<TpacketStats>() as libc::socklen_t;
-            // SAFETY: getsockopt into a struct of the size given.
-            let rc = unsafe {
-                libc::getsockopt(
-                    self.fd.as_raw_fd(),
-                    SOL_PACKET,
-                    PACKET_STATISTICS,
-                    (&mut st as *mut TpacketStats).cast(),
-                    &mut len,
-                )
-            };
-            if rc == 0 {
-                u64::from(st.tp_drops)
-            } else {
-                0
-            }
-        }
-    }
-
-    fn realtime_ns() -> i128 {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: clock_gettime into a timespec we own.
-        unsafe {
-            libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts);
-        }
-        i128::from(ts.tv_sec) * 1_000_000_000 + i128::from(ts.tv_nsec)
     }
 
     pub fn run(sock: Socket, mut sink: Sink) {
         // Below everything on the traffic's path: normal scheduling whatever its parent had,
         // niced.
-        let _ = crate::server::worker::realtime(0);
-        // SAFETY: setpriority on this thread's own id.
-        unsafe {
-            let tid = libc::gettid();
-            let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, TAP_NICE);
-        }
+        let _ = crate::sys::sched::realtime(0);
+        crate::sys::sched::nice_thread(TAP_NICE);
         let mut buf = vec![0u8; 65_536];
         let mut last_stats = Instant::now();
         loop {
@@ -331,7 +220,7 @@ mod linux {
             drain(&sock, &mut sink, &mut buf);
             if stopping || last_stats.elapsed() >= STATS_EVERY {
                 last_stats = Instant::now();
-                let d = sock.drops();
+                let d = sock.tap.drops();
                 if d > 0 {
                     sink.tap
                         .counters
@@ -351,30 +240,9 @@ mod linux {
         // (monotonic) clock by its age, so a step of the wall clock between drains moves
         // nothing.
         let (mono_now, real_now) = (sink.tap.now_ns() as i128, realtime_ns());
-        let fd = sock.fd.as_raw_fd();
-        loop {
-            // SAFETY: recvmsg into buffers we own, of the sizes given; the control buffer is
-            // u64-aligned, as cmsghdr needs.
-            let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-            let mut ctl = [0u64; 16];
-            let mut iov = libc::iovec {
-                iov_base: buf.as_mut_ptr().cast(),
-                iov_len: buf.len(),
-            };
-            let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
-            msg.msg_name = (&mut from as *mut libc::sockaddr_ll).cast();
-            msg.msg_namelen = std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t;
-            msg.msg_iov = &mut iov;
-            msg.msg_iovlen = 1;
-            msg.msg_control = ctl.as_mut_ptr().cast();
-            msg.msg_controllen = std::mem::size_of_val(&ctl) as _;
-            let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT | libc::MSG_TRUNC) };
-            if n < 0 {
-                // EAGAIN: all read. Anything else: tried again at the next drain.
-                return;
-            }
-            let n = n as usize;
-            if n > buf.len() {
+        // An error (EAGAIN: all read; anything else: tried again at the next drain) ends it.
+        while let Ok(c) = sock.tap.recv(buf) {
+            if c.len > buf.len() {
                 // Cut short by our buffer (no IPv4 packet is this long).
                 sink.tap
                     .counters
@@ -382,35 +250,18 @@ mod linux {
                     .fetch_add(1, Ordering::Relaxed);
                 continue;
             }
-            let view = match (from.sll_pkttype, from.sll_ifindex == sock.lo) {
-                (PACKET_HOST, true) => View::Lo,
-                (PACKET_HOST, false) => View::In,
-                (PACKET_OUTGOING, false) => View::Out,
+            let view = match (c.direction, c.loopback) {
+                (Direction::Incoming, true) => View::Lo,
+                (Direction::Incoming, false) => View::In,
+                (Direction::Outgoing, false) => View::Out,
                 // Loopback's own outgoing copy (if a kernel shows one), broadcasts, others'.
                 _ => continue,
             };
-            let mut stamp = None;
-            // SAFETY: the cmsg macros walk the control buffer recvmsg filled, within
-            // msg_controllen; the timestamp is read unaligned from its cmsg's data.
-            unsafe {
-                let mut c = libc::CMSG_FIRSTHDR(&msg);
-                while !c.is_null() {
-                    if (*c).cmsg_level == libc::SOL_SOCKET
-                        && (*c).cmsg_type == libc::SCM_TIMESTAMPNS
-                    {
-                        let ts: libc::timespec =
-                            std::ptr::read_unaligned(libc::CMSG_DATA(c).cast());
-                        stamp =
-                            Some(i128::from(ts.tv_sec) * 1_000_000_000 + i128::from(ts.tv_nsec));
-                    }
-                    c = libc::CMSG_NXTHDR(&msg, c);
-                }
-            }
-            let t = match stamp {
+            let t = match c.stamp_ns {
                 Some(rt) => mono_now - (real_now - rt),
                 None => sink.tap.now_ns() as i128,
             };
-            sink.packet(&buf[..n], view, t.max(0) as u64);
+            sink.packet(&buf[..c.len], view, t.max(0) as u64);
         }
     }
 }

@@ -27,6 +27,9 @@ use std::time::Duration;
 
 use vmp_protocol::Peer;
 
+// The benchmark keeps its threads where the relay's are.
+pub use crate::sys::sched::{allowed_cpus, restrict_to};
+
 /// How often a relay thread looks at its stop flag while nothing arrives.
 pub const POLL: Duration = Duration::from_millis(50);
 
@@ -124,7 +127,7 @@ impl Tuning {
     /// Set the calling thread up (`what` names it in the warnings): pin, then the policy.
     /// Each refusal is logged once and kept in `counters` for the report.
     pub fn apply(&self, what: &str, busy: bool, counters: &RelayCounters) {
-        use crate::server::worker::{pin_to_cpu, realtime};
+        use crate::sys::sched::{pin_to_cpu, realtime, rt_throttled};
         let mut notes = Vec::new();
         if let Some(cpu) = self.cpu {
             if let Err(e) = pin_to_cpu(cpu) {
@@ -176,65 +179,6 @@ impl Tuning {
             "poll(2)".to_string()
         };
         format!("{policy}{cpu}, {wait}")
-    }
-}
-
-/// Whether the kernel throttles real-time threads that never sleep (the
-/// `sched_rt_runtime_us` sysctl is not -1; unknown counts as throttled).
-fn rt_throttled() -> bool {
-    std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
-        .map(|s| s.trim() != "-1")
-        .unwrap_or(true)
-}
-
-/// The CPUs this process may run on (Linux), None if that cannot be read.
-pub fn allowed_cpus() -> Option<Vec<usize>> {
-    #[cfg(target_os = "linux")]
-    {
-        // SAFETY: a zeroed cpu_set_t is the empty set; sched_getaffinity writes at most
-        // size_of::<cpu_set_t>() bytes into it; CPU_ISSET reads inside it (i < CPU_SETSIZE).
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-                return None;
-            }
-            Some(
-                (0..libc::CPU_SETSIZE as usize)
-                    .filter(|&i| libc::CPU_ISSET(i, &set))
-                    .collect(),
-            )
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    {
-        None
-    }
-}
-
-/// Let the calling thread run on `cpus` only (Linux); the error text if the kernel refuses.
-pub fn restrict_to(cpus: &[usize]) -> Result<(), String> {
-    #[cfg(target_os = "linux")]
-    {
-        // SAFETY: as in `allowed_cpus`; CPU_SET writes inside the set (checked bound).
-        let rc = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            for &c in cpus {
-                if c < libc::CPU_SETSIZE as usize {
-                    libc::CPU_SET(c, &mut set);
-                }
-            }
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error().to_string())
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    {
-        let _ = cpus;
-        Err("CPU affinity is only supported on Linux".into())
     }
 }
 

@@ -6,9 +6,8 @@
 //! counted as a send error).
 
 use std::fs::File;
-use std::io;
-use std::os::fd::{AsRawFd, RawFd};
-use std::os::unix::fs::OpenOptionsExt;
+use std::io::{self, Read, Write};
+use std::os::fd::{AsFd, BorrowedFd};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -17,7 +16,8 @@ use std::time::{Duration, Instant};
 use vmp_protocol::Peer;
 
 use super::{Dir, Tap, Tuning, POLL};
-use crate::server::serial::{Pty, ReadOutcome, CLOSED_POLL};
+use crate::sys::poll::{self, Wait};
+use crate::sys::pty::{self, Pty, ReadOutcome, CLOSED_POLL};
 
 /// How long a write waits for a destination that does not take bytes.
 pub const WRITE_PATIENCE: Duration = Duration::from_secs(1);
@@ -47,25 +47,8 @@ pub fn open_device(path: &Path) -> Result<File, SerialError> {
         path: path.to_path_buf(),
         source,
     };
-    let f = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
-        .open(path)
-        .map_err(err)?;
-    let fd = f.as_raw_fd();
-    // SAFETY: isatty/tcgetattr/cfmakeraw/tcsetattr on a descriptor we own, with our termios.
-    unsafe {
-        if libc::isatty(fd) == 1 {
-            let mut t: libc::termios = std::mem::zeroed();
-            if libc::tcgetattr(fd, &mut t) == 0 {
-                libc::cfmakeraw(&mut t);
-                if libc::tcsetattr(fd, libc::TCSANOW, &t) != 0 {
-                    return Err(err(io::Error::last_os_error()));
-                }
-            }
-        }
-    }
+    let f = pty::open_terminal(path, true).map_err(err)?;
+    pty::make_raw_if_tty(f.as_fd()).map_err(err)?;
     Ok(f)
 }
 
@@ -106,24 +89,12 @@ pub fn spawn(
     Ok(vec![up, down])
 }
 
-/// Wait until `fd` is readable (or writable), at most `timeout`.
-fn wait(fd: RawFd, events: libc::c_short, timeout: Duration) -> bool {
-    let mut p = libc::pollfd {
-        fd,
-        events,
-        revents: 0,
-    };
-    // SAFETY: poll on one pollfd we own.
-    let rc = unsafe { libc::poll(&mut p, 1, timeout.as_millis() as libc::c_int) };
-    rc > 0
-}
-
 fn host_to_real(pty: &Pty, device: &File, index: u32, tap: &Tap) {
     let mut buf = vec![0u8; BUF];
     let peer = Peer::Serial(index);
     let mut open = false;
     while !tap.stopped() {
-        if !wait(pty.as_raw_fd(), libc::POLLIN, POLL) {
+        if !poll::wait(pty.as_fd(), Wait::Readable, POLL) {
             continue;
         }
         match pty.read(&mut buf) {
@@ -131,11 +102,7 @@ fn host_to_real(pty: &Pty, device: &File, index: u32, tap: &Tap) {
                 open = true;
                 let t = tap.now_ns();
                 let data = &buf[..n];
-                if write_all(device.as_raw_fd(), data, |d| {
-                    raw_write(device.as_raw_fd(), d)
-                })
-                .is_err()
-                {
+                if write_all(device.as_fd(), data, |d| raw_write(device, d)).is_err() {
                     tap.send_error();
                 }
                 tap.forwarded(t, Dir::HostToReal, peer, data);
@@ -160,27 +127,25 @@ fn host_to_real(pty: &Pty, device: &File, index: u32, tap: &Tap) {
 fn real_to_host(pty: &Pty, device: &File, index: u32, tap: &Tap) {
     let mut buf = vec![0u8; BUF];
     let peer = Peer::Serial(index);
-    let fd = device.as_raw_fd();
     let mut warned = false;
     while !tap.stopped() {
-        if !wait(fd, libc::POLLIN, POLL) {
+        if !poll::wait(device.as_fd(), Wait::Readable, POLL) {
             continue;
         }
-        // SAFETY: reads into a buffer we own, of its length.
-        let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
-        if n > 0 {
-            let t = tap.now_ns();
-            let data = &buf[..n as usize];
-            if write_all(pty.as_raw_fd(), data, |d| pty.write(d)).is_err() {
-                tap.send_error();
+        let e = match (&*device).read(&mut buf) {
+            Ok(n) if n > 0 => {
+                let t = tap.now_ns();
+                let data = &buf[..n];
+                if write_all(pty.as_fd(), data, |d| pty.write(d)).is_err() {
+                    tap.send_error();
+                }
+                tap.forwarded(t, Dir::RealToHost, peer, data);
+                continue;
             }
-            tap.forwarded(t, Dir::RealToHost, peer, data);
-            continue;
-        }
-        let e = io::Error::last_os_error();
-        if n < 0 && matches!(e.raw_os_error(), Some(libc::EAGAIN) | Some(libc::EINTR)) {
-            continue;
-        }
+            Err(e) if is_retry(&e) => continue,
+            Ok(_) => io::Error::from(io::ErrorKind::UnexpectedEof),
+            Err(e) => e,
+        };
         // End of file or EIO: the device went away (unplugged, its other end closed).
         if !warned {
             warned = true;
@@ -190,23 +155,26 @@ fn real_to_host(pty: &Pty, device: &File, index: u32, tap: &Tap) {
     }
 }
 
-fn raw_write(fd: RawFd, data: &[u8]) -> io::Result<usize> {
-    // SAFETY: writes from a buffer we own, of its length.
-    let n = unsafe { libc::write(fd, data.as_ptr().cast(), data.len()) };
-    if n >= 0 {
-        return Ok(n as usize);
-    }
-    let e = io::Error::last_os_error();
-    match e.raw_os_error() {
-        Some(libc::EAGAIN) | Some(libc::EINTR) => Ok(0),
-        _ => Err(e),
+/// A read or write to try again (`EAGAIN`, `EINTR`).
+fn is_retry(e: &io::Error) -> bool {
+    matches!(
+        e.kind(),
+        io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+    )
+}
+
+/// One non-blocking write to the device: what it took, 0 when it takes nothing now.
+fn raw_write(mut device: &File, data: &[u8]) -> io::Result<usize> {
+    match device.write(data) {
+        Err(e) if is_retry(&e) => Ok(0),
+        other => other,
     }
 }
 
 /// Write all of `data` with `write` (which takes what it can, 0 when full), waiting for
 /// `fd` to be writable in between, for at most [`WRITE_PATIENCE`].
 fn write_all(
-    fd: RawFd,
+    fd: BorrowedFd<'_>,
     mut data: &[u8],
     mut write: impl FnMut(&[u8]) -> io::Result<usize>,
 ) -> io::Result<()> {
@@ -224,7 +192,7 @@ fn write_all(
             ));
         }
         if n == 0 {
-            wait(fd, libc::POLLOUT, Duration::from_millis(10));
+            poll::wait(fd, Wait::Writable, Duration::from_millis(10));
         }
     }
     Ok(())

@@ -16,6 +16,7 @@ use vmp_protocol::Peer;
 use super::udp::is_timeout;
 use super::{Dir, Tap, Tuning, POLL};
 use crate::shadow::ShadowError;
+use crate::sys::poll::{self, Wait};
 
 /// How long a new host connection waits for the real controller to accept.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
@@ -91,16 +92,8 @@ fn accept_loop(listener: TcpListener, real: SocketAddr, tuning: &Tuning, tap: Ta
 
 /// Block until `l` has a connection to accept, at most `timeout`.
 fn wait_readable(l: &TcpListener, timeout: Duration) {
-    use std::os::fd::AsRawFd;
-    let mut p = libc::pollfd {
-        fd: l.as_raw_fd(),
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    // SAFETY: poll on one pollfd we own; the listener outlives the call.
-    unsafe {
-        libc::poll(&mut p, 1, timeout.as_millis() as libc::c_int);
-    }
+    use std::os::fd::AsFd;
+    poll::wait(l.as_fd(), Wait::Readable, timeout);
 }
 
 /// Connect the upstream for host connection `host` and start its two pumps.

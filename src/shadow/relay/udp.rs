@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
-use std::os::fd::AsRawFd;
+use std::os::fd::AsFd;
 use std::sync::atomic::Ordering;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -21,6 +21,7 @@ use vmp_protocol::Peer;
 
 use super::{Dir, Tap, Tuning, POLL};
 use crate::shadow::ShadowError;
+use crate::sys::poll::{PollSet, Wait};
 
 /// Host sources given an upstream socket at most; datagrams from further new sources are not
 /// relayed (counted in [`super::RelayCounters::sources_refused`]).
@@ -91,17 +92,14 @@ struct Relay {
     /// Per host source, the index of its upstream in `ups`.
     by_host: HashMap<SocketAddr, usize>,
     ups: Vec<(SocketAddr, UdpSocket)>,
-    fds: Vec<libc::pollfd>,
+    fds: PollSet,
     buf: Vec<u8>,
 }
 
 impl Relay {
     fn new(listen: UdpSocket, real: SocketAddr, spin: Duration, busy: bool, tap: Tap) -> Relay {
-        let fds = vec![libc::pollfd {
-            fd: listen.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        }];
+        let mut fds = PollSet::new();
+        fds.push(listen.as_fd(), Wait::Readable);
         Relay {
             listen,
             real,
@@ -130,7 +128,7 @@ impl Relay {
                 }
             }
             // Only the sockets poll(2) found readable (every one when awake).
-            let hosts = awake || self.fds[0].revents != 0;
+            let hosts = awake || self.fds.ready(0);
             if hosts && self.relay_hosts() && !self.spin.is_zero() {
                 spin_until = Some(Instant::now() + self.spin);
             }
@@ -143,18 +141,8 @@ impl Relay {
     /// Block in `poll` on every socket, at most `timeout`; true if one is readable (or has
     /// an error to read).
     fn wait(&mut self, timeout: Duration) -> bool {
-        for f in &mut self.fds {
-            f.revents = 0;
-        }
-        // SAFETY: poll on pollfds we own, of their number; the sockets outlive the call.
-        let rc = unsafe {
-            libc::poll(
-                self.fds.as_mut_ptr(),
-                self.fds.len() as libc::nfds_t,
-                timeout.as_millis() as libc::c_int,
-            )
-        };
-        rc > 0
+        // The sockets outlive the set: both are the relay's for its whole life.
+        self.fds.wait(timeout)
     }
 
     /// Forward every datagram waiting from the hosts; true if there was one.
@@ -187,7 +175,7 @@ impl Relay {
         for i in 0..self.ups.len() {
             // fds[0] is the listening socket; upstream i is fds[i + 1]. One made since the
             // poll has revents 0: its first datagram wakes the next poll.
-            if ready_only && self.fds[i + 1].revents == 0 {
+            if ready_only && !self.fds.ready(i + 1) {
                 continue;
             }
             // Until WouldBlock, or ECONNREFUSED (the controller's port is closed: ICMP).
@@ -220,11 +208,7 @@ impl Relay {
         }
         match upstream_socket(self.real) {
             Ok(u) => {
-                self.fds.push(libc::pollfd {
-                    fd: u.as_raw_fd(),
-                    events: libc::POLLIN,
-                    revents: 0,
-                });
+                self.fds.push(u.as_fd(), Wait::Readable);
                 self.ups.push((src, u));
                 self.by_host.insert(src, self.ups.len() - 1);
                 self.tap.counters.upstreams.fetch_add(1, Ordering::Relaxed);
