@@ -4,6 +4,7 @@
 //! - [`kinematics`]: closed-form inverse and Newton forward kinematics.
 //! - [`sim`]: the rapier world, the actuator model and the fixed-step worker.
 //! - [`batch`]: `vmp run`, `vmp sweep` and `vmp compare`, without a clock.
+//! - [`cueing`]: motion cueing, perception and its scores (`vmp cue`).
 //! - [`server`]: the real-time daemon (`vmp serve`).
 //! - [`shadow`]: `vmp shadow`, a relay to a real controller with the model compared beside it.
 //! - [`client`]: hosts of the daemon's dialects (the benchmark's and the tests').
@@ -18,6 +19,7 @@ pub mod batch;
 pub mod bench;
 pub mod client;
 pub mod config;
+pub mod cueing;
 pub mod error;
 pub mod kinematics;
 pub mod server;

@@ -9,8 +9,10 @@
 mod bench_serve;
 mod check;
 mod compare;
+mod cue;
 mod fit;
 mod health;
+mod omct;
 mod run;
 mod serve;
 mod shadow;
@@ -39,6 +41,12 @@ enum Command {
     Check(check::CheckArgs),
     /// Compare two recordings channel by channel (NRMSE, max difference, delay).
     Compare(compare::CompareArgs),
+    /// Motion cueing: a vehicle log (specific force, angular velocity) through the washout and
+    /// the simulated machine; what the rider's head gets and perceives, and the scores.
+    Cue(cue::CueArgs),
+    /// The Objective Motion Cueing Test: the frequency response of washout and machine at the
+    /// head, ten input → output pairs at twelve frequencies.
+    Omct(omct::OmctArgs),
     /// Fit named platform parameters to a recording (commands replayed through the model,
     /// the NRMSE of the measured channels minimised); write the fitted platform file.
     Fit(fit::FitArgs),
@@ -71,6 +79,8 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Compare(args) => compare::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Fit(args) => fit::run(&args),
+        Command::Cue(args) => cue::run(&args),
+        Command::Omct(args) => omct::run(&args),
         Command::Serve(args) => serve::run(&args),
         Command::Shadow(args) => shadow::run(&args),
         Command::BenchServe(args) => bench_serve::run(&args),

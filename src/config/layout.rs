@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, Deserializer};
 use toml::Spanned;
 
+use super::cueing::CueingSection;
 use super::validate::Validator;
 use super::{
     BodySection, ConfigError, ControllerSection, CrankSection, GuideSection, LinearActuators,
@@ -65,6 +66,8 @@ struct RotaryLayout {
     simulation: SimulationSection,
     #[serde(default)]
     sensor: SensorSection,
+    #[serde(default)]
+    cueing: CueingSection,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     server: Option<toml::Value>,
 }
@@ -91,6 +94,8 @@ struct LinearLayout {
     simulation: SimulationSection,
     #[serde(default)]
     sensor: SensorSection,
+    #[serde(default)]
+    cueing: CueingSection,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     server: Option<toml::Value>,
 }
@@ -113,6 +118,7 @@ impl RotaryLayout {
             controller: self.controller,
             simulation: self.simulation,
             sensor: self.sensor,
+            cueing: self.cueing,
             server: self.server,
         })
     }
@@ -146,6 +152,7 @@ impl LinearLayout {
             controller: self.controller,
             simulation: self.simulation,
             sensor: self.sensor,
+            cueing: self.cueing,
             server: self.server,
         })
     }
@@ -201,6 +208,7 @@ pub(super) fn to_value(f: &PlatformFile) -> Result<toml::Value, toml::ser::Error
             controller: f.controller,
             simulation: f.simulation,
             sensor: f.sensor,
+            cueing: f.cueing,
             server: f.server,
         }),
         Machine::Linear(m) => toml::Value::try_from(LinearLayout {
@@ -215,6 +223,7 @@ pub(super) fn to_value(f: &PlatformFile) -> Result<toml::Value, toml::ser::Error
             controller: f.controller,
             simulation: f.simulation,
             sensor: f.sensor,
+            cueing: f.cueing,
             server: f.server,
         }),
     }

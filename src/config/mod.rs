@@ -21,6 +21,7 @@
 //! - `[sensor]` the sensing point (head or IMU) for specific force and angular velocity;
 //! - `[park]` optional: how far below home the machine parks (`heave`, m); absent, it parks at
 //!   [`DEFAULT_PARK_FRACTION`] of the lowest heave it reaches;
+//! - `[cueing]` optional: the motion cueing of `vmp cue` and `vmp omct` ([`cueing`]);
 //! - `[server]` the daemon's settings ([`ServerSettings`]): used by `vmp serve`, validated
 //!   by every command that loads the file.
 //!
@@ -34,6 +35,7 @@
 //! Every error names the file, the line and the key, and says what was expected, as
 //! `FILE:LINE: …`.
 
+pub mod cueing;
 mod layout;
 mod validate;
 
@@ -100,6 +102,8 @@ pub struct PlatformFile {
     pub controller: ControllerSection,
     pub simulation: SimulationSection,
     pub sensor: SensorSection,
+    /// `[cueing]`: the motion cueing of `vmp cue` and `vmp omct` (absent: the defaults).
+    pub cueing: cueing::CueingSection,
     /// The `[server]` table as written (what a sweep carries along); read and validated as
     /// [`Platform::server`].
     pub server: Option<toml::Value>,

@@ -51,6 +51,9 @@ impl<'a> Validator<'a> {
         if let Some(park) = &file.park {
             self.park(park, &kinematics)?;
         }
+        if let Err(e) = file.cueing.check() {
+            return Err(self.err(&format!("cueing.{}", e.key), e.message));
+        }
         let platform = Platform {
             origin: self.origin.to_string(),
             file,

@@ -1,5 +1,5 @@
 //! The batch commands as a black box and through the library: `vmp run`'s input checks,
-//! `vmp check`, `vmp compare`, `vmp sweep` (variants, shards, recordings, torque), `vmp fit`. One test
+//! `vmp check`, `vmp cue`, `vmp compare`, `vmp sweep` (variants, shards, recordings, torque), `vmp fit`. One test
 //! binary (each `tests/*.rs` would link rapier and tokio again); one module per topic.
 
 #[path = "../common/mod.rs"]
@@ -8,6 +8,7 @@ mod common;
 mod compare_cli;
 mod compare_library;
 mod compare_validation;
+mod cue;
 mod fit;
 mod run_input;
 mod sweep_record;
