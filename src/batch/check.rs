@@ -2,9 +2,9 @@
 
 use std::fmt::Write;
 
+use crate::config::{Drive, Transmission};
 use crate::config::{LinearMachine, Machine, Platform, RotaryActuators};
 use crate::kinematics::{Kinematics, Legs, AXES};
-use crate::sim::actuator::{Drive, Transmission};
 
 /// The summary `vmp check` prints.
 pub fn summary(p: &Platform) -> String {
@@ -65,7 +65,8 @@ pub fn summary(p: &Platform) -> String {
         f.simulation.stabilization_passes
     );
     let sensor = &f.sensor;
-    let (accel_delay, gyro_delay) = p.imu_filter().delays();
+    let (accel_delay, gyro_delay) =
+        crate::sim::sensor::ImuFilter::of(&p.file.sensor, p.dt()).delays();
     if sensor.filter_order == 0 {
         let _ = writeln!(s, "  sensor: unfiltered");
     } else {

@@ -36,7 +36,10 @@
 //! `FILE:LINE: …`.
 
 pub mod cueing;
+mod drive;
+mod info;
 mod layout;
+pub mod server;
 mod validate;
 
 use std::path::{Path, PathBuf};
@@ -46,9 +49,10 @@ use serde::{Deserialize, Serialize};
 use toml::de::DeTable;
 
 use crate::kinematics::Kinematics;
-use crate::server::settings::{GivenKeys, ServerSettings};
-use crate::sim::actuator::{AntiWindup, Drive};
-use crate::sim::sensor::ImuFilter;
+pub use drive::{AntiWindup, Drive, Motor, Transmission};
+pub use info::platform_info;
+use server::GivenKeys;
+pub use server::{DialectKind, LogFormat, Pacing, ServerSettings};
 
 use validate::Validator;
 
@@ -381,7 +385,7 @@ pub struct RotaryActuators {
 }
 
 /// The actuators of a linear-actuator platform: figures at the motor, and the screw;
-/// `vmp::sim::actuator::Transmission` converts them.
+/// [`Transmission`] converts them.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinearActuators {
@@ -468,7 +472,7 @@ pub struct ControllerSection {
     /// What keeps the integral from winding up while the output is limited: `"none"` (the
     /// reference model: the integral is only clamped to the peak effort) or `"conditional"`
     /// (it holds while the output is limited in the error's direction). See
-    /// [`AntiWindup`](crate::sim::actuator::AntiWindup).
+    /// [`AntiWindup`].
     #[serde(default, skip_serializing_if = "is_default")]
     pub anti_windup: AntiWindup,
     /// Time constant of a first-order low-pass on the measured speed of the derivative term, s
@@ -580,6 +584,30 @@ impl Default for SensorSection {
     }
 }
 
+/// Why a `[sensor]` filter cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FilterError {
+    #[error("filter order {0} is not one of 0, 1, 2, 4")]
+    Order(u32),
+    #[error(
+        "cut-off {cutoff} Hz must be finite, positive and below half the {rate} Hz sampling rate"
+    )]
+    Cutoff { cutoff: f64, rate: f64 },
+}
+
+/// Whether a Butterworth low-pass of `order` (0 = pass-through, 1, 2 or 4) with its −3 dB
+/// point at `cutoff` Hz exists for samples `dt` s apart (the simulator's IMU builds it).
+pub fn check_filter(order: u32, cutoff: f64, dt: f64) -> Result<(), FilterError> {
+    let rate = 1.0 / dt;
+    if order != 0 && !(cutoff.is_finite() && cutoff > 0.0 && cutoff < 0.5 * rate) {
+        return Err(FilterError::Cutoff { cutoff, rate });
+    }
+    match order {
+        0 | 1 | 2 | 4 => Ok(()),
+        other => Err(FilterError::Order(other)),
+    }
+}
+
 /// A validated platform, ready for the kinematics and the simulator.
 #[derive(Debug, Clone)]
 pub struct Platform {
@@ -603,17 +631,6 @@ impl Platform {
     }
     pub fn dt(&self) -> f64 {
         1.0 / self.file.controller.rate_hz
-    }
-    /// The virtual IMU's filters of `[sensor]` (validated when the platform was loaded).
-    pub fn imu_filter(&self) -> ImuFilter {
-        let s = &self.file.sensor;
-        ImuFilter::new(
-            s.filter_order,
-            s.accel_bandwidth_hz,
-            s.gyro_bandwidth_hz,
-            self.dt(),
-        )
-        .unwrap_or_else(|_| ImuFilter::pass_through())
     }
     /// True for linear actuators.
     pub fn is_linear(&self) -> bool {

@@ -9,16 +9,15 @@ use std::fmt;
 
 use nalgebra::Vector3;
 
+use super::server::{InvalidSetting, ServerSettings};
 use super::{
-    locate_key, locate_table, toml_error_at, BodySection, ConfigError, CrankSection, GuideKind,
-    GuideSection, LinearActuators, LinearGeometry, LinearLegSection, LinearMachine, LinearPattern,
-    Machine, ParkSection, PartSection, Platform, PlatformFile, RotaryActuators, RotaryGeometry,
-    RotaryLegSection, RotaryMachine, RotaryPattern, SensorSection,
+    check_filter, locate_key, locate_table, toml_error_at, BodySection, ConfigError, CrankSection,
+    GuideKind, GuideSection, LinearActuators, LinearGeometry, LinearLegSection, LinearMachine,
+    LinearPattern, Machine, ParkSection, PartSection, Platform, PlatformFile, RotaryActuators,
+    RotaryGeometry, RotaryLegSection, RotaryMachine, RotaryPattern, SensorSection,
 };
+use super::{Drive, Motor, Transmission};
 use crate::kinematics::{Guide, Kinematics, LinearLeg, RotaryLeg};
-use crate::server::settings::{InvalidSetting, ServerSettings};
-use crate::sim::actuator::{Drive, Motor, Transmission};
-use crate::sim::sensor::LowPass;
 
 pub(super) struct Validator<'a> {
     /// The file's text, to find the line of a key (empty for a tree built in memory).
@@ -755,14 +754,14 @@ impl<'a> Validator<'a> {
     /// `[sensor]`: a finite sensing point, and filters that exist at the controller's rate.
     fn sensor(&self, sensor: &SensorSection, dt: f64) -> Result<(), ConfigError> {
         self.finite3("sensor.position", &sensor.position)?;
-        if let Err(e) = LowPass::butterworth(sensor.filter_order, 1.0, dt) {
+        if let Err(e) = check_filter(sensor.filter_order, 1.0, dt) {
             return Err(self.err("sensor.filter_order", e.to_string()));
         }
         for (key, hz) in [
             ("sensor.accel_bandwidth_hz", sensor.accel_bandwidth_hz),
             ("sensor.gyro_bandwidth_hz", sensor.gyro_bandwidth_hz),
         ] {
-            if let Err(e) = LowPass::butterworth(sensor.filter_order, hz, dt) {
+            if let Err(e) = check_filter(sensor.filter_order, hz, dt) {
                 return Err(self.err(key, e.to_string()));
             }
         }

@@ -16,7 +16,6 @@
 use std::fmt;
 use std::sync::OnceLock;
 
-use serde::Deserialize;
 use tracing::field::{Field, Visit};
 use tracing::{Event, Level, Subscriber};
 use tracing_subscriber::fmt::format::Writer;
@@ -24,26 +23,8 @@ use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields};
 use tracing_subscriber::registry::LookupSpan;
 use vmp_protocol::Instant;
 
-/// How log lines are written.
-#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Deserialize)]
-pub enum LogFormat {
-    /// `vmp: <t> s <message>`, for a terminal.
-    #[default]
-    #[serde(rename = "human")]
-    Human,
-    /// One JSON object per line, for containers and log collectors.
-    #[serde(rename = "json")]
-    Json,
-}
-
-impl LogFormat {
-    pub fn name(self) -> &'static str {
-        match self {
-            LogFormat::Human => "human",
-            LogFormat::Json => "json",
-        }
-    }
-}
+/// How log lines are written (`[server] log_format`, plain data of the config).
+pub use crate::config::LogFormat;
 
 /// The format of the subscriber [`init`] installed.
 static INSTALLED: OnceLock<LogFormat> = OnceLock::new();

@@ -5,9 +5,8 @@
 use nalgebra::{Matrix3, Vector3};
 use rapier3d_f64::prelude::*;
 
-use super::actuator::Drive;
 use super::{na, rot_from_na, snapshot_is_finite, v, Controllers, SimError, Snapshot};
-use crate::config::{CrankSection, PartSection};
+use crate::config::{CrankSection, Drive, PartSection};
 use crate::kinematics::{LinearLeg, RotaryLegs};
 use crate::sim::MAX_ACTUATORS;
 

@@ -468,7 +468,7 @@ impl Sim {
         let plate = Plate::insert(
             &mut world,
             &f.plate,
-            (f.sensor.position, platform.imu_filter()),
+            (f.sensor.position, ImuFilter::of(&f.sensor, dt)),
             h0,
         );
         let ends = Ends {
@@ -501,7 +501,13 @@ impl Sim {
         let params = ActuatorParams {
             anti_windup: f.controller.anti_windup,
             derivative_filter_s: f.controller.derivative_filter_s,
-            ..drive.params(f.controller.kp, f.controller.ki, f.controller.kd, dt)
+            ..ActuatorParams::new(
+                &drive,
+                f.controller.kp,
+                f.controller.ki,
+                f.controller.kd,
+                dt,
+            )
         };
         let control = Controllers::new(params, kin.actuator_count(), mechanism.home(), dt);
         Sim {

@@ -14,16 +14,8 @@
 
 use std::f64::consts::{PI, SQRT_2};
 
-/// Why a filter cannot be built.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum FilterError {
-    #[error("filter order {0} is not one of 0, 1, 2, 4")]
-    Order(u32),
-    #[error(
-        "cut-off {cutoff} Hz must be finite, positive and below half the {rate} Hz sampling rate"
-    )]
-    Cutoff { cutoff: f64, rate: f64 },
-}
+use crate::config::FilterError;
+use crate::config::{check_filter, SensorSection};
 
 /// One second-order (or first-order, with b2 = a2 = 0) section, transposed direct form II.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -70,10 +62,7 @@ impl LowPass {
     /// A Butterworth low-pass of `order` (0 = pass-through, 1, 2 or 4) with its −3 dB point at
     /// `cutoff` Hz, for samples `dt` s apart.
     pub fn butterworth(order: u32, cutoff: f64, dt: f64) -> Result<LowPass, FilterError> {
-        let rate = 1.0 / dt;
-        if order != 0 && !(cutoff.is_finite() && cutoff > 0.0 && cutoff < 0.5 * rate) {
-            return Err(FilterError::Cutoff { cutoff, rate });
-        }
+        check_filter(order, cutoff, dt)?;
         // Pre-warped analogue cut-off, in units of 2/dt (so s = (1 − z⁻¹)/(1 + z⁻¹) below).
         let k = (PI * cutoff * dt).tan();
         let second = |q: f64| {
@@ -182,6 +171,18 @@ impl ImuFilter {
             accel: [a.clone(), a.clone(), a],
             gyro: [g.clone(), g.clone(), g],
         })
+    }
+
+    /// The filters of a validated `[sensor]` section at the controller period `dt` (a
+    /// section that was not validated at that period gets none).
+    pub fn of(sensor: &SensorSection, dt: f64) -> ImuFilter {
+        ImuFilter::new(
+            sensor.filter_order,
+            sensor.accel_bandwidth_hz,
+            sensor.gyro_bandwidth_hz,
+            dt,
+        )
+        .unwrap_or_else(|_| ImuFilter::pass_through())
     }
 
     /// No filtering: the sensor reports the simulated values as they are.

@@ -161,7 +161,7 @@ fn a_park_heave_beyond_the_reach_is_refused_naming_it() {
 /// no anti-windup beyond the integral clamp, no derivative filter. The seat mover uses both.
 #[test]
 fn reference_platforms_keep_the_reference_controller() {
-    use vmp::sim::actuator::AntiWindup;
+    use vmp::config::AntiWindup;
     for (text, name) in [
         (config::builtin::T1R2, "t1r2"),
         (config::builtin::T3R3, "t3r3"),

@@ -80,7 +80,8 @@ fn at_rest_the_reading_is_the_raw_mean_without_the_chatter() {
 #[test]
 fn the_reading_lags_the_raw_value_by_the_stated_delay() {
     let p = config::load(&root().join("config/t3r3.toml")).unwrap();
-    let (accel_delay, gyro_delay) = p.imu_filter().delays();
+    let (accel_delay, gyro_delay) =
+        vmp::sim::sensor::ImuFilter::of(&p.file.sensor, p.dt()).delays();
     // 2nd order, 30 Hz: √2 / (2π·30) = 7.5 ms.
     assert!((accel_delay - 7.5e-3).abs() < 0.1e-3, "{accel_delay}");
     assert!((gyro_delay - 7.5e-3).abs() < 0.1e-3, "{gyro_delay}");
