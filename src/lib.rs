@@ -3,6 +3,7 @@
 //! - [`config`]: TOML → validated platform, controller and server settings.
 //! - [`kinematics`]: closed-form inverse and Newton forward kinematics.
 //! - [`sim`]: the rapier world, the actuator model and the fixed-step worker.
+//! - [`recording`]: the recording CSV: its columns, writer and reader.
 //! - [`batch`]: `vmp run`, `vmp sweep` and `vmp compare`, without a clock.
 //! - [`cueing`]: motion cueing, perception and its scores (`vmp cue`).
 //! - [`server`]: the real-time daemon (`vmp serve`).
@@ -22,6 +23,7 @@ pub mod config;
 pub mod cueing;
 pub mod error;
 pub mod kinematics;
+pub mod recording;
 pub mod server;
 pub mod shadow;
 pub mod sim;

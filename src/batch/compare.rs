@@ -19,7 +19,6 @@
 
 pub mod analysis;
 pub mod plot;
-pub mod recording;
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -27,13 +26,13 @@ use std::process::ExitCode;
 
 use serde::Serialize;
 
+pub use crate::recording::{Recording, RecordingError};
 pub use analysis::score;
 pub use analysis::{
     align, compare, matches_pattern, AlignedChannel, Alignment, ChannelReport, CompareError,
     CompareOptions, Delay, Overlap, Report,
 };
 pub use plot::{write_svg, PlotError, PlotLabels};
-pub use recording::{Recording, RecordingError};
 
 /// `vmp compare`: what to compare and where the report goes (the flags of
 /// `vmp compare --help`).

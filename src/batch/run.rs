@@ -4,11 +4,8 @@
 //! (a pose relative to home, m and rad, turned into targets by IK). Each row holds until the
 //! next; a row with time t applies from the first tick with k·Δt ≥ t.
 //!
-//! Output CSV columns, in this order: `t, theta1..N, thetam1..N, tau1..N, x, y, z, roll, pitch,
-//! yaw`, then `target1..N, omega1..N, flags1..N, rod_err` (flags: 1 torque saturated,
-//! 2 speed-limited, 4 at end stop), then the virtual IMU: `accel_x..z` (specific force, m/s²)
-//! and `gyro_x..z` (angular velocity, rad/s) in the sensor frame as the `[sensor]` filter
-//! reports them, and `accel_raw_x..z`, `gyro_raw_x..z` before the filter.
+//! Output CSV: one row per tick in the columns of a recording ([`crate::recording`], which
+//! writes it).
 
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -16,6 +13,7 @@ use std::time::Instant;
 
 use crate::config::Platform;
 use crate::kinematics::Pose;
+use crate::recording::{header, write_row};
 use crate::sim::{flags, Sim, SimError, Snapshot};
 
 /// What a command file holds.
@@ -409,59 +407,6 @@ pub enum RunError {
     Write(#[from] io::Error),
     #[error("duration {0} is not a finite number ≥ 0")]
     Duration(f64),
-}
-
-/// The output header for `n` actuators.
-pub fn header(n: usize) -> String {
-    let mut h = vec!["t".to_string()];
-    for p in ["theta", "thetam", "tau"] {
-        h.extend((1..=n).map(|i| format!("{p}{i}")));
-    }
-    h.extend(
-        ["x", "y", "z", "roll", "pitch", "yaw"]
-            .iter()
-            .map(|s| s.to_string()),
-    );
-    for p in ["target", "omega", "flags"] {
-        h.extend((1..=n).map(|i| format!("{p}{i}")));
-    }
-    h.push("rod_err".to_string());
-    for p in ["accel", "gyro", "accel_raw", "gyro_raw"] {
-        h.extend(["x", "y", "z"].iter().map(|a| format!("{p}_{a}")));
-    }
-    h.join(",")
-}
-
-/// Write one snapshot as a CSV row (same columns as [`header`]). Numbers are written in their
-/// shortest round-trip form, so the file is deterministic and lossless.
-pub fn write_row<W: Write>(w: &mut W, s: &Snapshot, rate: f64) -> io::Result<()> {
-    write!(w, "{}", s.tick as f64 / rate)?;
-    for x in s
-        .theta()
-        .iter()
-        .chain(s.measured())
-        .chain(s.torque())
-        .chain(&s.pose)
-    {
-        write!(w, ",{x}")?;
-    }
-    for x in s.target().iter().chain(s.speed()) {
-        write!(w, ",{x}")?;
-    }
-    for f in s.flags() {
-        write!(w, ",{f}")?;
-    }
-    write!(w, ",{}", s.rod_error)?;
-    for x in s
-        .specific_force
-        .iter()
-        .chain(&s.angular_velocity)
-        .chain(&s.specific_force_raw)
-        .chain(&s.angular_velocity_raw)
-    {
-        write!(w, ",{x}")?;
-    }
-    writeln!(w)
 }
 
 /// `vmp run` as a library call: read, simulate, write. Returns the summary.

@@ -1,6 +1,6 @@
 //! The recorder of `vmp serve --record FILE.csv`: a writer thread fed by a bounded channel.
 //!
-//! `FILE.csv` has the columns of `vmp run` ([`crate::batch::run::header`]) for every N-th tick,
+//! `FILE.csv` has the columns of `vmp run` ([`crate::recording::header`]) for every N-th tick,
 //! then what the host sent, all numeric:
 //!
 //! - `host_kind`: the code of the last host command accepted since the previous row (0: none),
@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::thread::JoinHandle;
 
-use crate::batch::run::{header, write_row};
+use crate::recording::{header, write_row};
 use crate::sim::Snapshot;
 
 use super::worker::Record;

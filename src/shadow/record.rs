@@ -9,8 +9,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::batch::compare::Recording;
-use crate::server::DialectKind;
+use crate::config::DialectKind;
+use crate::recording::{col, Recording};
 use crate::sim::Snapshot;
 
 use super::decode::Observation;
@@ -19,8 +19,6 @@ use super::ShadowError;
 /// Rows kept in memory for the final report (about 10 minutes at 1 kHz of feedback); later
 /// rows are still written to the files.
 pub const MAX_MEMORY_ROWS: usize = 600_000;
-
-const POSE: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
 /// Which channels a dialect's feedback carries, and their order in the files.
 #[derive(Clone, Debug)]
@@ -35,25 +33,25 @@ pub struct Layout {
 
 impl Layout {
     pub fn new(kind: DialectKind, n: usize) -> Layout {
-        let per = |p: &'static str| (1..=n).map(move |i| format!("{p}{i}"));
-        let mut names: Vec<String> = per("target").collect();
+        let per = |p: &'static str| col::per_actuator(p, n);
+        let mut names: Vec<String> = per(col::TARGET).collect();
         match kind {
             DialectKind::Vmp => {
-                names.extend(per("thetam"));
-                names.extend(per("omega"));
-                names.extend(per("tau"));
-                names.extend(POSE.iter().map(|s| s.to_string()));
+                names.extend(per(col::MEASURED));
+                names.extend(per(col::SPEED));
+                names.extend(per(col::EFFORT));
+                names.extend(col::POSE.iter().map(|s| s.to_string()));
                 names.push("state".into());
             }
             DialectKind::Moog6dof2000e => {
-                names.extend(POSE.iter().map(|s| s.to_string()));
+                names.extend(col::POSE.iter().map(|s| s.to_string()));
                 names.push("state".into());
             }
-            DialectKind::Smc3 | DialectKind::OutputString => names.extend(per("thetam")),
+            DialectKind::Smc3 | DialectKind::OutputString => names.extend(per(col::MEASURED)),
         }
         let measured = names
             .iter()
-            .map(|s| !s.starts_with("target") && s != "state")
+            .map(|s| !s.starts_with(col::TARGET) && s != "state")
             .collect();
         Layout {
             kind,

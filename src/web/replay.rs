@@ -24,6 +24,7 @@ use serde::Serialize;
 
 use super::Scene;
 use crate::config::Platform;
+use crate::recording::col;
 
 /// Frames per second kept at most.
 pub const MAX_FRAME_RATE: f64 = 200.0;
@@ -265,7 +266,7 @@ impl Recording {
                 .take_while(|i| find(&format!("{p}{i}")).is_some())
                 .count()
         };
-        let n = [count("theta"), count("thetam"), count("target")]
+        let n = [count(col::THETA), count(col::MEASURED), count(col::TARGET)]
             .into_iter()
             .find(|&k| k > 0)
             .unwrap_or(0);
@@ -294,17 +295,14 @@ impl Recording {
             (1..=n).map(|i| find(&format!("{prefix}{i}"))).collect()
         };
         let cols = Columns {
-            t: need("t".into())?,
-            theta: maybe("theta"),
-            measured: maybe("thetam"),
-            effort: maybe("tau"),
-            pose: ["x", "y", "z", "roll", "pitch", "yaw"]
-                .iter()
-                .map(|a| find(a))
-                .collect(),
-            target: per("target")?,
-            speed: maybe("omega"),
-            flags: maybe("flags"),
+            t: need(col::TIME.into())?,
+            theta: maybe(col::THETA),
+            measured: maybe(col::MEASURED),
+            effort: maybe(col::EFFORT),
+            pose: col::POSE.iter().map(|a| find(a)).collect(),
+            target: per(col::TARGET)?,
+            speed: maybe(col::SPEED),
+            flags: maybe(col::FLAGS),
             host_kind: find("host_kind"),
             host_count: find("host_count"),
             state: find("state"),
@@ -648,7 +646,7 @@ pub fn state_name(dialect: crate::server::DialectKind, code: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::batch::run::header;
+    use crate::recording::header;
 
     fn t1r2() -> Platform {
         let p = format!("{}/config/t1r2.toml", env!("CARGO_MANIFEST_DIR"));

@@ -22,7 +22,7 @@
 
 use serde::Serialize;
 
-use super::recording::{Recording, RecordingError};
+use crate::recording::{Recording, RecordingError};
 
 /// What to compare and how. `Default` gives the CLI's defaults.
 #[derive(Debug, Clone, PartialEq)]

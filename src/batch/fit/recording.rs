@@ -21,8 +21,8 @@
 
 use std::path::Path;
 
-use crate::batch::compare::{Recording, RecordingError};
 use crate::kinematics::Pose;
+use crate::recording::{col, Recording, RecordingError};
 
 /// A step in `t` longer than this many median steps is a gap.
 pub const GAP_FACTOR: f64 = 3.0;
@@ -42,11 +42,11 @@ pub const POSE_COMMAND_COLUMNS: [&str; 6] = [
 
 /// Per-actuator column families: (prefix, what it is).
 const FAMILIES: [(&str, Family); 6] = [
-    ("theta", Family::Measured(Signal::Position)),
-    ("thetam", Family::Measured(Signal::Encoder)),
-    ("tau", Family::Measured(Signal::Effort)),
-    ("omega", Family::Measured(Signal::Speed)),
-    ("target", Family::Command),
+    (col::THETA, Family::Measured(Signal::Position)),
+    (col::MEASURED, Family::Measured(Signal::Encoder)),
+    (col::EFFORT, Family::Measured(Signal::Effort)),
+    (col::SPEED, Family::Measured(Signal::Speed)),
+    (col::TARGET, Family::Command),
     ("m", Family::Command),
 ];
 

@@ -391,7 +391,7 @@ fn run_one(
     let result = run::simulate(&platform, &prep.commands, &opts, |s, _| {
         m.add(s, schedule.as_mut().map(|c| c.at(s.tick)));
         if let Some(w) = writer.as_mut() {
-            run::write_row(w, s, rate)?;
+            crate::recording::write_row(w, s, rate)?;
         }
         if s.tick % 1000 == 999 {
             progress(1000);
@@ -432,7 +432,7 @@ fn open_record(path: &Path, n: usize) -> Result<BufWriter<File>, SweepError> {
         source,
     };
     let mut w = BufWriter::new(File::create(path).map_err(write_error)?);
-    writeln!(w, "{}", run::header(n)).map_err(write_error)?;
+    writeln!(w, "{}", crate::recording::header(n)).map_err(write_error)?;
     Ok(w)
 }
 
