@@ -8,6 +8,7 @@ mod common;
 mod config;
 mod config_linear;
 mod kinematics;
+mod layering;
 mod linear_kinematics;
 mod linear_physics;
 mod physics;
