@@ -220,7 +220,7 @@ mod tests {
         assert_eq!(buf[0] >> 4, 4, "starts at the IPv4 header");
         assert!(c.loopback);
         let stamp = c.stamp_ns.expect("a kernel timestamp");
-        assert!((super::super::resource::realtime_ns() - stamp).abs() < 2_000_000_000);
+        assert!((crate::sys::resource::realtime_ns() - stamp).abs() < 2_000_000_000);
         let _ = tap.drops();
     }
 }
