@@ -44,7 +44,7 @@ impl Commands {
 /// Why a command file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
-    #[error("cannot read {path}")]
+    #[error("{path}: cannot read")]
     Read {
         path: PathBuf,
         #[source]
@@ -67,7 +67,10 @@ pub enum InputError {
         expected: usize,
         got: usize,
     },
-    #[error("{path}:{line}: column `{column}`: `{cell}` is not a finite number")]
+    #[error(
+        "{path}:{line}: column `{column}`: {} is not a finite number",
+        crate::error::cell(cell)
+    )]
     Number {
         path: String,
         line: usize,
@@ -403,7 +406,7 @@ where
 pub enum RunError {
     #[error(transparent)]
     Sim(#[from] SimError),
-    #[error("cannot write the output: {0}")]
+    #[error("cannot write the output")]
     Write(#[from] io::Error),
     #[error("duration {0} is not a finite number ≥ 0")]
     Duration(f64),

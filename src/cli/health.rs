@@ -19,7 +19,7 @@ pub fn run(args: &HealthArgs) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("unhealthy: {e}");
+            eprintln!("unhealthy: {}", vmp::error::chain(&e));
             ExitCode::from(1)
         }
     }

@@ -60,7 +60,7 @@ use validate::Validator;
 /// where no line applies), the message naming the key where there is one.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path}")]
+    #[error("{path}: cannot read")]
     Read {
         path: PathBuf,
         #[source]

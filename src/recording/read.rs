@@ -12,7 +12,7 @@ use std::path::Path;
 /// position makes sense the 1-based line of the file and the 1-based column with its name.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read")]
     Io {
         file: String,
         #[source]
@@ -20,19 +20,19 @@ pub enum RecordingError {
     },
     #[error("{file}: empty, expected a header line whose first column is `t`")]
     Empty { file: String },
-    #[error("{file}: line {line}: first column is `{found}`, expected `t` (time in s)")]
+    #[error("{file}:{line}: first column is `{found}`, expected `t` (time in s)")]
     NoTimeColumn {
         file: String,
         line: u64,
         found: String,
     },
-    #[error("{file}: line {line}: column {column} has no name")]
+    #[error("{file}:{line}: column {column} has no name")]
     UnnamedColumn {
         file: String,
         line: u64,
         column: usize,
     },
-    #[error("{file}: line {line}: column `{name}` appears twice (columns {first} and {second})")]
+    #[error("{file}:{line}: column `{name}` appears twice (columns {first} and {second})")]
     DuplicateColumn {
         file: String,
         line: u64,
@@ -40,14 +40,17 @@ pub enum RecordingError {
         first: usize,
         second: usize,
     },
-    #[error("{file}: line {line}: {found} fields, but the header has {expected}")]
+    #[error("{file}:{line}: {found} fields, but the header has {expected}")]
     FieldCount {
         file: String,
         line: u64,
         expected: usize,
         found: usize,
     },
-    #[error("{file}: line {line}, column {column} (`{name}`): `{value}` is not a number")]
+    #[error(
+        "{file}:{line}: column `{name}`: {} is not a finite number",
+        crate::error::cell(value)
+    )]
     NotANumber {
         file: String,
         line: u64,
@@ -55,14 +58,17 @@ pub enum RecordingError {
         name: String,
         value: String,
     },
-    #[error("{file}: line {line}, column {column} (`{name}`): empty cell")]
+    #[error("{file}:{line}: column `{name}`: an empty cell is not a finite number")]
     EmptyCell {
         file: String,
         line: u64,
         column: usize,
         name: String,
     },
-    #[error("{file}: line {line}, column {column} (`{name}`): `{value}` is not finite")]
+    #[error(
+        "{file}:{line}: column `{name}`: {} is not a finite number",
+        crate::error::cell(value)
+    )]
     NotFinite {
         file: String,
         line: u64,
@@ -71,7 +77,7 @@ pub enum RecordingError {
         value: String,
     },
     #[error(
-        "{file}: line {line}, column 1 (`t`): t = {t} s does not increase \
+        "{file}:{line}: column `t`: t = {t} s does not increase \
          (the row before has t = {previous} s)"
     )]
     TimeNotIncreasing {
@@ -80,7 +86,7 @@ pub enum RecordingError {
         t: f64,
         previous: f64,
     },
-    #[error("{file}: line {line}: {message}")]
+    #[error("{file}:{line}: {message}")]
     Malformed {
         file: String,
         line: u64,
@@ -449,7 +455,7 @@ mod tests {
         );
         assert_eq!(
             e.to_string(),
-            "x.csv: line 3, column 3 (`b`): `x` is not a number"
+            "x.csv:3: column `b`: `x` is not a finite number"
         );
         let e = read("t,a\n0,1\n0.1,NaN\n").unwrap_err();
         assert!(

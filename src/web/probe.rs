@@ -11,12 +11,12 @@ pub const DEFAULT_HEALTH_ADDR: &str = "127.0.0.1:7480";
 /// Why the daemon is not healthy, or could not be asked.
 #[derive(Debug, thiserror::Error)]
 pub enum ProbeError {
-    #[error("cannot reach {addr}: {source}")]
+    #[error("cannot reach {addr}")]
     Connect {
         addr: SocketAddr,
         source: std::io::Error,
     },
-    #[error("{addr}: {source}")]
+    #[error("{addr}: cannot talk to it")]
     Io {
         addr: SocketAddr,
         source: std::io::Error,

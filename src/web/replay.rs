@@ -34,13 +34,17 @@ pub const MAX_FRAMES: usize = 200_000;
 /// Why a file cannot be replayed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    #[error("cannot read {file}: {source}")]
+    #[error("{file}: cannot read")]
     Io {
         file: String,
         source: std::io::Error,
     },
-    #[error("{file}: {source}")]
-    Csv { file: String, source: csv::Error },
+    #[error("{file}:{line}: {message}")]
+    Csv {
+        file: String,
+        line: u64,
+        message: String,
+    },
     #[error("{file}: not a `vmp run` output or a `--record` file: no column `{column}`")]
     Column { file: String, column: String },
     #[error("{file}: the file has {file_n} actuators, the platform {platform} ({origin}) {platform_n}: give its platform file with --config")]
@@ -51,14 +55,19 @@ pub enum ReplayError {
         origin: String,
         platform_n: usize,
     },
-    #[error("{file}: line {line}: column `{column}`: {value:?} is not a number")]
+    #[error(
+        "{file}:{line}: column `{column}`: {} is not {expected}",
+        crate::error::cell(value)
+    )]
     Number {
         file: String,
         line: u64,
         column: String,
         value: String,
+        /// What the cell must be: "a finite number", or a state code.
+        expected: &'static str,
     },
-    #[error("{file}: line {line}: time {t} is not finite or goes back (previous {previous})")]
+    #[error("{file}:{line}: time {t} is not finite or goes back (previous {previous})")]
     Time {
         file: String,
         line: u64,
@@ -245,9 +254,31 @@ impl Recording {
         file: &str,
         platform: &Platform,
     ) -> Result<Recording, ReplayError> {
-        let csv_err = |source| ReplayError::Csv {
-            file: file.to_string(),
-            source,
+        let csv_err = |e: csv::Error| {
+            let line = e.position().map_or(0, csv::Position::line);
+            match e.into_kind() {
+                csv::ErrorKind::Io(source) => ReplayError::Io {
+                    file: file.to_string(),
+                    source,
+                },
+                csv::ErrorKind::Utf8 { err, .. } => ReplayError::Csv {
+                    file: file.to_string(),
+                    line,
+                    message: format!("not UTF-8 text (field {})", err.field() + 1),
+                },
+                csv::ErrorKind::UnequalLengths {
+                    expected_len, len, ..
+                } => ReplayError::Csv {
+                    file: file.to_string(),
+                    line,
+                    message: format!("{len} fields, but the header has {expected_len}"),
+                },
+                other => ReplayError::Csv {
+                    file: file.to_string(),
+                    line,
+                    message: format!("{other:?}"),
+                },
+            }
         };
         let mut reader = csv::ReaderBuilder::new().has_headers(true).from_reader(r);
         let headers = reader.headers().map_err(csv_err)?.clone();
@@ -357,10 +388,14 @@ impl Recording {
                 line,
                 column: headers.get(i).unwrap_or("?").to_string(),
                 value,
+                expected: "a finite number",
             };
             let num = |i: usize| -> Result<f64, ReplayError> {
                 let v = record.get(i).unwrap_or("").trim();
-                v.parse::<f64>().map_err(|_| bad(i, v.to_string()))
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| bad(i, v.to_string()))
             };
             let t = num(cols.t)?;
             if !t.is_finite() || t < previous {
@@ -612,7 +647,11 @@ fn code(
     if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&v) {
         Ok(v as u32)
     } else {
-        Err(bad(i, format!("{v} (not a state code)")))
+        let mut e = bad(i, v.to_string());
+        if let ReplayError::Number { expected, .. } = &mut e {
+            *expected = "a state code (a whole number from 0 to 2³²−1)";
+        }
+        Err(e)
     }
 }
 
@@ -757,7 +796,8 @@ mod tests {
         lines[2] = lines[2].replacen(',', ",abc", 1);
         let msg = e(&(lines.join("\n") + "\n"));
         assert!(
-            msg.contains("line 3") && msg.contains("not a number"),
+            msg.starts_with("x.csv:3: column `theta1`: `abc")
+                && msg.ends_with("is not a finite number"),
             "{msg}"
         );
         let back = csv(3, 100.0, 9).replacen("\n0.02,", "\n0.001,", 1);
@@ -766,7 +806,7 @@ mod tests {
         let missing = Recording::read(Path::new("/nonexistent/r.csv"), &p).unwrap_err();
         assert!(missing
             .to_string()
-            .contains("cannot read /nonexistent/r.csv"));
+            .contains("/nonexistent/r.csv: cannot read"));
     }
 
     fn shipped(name: &str) -> Platform {
@@ -1137,7 +1177,7 @@ mod tests {
         let err = Recording::from_reader(bad.as_bytes(), "moog.csv", &moog).expect_err("refused");
         let msg = err.to_string();
         assert!(
-            msg.contains("line 5") && msg.contains("`state`") && msg.contains("2.5"),
+            msg.starts_with("moog.csv:5: column `state`: `2.5` is not a state code"),
             "{msg}"
         );
     }

@@ -232,27 +232,27 @@ fn malformed_files_name_file_line_and_column() {
         (
             "word.csv",
             "t,a,b\n0,1,2\n0.01,1,2\n0.02,1,oops\n",
-            &["word.csv: line 4, column 3 (`b`): `oops` is not a number"],
+            &["word.csv:4: column `b`: `oops` is not a finite number"],
         ),
         (
             "nan.csv",
             "t,a\n0,1\n0.01,NaN\n",
-            &["nan.csv: line 3, column 2 (`a`): `NaN` is not finite"],
+            &["nan.csv:3: column `a`: `NaN` is not a finite number"],
         ),
         (
             "back.csv",
             "t,a\n0,1\n0.02,1\n0.01,1\n",
-            &["back.csv: line 4, column 1 (`t`): t = 0.01 s does not increase"],
+            &["back.csv:4: column `t`: t = 0.01 s does not increase"],
         ),
         (
             "same.csv",
             "t,a\n0,1\n0,1\n",
-            &["same.csv: line 3", "does not increase"],
+            &["same.csv:3: ", "does not increase"],
         ),
         (
             "notime.csv",
             "time,a\n0,1\n",
-            &["notime.csv: line 1: first column is `time`, expected `t`"],
+            &["notime.csv:1: first column is `time`, expected `t`"],
         ),
         ("empty.csv", "", &["empty.csv: empty"]),
         (
@@ -263,17 +263,17 @@ fn malformed_files_name_file_line_and_column() {
         (
             "short.csv",
             "t,a,b\n0,1,2\n0.01,1\n",
-            &["short.csv: line 3: 2 fields, but the header has 3"],
+            &["short.csv:3: 2 fields, but the header has 3"],
         ),
         (
             "hole.csv",
             "t,a\n0,1\n0.01,\n",
-            &["hole.csv: line 3, column 2 (`a`): empty cell"],
+            &["hole.csv:3: column `a`: an empty cell is not a finite number"],
         ),
         (
             "comment.csv",
             "# recorded 2026-12-13\nt,a\n0,1\n0.01,x\n",
-            &["comment.csv: line 4, column 2 (`a`)"],
+            &["comment.csv:4: column `a`: `x` is not a finite number"],
         ),
     ];
     for (name, text, expect) in cases {
@@ -293,7 +293,7 @@ fn malformed_files_name_file_line_and_column() {
     let o = vmp(&[p(&missing), p(&good)]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
-        stderr(&o).contains("missing.csv: cannot read"),
+        stderr(&o).contains("missing.csv: cannot read: No such file or directory"),
         "{}",
         stderr(&o)
     );

@@ -229,19 +229,16 @@ fn recordings_that_do_not_fit_the_platform_are_refused_with_the_file_and_line() 
         "six.csv",
     );
     assert!(
-        e.contains("six.csv: line 2: columns `thetam1..thetam6`: the platform has 3 actuators"),
+        e.contains("six.csv:2: columns `thetam1..thetam6`: the platform has 3 actuators"),
         "{e}"
     );
     let e = refused(&rows("t,thetam1,thetam2,thetam3,x", 20, t), "nocmd.csv");
-    assert!(e.contains("nocmd.csv: line 1: no command columns"), "{e}");
+    assert!(e.contains("nocmd.csv:1: no command columns"), "{e}");
     let e = refused(
         &rows("t,thetam1,thetam3,target1,target2,target3", 20, t),
         "hole.csv",
     );
-    assert!(
-        e.contains("hole.csv: line 1: column `thetam2` is missing"),
-        "{e}"
-    );
+    assert!(e.contains("hole.csv:1: column `thetam2` is missing"), "{e}");
     let gap = |k: usize| {
         if k < 12 {
             k as f64 / 100.0
@@ -254,7 +251,7 @@ fn recordings_that_do_not_fit_the_platform_are_refused_with_the_file_and_line() 
         "gap.csv",
     );
     assert!(
-        e.contains("gap.csv: line 14: a gap in time: t = 2 s follows 0.11 s"),
+        e.contains("gap.csv:14: a gap in time: t = 2 s follows 0.11 s"),
         "{e}"
     );
     let nan = rows("t,thetam1,thetam2,thetam3,target1,target2,target3", 20, t)
@@ -262,7 +259,7 @@ fn recordings_that_do_not_fit_the_platform_are_refused_with_the_file_and_line() 
         .replacen(",inf,0.005,", ",inf,", 1);
     let e = refused(&nan, "nan.csv");
     assert!(
-        e.contains("nan.csv: line 7, column 2 (`thetam1`): `inf` is not finite"),
+        e.contains("nan.csv:7: column `thetam1`: `inf` is not a finite number"),
         "{e}"
     );
 }

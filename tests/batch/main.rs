@@ -24,3 +24,5 @@ mod regression_check_accepted_a_bad_server_table;
 mod regression_sweep_where_typo_found_after_the_run;
 // A shipped sweep summary had drifted from what its sweep file now gives.
 mod regression_shipped_summary_went_stale;
+// `vmp run`, `compare`, `fit` and `view` refused a file in three formats, the OS error twice.
+mod regression_errors_had_three_formats;

@@ -34,9 +34,17 @@ fn bad_header() {
 
 #[test]
 fn not_a_number_nan_and_infinity() {
-    for cell in ["abc", "NaN", "inf", ""] {
+    for (cell, shown) in [
+        ("abc", "`abc`"),
+        ("NaN", "`NaN`"),
+        ("inf", "`inf`"),
+        ("", "an empty cell"),
+    ] {
         let e = run_err(&format!("t,m1,m2,m3\n0,0,0,0\n0.1,0,{cell},0\n"));
-        assert!(e.contains(":3: column `m2`"), "{cell}: {e}");
+        assert!(
+            e.contains(&format!(":3: column `m2`: {shown} is not a finite number")),
+            "{cell}: {e}"
+        );
     }
 }
 

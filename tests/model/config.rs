@@ -93,7 +93,7 @@ fn a_missing_file_is_a_clear_error() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("cannot read /nonexistent/p.toml") && err.contains("No such file"),
+        err.contains("/nonexistent/p.toml: cannot read: No such file"),
         "{err}"
     );
 }

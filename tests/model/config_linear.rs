@@ -340,7 +340,7 @@ fn a_missing_file_is_a_clear_error() {
     assert!(matches!(err, ConfigError::Read { .. }));
     let chain = format!("{:#}", anyhow::Error::from(err));
     assert!(
-        chain.contains("cannot read /nonexistent/moog.toml") && chain.contains("No such file"),
+        chain.contains("/nonexistent/moog.toml: cannot read: No such file"),
         "{chain}"
     );
 }

@@ -87,7 +87,7 @@ pub fn matches_pattern(pattern: &str, name: &str) -> bool {
 /// Why two recordings could not be compared.
 #[derive(Debug, thiserror::Error)]
 pub enum CompareError {
-    #[error("recording {which}: {source}")]
+    #[error("recording {which}")]
     BadRecording {
         which: &'static str,
         #[source]

@@ -154,7 +154,7 @@ fn provenance(report: &FitReport, args: &FitSettings, rec: &FitRecording) -> Str
 pub enum FitRunError {
     #[error(transparent)]
     Config(#[from] ConfigError),
-    #[error("cannot read {path}")]
+    #[error("{path}: cannot read")]
     Read {
         path: String,
         #[source]
@@ -180,7 +180,7 @@ pub enum FitRunError {
     NoChannel { origin: String, why: String },
     #[error("--output {output}: no directory {dir}")]
     NoOutputDir { output: String, dir: String },
-    #[error("--jobs: {0}")]
+    #[error("--jobs: cannot start the worker threads")]
     Jobs(#[source] rayon::ThreadPoolBuildError),
     #[error("the model does not run with the start values")]
     Start(#[source] EvalError),

@@ -110,7 +110,7 @@ pub enum FitInputError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
     #[error(
-        "{file}: line {line}: columns `{prefix}1..{prefix}{found}`: the platform has {expected} \
+        "{file}:{line}: columns `{prefix}1..{prefix}{found}`: the platform has {expected} \
          actuators"
     )]
     ActuatorCount {
@@ -120,7 +120,7 @@ pub enum FitInputError {
         found: usize,
         expected: usize,
     },
-    #[error("{file}: line {line}: column `{missing}` is missing (the file has `{have}`)")]
+    #[error("{file}:{line}: column `{missing}` is missing (the file has `{have}`)")]
     MissingColumn {
         file: String,
         line: u64,
@@ -128,23 +128,23 @@ pub enum FitInputError {
         have: String,
     },
     #[error(
-        "{file}: line {line}: no command columns (expected `target1..targetN`, `m1..mN` or \
+        "{file}:{line}: no command columns (expected `target1..targetN`, `m1..mN` or \
          `cmd_x,cmd_y,cmd_z,cmd_roll,cmd_pitch,cmd_yaw`)"
     )]
     NoCommands { file: String, line: u64 },
-    #[error("{file}: line {line}: more than one kind of command columns ({kinds}); expected one")]
+    #[error("{file}:{line}: more than one kind of command columns ({kinds}); expected one")]
     TwoCommands {
         file: String,
         line: u64,
         kinds: String,
     },
     #[error(
-        "{file}: line {line}: no measured channel (expected any of `thetam1..N`, `theta1..N`, \
+        "{file}:{line}: no measured channel (expected any of `thetam1..N`, `theta1..N`, \
          `tau1..N`, `omega1..N`, `x,y,z,roll,pitch,yaw`)"
     )]
     NoChannels { file: String, line: u64 },
     #[error(
-        "{file}: line {line}: a gap in time: t = {t} s follows {previous} s, {factor:.1} times \
+        "{file}:{line}: a gap in time: t = {t} s follows {previous} s, {factor:.1} times \
          the median step of {step} s (--max-gap S accepts steps up to S s)"
     )]
     Gap {
@@ -156,7 +156,7 @@ pub enum FitInputError {
         factor: f64,
     },
     #[error(
-        "{file}: line {line}: a gap in time: t = {t} s follows {previous} s, longer than \
+        "{file}:{line}: a gap in time: t = {t} s follows {previous} s, longer than \
          --max-gap {max} s"
     )]
     GapOverMax {
@@ -167,7 +167,7 @@ pub enum FitInputError {
         max: f64,
     },
     #[error(
-        "{file}: line {line}: `{column}` = {value} is outside actuator {actuator}'s travel \
+        "{file}:{line}: `{column}` = {value} is outside actuator {actuator}'s travel \
          {min} … {max} of the platform: the recording is of another machine"
     )]
     OutOfTravel {
@@ -543,7 +543,7 @@ mod tests {
             .to_string();
         assert_eq!(
             e,
-            "r.csv: line 2: columns `thetam1..thetam3`: the platform has 6 actuators"
+            "r.csv:2: columns `thetam1..thetam3`: the platform has 6 actuators"
         );
     }
 
@@ -553,10 +553,7 @@ mod tests {
         let e = FitRecording::parse(&text, "r.csv", 3)
             .unwrap_err()
             .to_string();
-        assert!(
-            e.starts_with("r.csv: line 1: column `tau2` is missing"),
-            "{e}"
-        );
+        assert!(e.starts_with("r.csv:1: column `tau2` is missing"), "{e}");
     }
 
     #[test]
@@ -565,14 +562,14 @@ mod tests {
         let e = FitRecording::parse(&text, "r.csv", 3)
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("r.csv: line 1: no command columns"), "{e}");
+        assert!(e.starts_with("r.csv:1: no command columns"), "{e}");
         let text = targets_file(3, 20)
             .replace("thetam", "a")
             .replace("tau", "b");
         let e = FitRecording::parse(&text, "r.csv", 3)
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("r.csv: line 1: no measured channel"), "{e}");
+        assert!(e.starts_with("r.csv:1: no measured channel"), "{e}");
     }
 
     #[test]
@@ -582,10 +579,7 @@ mod tests {
             s.push_str(&format!("{},0,0,0,0,0,{k}\n", k as f64 * 0.01));
         }
         let e = FitRecording::parse(&s, "p.csv", 6).unwrap_err().to_string();
-        assert!(
-            e.starts_with("p.csv: line 1: column `cmd_yaw` is missing"),
-            "{e}"
-        );
+        assert!(e.starts_with("p.csv:1: column `cmd_yaw` is missing"), "{e}");
     }
 
     #[test]
@@ -604,7 +598,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            e.starts_with("g.csv: line 12: a gap in time: t = 0.5 s follows 0.09 s"),
+            e.starts_with("g.csv:12: a gap in time: t = 0.5 s follows 0.09 s"),
             "{e}"
         );
     }
@@ -618,7 +612,7 @@ mod tests {
         let e = FitRecording::parse(&lines.join("\n"), "n.csv", 3)
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("n.csv: line 7, column 2 (`thetam1`)"), "{e}");
+        assert!(e.starts_with("n.csv:7: column `thetam1`"), "{e}");
     }
 
     #[test]
@@ -631,14 +625,16 @@ mod tests {
         let e = FitRecording::parse(&text, "g.csv", 3)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("line 12: a gap in time"), "{e}");
+        assert!(e.contains("g.csv:12: a gap in time"), "{e}");
         assert!(e.contains("--max-gap"), "{e}");
         assert!(FitRecording::parse_with(&text, "g.csv", 3, Some(0.1)).is_ok());
         let e = FitRecording::parse_with(&text, "g.csv", 3, Some(0.02))
             .unwrap_err()
             .to_string();
         assert!(
-            e.starts_with("g.csv: line 12: a gap in time: t = 0.14 s follows 0.09 s, longer than --max-gap 0.02 s"),
+            e.starts_with(
+                "g.csv:12: a gap in time: t = 0.14 s follows 0.09 s, longer than --max-gap 0.02 s"
+            ),
             "{e}"
         );
     }
@@ -654,7 +650,7 @@ mod tests {
         let e = r.check_travel(&limits).unwrap_err().to_string();
         assert_eq!(
             e,
-            "o.csv: line 10: `target2` = 2.5 is outside actuator 2's travel -1 … 1 of the platform: the recording is of another machine"
+            "o.csv:10: `target2` = 2.5 is outside actuator 2's travel -1 … 1 of the platform: the recording is of another machine"
         );
         let ok = FitRecording::parse(&targets_file(3, 20), "o.csv", 3).unwrap();
         assert!(ok.check_travel(&limits).is_ok());

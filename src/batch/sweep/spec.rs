@@ -51,7 +51,7 @@ use crate::config::{self, ConfigError, Platform};
 /// Why a sweep file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum SpecError {
-    #[error("cannot read {path}")]
+    #[error("{path}: cannot read")]
     Read {
         path: PathBuf,
         #[source]

@@ -53,7 +53,7 @@ pub struct Table {
 /// Why a summary could not be read or merged.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
-    #[error("cannot read {path}")]
+    #[error("{path}: cannot read")]
     Read {
         path: PathBuf,
         #[source]

@@ -27,13 +27,13 @@ const BUF: usize = 4096;
 /// Why the serial relay could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum SerialError {
-    #[error("cannot open the real device {path}: {source}")]
+    #[error("cannot open the real device {path}")]
     Device {
         path: PathBuf,
         #[source]
         source: io::Error,
     },
-    #[error("cannot open a pseudo-terminal at {path}: {source}")]
+    #[error("cannot open a pseudo-terminal at {path}")]
     Pty {
         path: PathBuf,
         #[source]

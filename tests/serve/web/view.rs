@@ -167,7 +167,11 @@ fn bad_view_arguments_are_errors() {
         .expect("vmp view");
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("cannot read /nonexistent/run.csv"), "{err}");
+    assert!(
+        err.contains("/nonexistent/run.csv: cannot read: No such file or directory"),
+        "{err}"
+    );
+    assert_eq!(err.matches("No such file").count(), 1, "{err}");
 
     let dir = tempfile::tempdir().expect("tmp");
     let file = t1r2_run(dir.path());
