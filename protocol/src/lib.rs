@@ -28,6 +28,7 @@ mod outbox;
 pub mod output_string;
 mod refusal;
 pub mod smc3;
+pub mod sources;
 mod token;
 pub mod vmp;
 

@@ -9,9 +9,14 @@
 //!   copies at once. It never commands the platform: every route is a GET (or HEAD).
 //! - One request per connection (`Connection: close`); the head must arrive within
 //!   [`HttpConfig::request_timeout`] and fit in [`MAX_HEAD`] bytes (408, 431 otherwise).
-//! - At most [`HttpConfig::max_connections`] connections at once (past that a 503 is written
-//!   without waiting, and the connection closed) and [`HttpConfig::max_streams`] live streams
-//!   (503 with `Retry-After` and a line saying why).
+//! - At most [`HttpConfig::max_connections`] connections at once, and
+//!   [`HttpConfig::max_connections_per_source`] from one source address; a newcomer past
+//!   either bound takes the place of the oldest connection that has not sent its request head
+//!   yet (of its own source first), so idle or slow connections never keep `/health` out
+//!   ([`super::table`]); when there is none, a 503 with `Retry-After` is written without
+//!   waiting, and the connection closed. At most [`HttpConfig::max_streams`] live streams, and
+//!   [`HttpConfig::max_streams_per_source`] from one source (503 with `Retry-After` and a line
+//!   saying why).
 //! - `GET /api/stream?hz=N`: server-sent events, one `data:` line of JSON ([`LiveMessage`])
 //!   per period when the frame or the events changed, a `: keep-alive` comment every second
 //!   otherwise. Each write must complete within [`HttpConfig::write_timeout`]: a client that
@@ -20,6 +25,7 @@
 
 use std::borrow::Cow;
 use std::io;
+use std::io::Write;
 use std::net::{SocketAddr, TcpListener as StdListener};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -30,7 +36,10 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::Notify;
 
+use vmp_protocol::sources::Source;
+
 use super::metrics::{Exposition, Kind, CONTENT_TYPE as METRICS_TYPE};
+use super::table::{Refused, Table, Ticket};
 use super::{page, Health, LiveMessage, LiveSource, Recording};
 
 /// Largest request head (request line and headers), bytes.
@@ -45,8 +54,12 @@ pub const MAX_EVENTS_PER_MESSAGE: usize = 64;
 pub struct HttpConfig {
     /// Live streams (pages) at once.
     pub max_streams: usize,
+    /// Live streams from one source address (an IPv4 address, an IPv6 /64).
+    pub max_streams_per_source: usize,
     /// Connections at once, streams included.
     pub max_connections: usize,
+    /// Connections from one source address, streams included.
+    pub max_connections_per_source: usize,
     /// Time for a client to send its request head.
     pub request_timeout: Duration,
     /// Time for one write to a client to complete.
@@ -59,7 +72,9 @@ impl Default for HttpConfig {
     fn default() -> Self {
         HttpConfig {
             max_streams: 8,
+            max_streams_per_source: 4,
             max_connections: 64,
+            max_connections_per_source: 16,
             request_timeout: Duration::from_secs(5),
             write_timeout: Duration::from_secs(2),
             max_rate_hz: 100.0,
@@ -83,6 +98,8 @@ pub struct HttpStats {
     pub not_found: AtomicU64,
     pub bad_requests: AtomicU64,
     pub connections_refused: AtomicU64,
+    /// Connections without a request head closed to make room for a newcomer.
+    pub connections_evicted: AtomicU64,
     pub streams_refused: AtomicU64,
     pub streams_active: AtomicUsize,
     pub streams_started: AtomicU64,
@@ -96,7 +113,7 @@ pub struct HttpStats {
 }
 
 impl HttpStats {
-    fn inc(c: &AtomicU64) {
+    pub(crate) fn inc(c: &AtomicU64) {
         c.fetch_add(1, Ordering::Relaxed);
     }
     pub fn get(c: &AtomicU64) -> u64 {
@@ -104,7 +121,7 @@ impl HttpStats {
     }
     /// Append the `vmp_http_*` metrics.
     pub fn write_metrics(&self, e: &mut Exposition) {
-        let counters: [(&str, &str, &AtomicU64); 10] = [
+        let counters: [(&str, &str, &AtomicU64); 11] = [
             (
                 "vmp_http_requests_total",
                 "HTTP requests read.",
@@ -122,12 +139,17 @@ impl HttpStats {
             ),
             (
                 "vmp_http_connections_refused_total",
-                "Connections refused with 503: too many at once.",
+                "Connections refused with 503: too many at once, in all or from one source.",
                 &self.connections_refused,
             ),
             (
+                "vmp_http_connections_evicted_total",
+                "Connections that sent no request head, closed to make room for a newcomer.",
+                &self.connections_evicted,
+            ),
+            (
                 "vmp_http_streams_refused_total",
-                "Live streams refused with 503: too many live clients.",
+                "Live streams refused with 503: too many live clients, in all or from one source.",
                 &self.streams_refused,
             ),
             (
@@ -165,6 +187,12 @@ impl HttpStats {
             Kind::Gauge,
             self.streams_active.load(Ordering::Relaxed) as f64,
         );
+        e.single(
+            "vmp_http_connections_open",
+            "HTTP connections open now.",
+            Kind::Gauge,
+            self.connections.load(Ordering::Relaxed) as f64,
+        );
     }
 }
 
@@ -173,6 +201,7 @@ struct Ctx {
     describe: String,
     config: HttpConfig,
     stats: Arc<HttpStats>,
+    table: Arc<Table>,
 }
 
 /// A running HTTP server; [`HttpServer::stop`] ends it (dropping it does too).
@@ -191,6 +220,21 @@ pub fn bind(addr: SocketAddr) -> io::Result<StdListener> {
     Ok(l)
 }
 
+/// Connections the kernel holds for the accept loop (`listen`'s backlog; the standard
+/// library's is 128, capped by `net.core.somaxconn`, 4096 by default). A source re-opening
+/// connections as fast as the server closes them keeps up to as many waiting as it has
+/// connections: past the backlog, the kernel drops a newcomer's SYN and its client retries only
+/// after a second, which is what a `/health` probe behind a flood of 150 connections saw.
+pub const BACKLOG: u32 = 1024;
+
+/// `listener` as tokio's, its backlog raised to [`BACKLOG`] (Linux takes a second `listen` on
+/// a listening socket as a new backlog). Through [`tokio::net::TcpSocket`], which takes a
+/// descriptor only as a stream's: no `unsafe`.
+fn listen_deep(listener: StdListener) -> io::Result<TcpListener> {
+    let fd = std::os::fd::OwnedFd::from(listener);
+    tokio::net::TcpSocket::from_std_stream(std::net::TcpStream::from(fd)).listen(BACKLOG)
+}
+
 impl HttpServer {
     /// Serve `content` on `listener` (bound, non-blocking) from a thread of its own.
     pub fn start(
@@ -205,11 +249,13 @@ impl HttpServer {
             Content::Live(src) => src.scene().to_json(),
             Content::Replay(rec) => rec.scene.to_json(),
         };
+        let table = Table::new(config.clone(), stats.clone());
         let ctx = Arc::new(Ctx {
             content,
             describe,
             config,
             stats: stats.clone(),
+            table,
         });
         let stop = Arc::new(Notify::new());
         let rt = tokio::runtime::Builder::new_current_thread()
@@ -220,7 +266,7 @@ impl HttpServer {
             .name("vmp-http".into())
             .spawn(move || {
                 rt.block_on(async move {
-                    let listener = match TcpListener::from_std(listener) {
+                    let listener = match listen_deep(listener) {
                         Ok(l) => l,
                         Err(e) => {
                             tracing::error!("http: {e}");
@@ -270,29 +316,10 @@ impl Drop for HttpServer {
     }
 }
 
-/// Releases a slot of a counter when dropped.
-struct Slot<'a>(&'a AtomicUsize);
-
-impl<'a> Slot<'a> {
-    fn take(c: &'a AtomicUsize, max: usize) -> Option<Slot<'a>> {
-        c.fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
-            (n < max).then_some(n + 1)
-        })
-        .ok()
-        .map(|_| Slot(c))
-    }
-}
-
-impl Drop for Slot<'_> {
-    fn drop(&mut self) {
-        self.0.fetch_sub(1, Ordering::AcqRel);
-    }
-}
-
 async fn accept_loop(listener: TcpListener, ctx: Arc<Ctx>) {
     loop {
-        let stream = match listener.accept().await {
-            Ok((s, _)) => s,
+        let (stream, peer) = match listener.accept().await {
+            Ok(s) => s,
             Err(_) => {
                 // Out of descriptors or a connection reset before accept: wait a little.
                 HttpStats::inc(&ctx.stats.accept_errors);
@@ -300,21 +327,52 @@ async fn accept_loop(listener: TcpListener, ctx: Arc<Ctx>) {
                 continue;
             }
         };
-        let ctx = ctx.clone();
-        if ctx.stats.connections.load(Ordering::Acquire) >= ctx.config.max_connections {
-            HttpStats::inc(&ctx.stats.connections_refused);
-            // One non-blocking write, never a wait: a fresh socket has room for it.
-            let resp = head_bytes(503, "text/plain; charset=utf-8", 0, &[]);
-            let _ = stream.try_write(&resp);
-            continue;
-        }
-        tokio::spawn(async move {
-            let Some(_slot) = Slot::take(&ctx.stats.connections, ctx.config.max_connections) else {
+        match ctx.table.admit(Source::of(peer.ip())) {
+            Ok(ticket) => {
+                let ctx = ctx.clone();
+                tokio::spawn(async move { connection(stream, &ctx, ticket).await });
+            }
+            Err(why) => {
                 HttpStats::inc(&ctx.stats.connections_refused);
-                return;
-            };
-            connection(stream, &ctx).await;
-        });
+                let body = match why {
+                    Refused::Source => format!(
+                        "too many connections from {}: at most {} at once from one address\n",
+                        Source::of(peer.ip()),
+                        ctx.config.max_connections_per_source
+                    ),
+                    Refused::All => format!(
+                        "too many connections: {} are being answered\n",
+                        ctx.config.max_connections
+                    ),
+                };
+                tell_and_close(stream, &busy(body, "1"));
+            }
+        }
+        // Let the connections whose head has arrived be read before the next accept: under a
+        // flood of connections, the newest head-less one (a probe's) is given up only after
+        // the connections accepted after it, and they come one at a time.
+        tokio::task::yield_now().await;
+    }
+}
+
+/// A 503 with `Retry-After: retry` (s) and `body`.
+fn busy(body: String, retry: &str) -> Vec<u8> {
+    let mut bytes = head_bytes(
+        503,
+        "text/plain; charset=utf-8",
+        body.len(),
+        &[("Retry-After", retry.to_string())],
+    );
+    bytes.extend_from_slice(body.as_bytes());
+    bytes
+}
+
+/// One non-blocking write of `bytes` (a fresh socket has room for them; never a wait), then
+/// the close. On the standard socket: tokio's would wait for the runtime to have seen it
+/// writable.
+fn tell_and_close(stream: TcpStream, bytes: &[u8]) {
+    if let Ok(mut s) = stream.into_std() {
+        let _ = s.write(bytes);
     }
 }
 
@@ -464,10 +522,22 @@ async fn send(stream: &mut TcpStream, r: Response, head_only: bool, t: Duration)
     let _ = stream.shutdown().await;
 }
 
-async fn connection(mut stream: TcpStream, ctx: &Ctx) {
+async fn connection(mut stream: TcpStream, ctx: &Ctx, ticket: Ticket) {
     let t = ctx.config.write_timeout;
-    let head = match tokio::time::timeout(ctx.config.request_timeout, read_head(&mut stream)).await
-    {
+    let read = tokio::time::timeout(ctx.config.request_timeout, read_head(&mut stream));
+    let head = tokio::select! {
+        r = read => r,
+        _ = ticket.evicted.notified() => {
+            let body = "closed to make room: no complete request head came\n".to_string();
+            return tell_and_close(stream, &busy(body, "1"));
+        }
+    };
+    if !ticket.head_done() {
+        // Given up just as its head came: answered as if the notice had come first.
+        let body = "closed to make room: no complete request head came\n".to_string();
+        return tell_and_close(stream, &busy(body, "1"));
+    }
+    let head = match head {
         Err(_) => {
             HttpStats::inc(&ctx.stats.bad_requests);
             let r = Response::text(408, "no complete request in time\n".into());
@@ -511,7 +581,7 @@ async fn connection(mut stream: TcpStream, ctx: &Ctx) {
     }
     if req.path == "/api/stream" {
         if let Content::Live(src) = &ctx.content {
-            return stream_route(stream, ctx, src.as_ref(), req.query, head_only).await;
+            return stream_route(stream, ctx, &ticket, src.as_ref(), req.query, head_only).await;
         }
     }
     let r = route(ctx, &req);
@@ -594,6 +664,7 @@ fn set_send_buffer(stream: &TcpStream, bytes: i32) {
 async fn stream_route(
     mut stream: TcpStream,
     ctx: &Ctx,
+    ticket: &Ticket,
     src: &dyn LiveSource,
     query: &str,
     head_only: bool,
@@ -612,18 +683,24 @@ async fn stream_route(
             .await;
         }
     };
-    let Some(_slot) = Slot::take(&ctx.stats.streams_active, ctx.config.max_streams) else {
+    if let Err(why) = ticket.start_stream() {
         HttpStats::inc(&ctx.stats.streams_refused);
-        let mut r = Response::text(
-            503,
-            format!(
+        let c = &ctx.config;
+        let text = match why {
+            Refused::All => format!(
                 "too many live clients: {} pages are open (at most {}); close one and reload\n",
-                ctx.config.max_streams, ctx.config.max_streams
+                c.max_streams, c.max_streams
             ),
-        );
+            Refused::Source => format!(
+                "too many live clients from this address: at most {} pages from one address \
+                 (of {} in all); close one and reload\n",
+                c.max_streams_per_source, c.max_streams
+            ),
+        };
+        let mut r = Response::text(503, text);
         r.extra.push(("Retry-After", "5".into()));
         return send(&mut stream, r, head_only, t).await;
-    };
+    }
     HttpStats::inc(&ctx.stats.streams_started);
     let _ = stream.set_nodelay(true);
     set_send_buffer(&stream, STREAM_SNDBUF);
@@ -736,17 +813,5 @@ mod tests {
             let e = stream_rate(bad, 100.0).unwrap_err().to_string();
             assert!(e.contains("from 1 to 100"), "{bad}: {e}");
         }
-    }
-
-    #[test]
-    fn slots_are_bounded_and_released() {
-        let c = AtomicUsize::new(0);
-        let a = Slot::take(&c, 2).expect("first");
-        let b = Slot::take(&c, 2).expect("second");
-        assert!(Slot::take(&c, 2).is_none());
-        drop(a);
-        let _c = Slot::take(&c, 2).expect("freed");
-        drop(b);
-        assert_eq!(c.load(Ordering::Relaxed), 1);
     }
 }

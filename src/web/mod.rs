@@ -16,6 +16,8 @@
 //!   ([`Recording`]), each channel the file's, derived (labelled) or absent.
 //! - [`page`]: the page itself (`web/`), embedded in the binary.
 //! - [`view`]: `vmp view`; [`probe`]: `vmp health`, the container's health check.
+//! - `table`: the HTTP port's connection table (per-source bounds, which connection a full
+//!   table gives up).
 //! - [`client`]: live pages without a browser, for `vmp bench-serve`.
 //! - [`live`]: what `vmp serve`'s worker and driver publish ([`LiveHub`], the daemon's
 //!   [`LiveSource`]), without ever waiting for the HTTP side.
@@ -33,6 +35,7 @@ pub mod page;
 pub mod probe;
 pub mod replay;
 pub mod scene;
+mod table;
 pub mod view;
 
 use std::collections::BTreeMap;

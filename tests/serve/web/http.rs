@@ -279,8 +279,11 @@ fn a_client_that_stops_reading_is_dropped_and_holds_nothing() {
     server.stop();
 }
 
+/// Issue 28: connections that sent no request head make room for a newcomer (the first
+/// accepted first, told with a 503 and `Retry-After`); a table of connections being answered
+/// refuses the newcomer at once.
 #[test]
-fn connections_past_the_limit_are_refused_at_once() {
+fn head_less_connections_make_room_and_a_busy_table_refuses_at_once() {
     let fake = Fake::new(&platform("t3r3.toml"));
     let server = fake.serve(HttpConfig {
         max_connections: 3,
@@ -288,7 +291,7 @@ fn connections_past_the_limit_are_refused_at_once() {
         ..HttpConfig::default()
     });
     let addr = server.local_addr();
-    let idle: Vec<TcpStream> = (0..3)
+    let mut idle: Vec<TcpStream> = (0..3)
         .map(|_| TcpStream::connect(addr).expect("c"))
         .collect();
     let stats = server.stats().clone();
@@ -297,18 +300,32 @@ fn connections_past_the_limit_are_refused_at_once() {
         Duration::from_secs(10),
         || stats.connections.load(Ordering::Acquire) == 3,
     );
-    // At once: not after the 10 s the idle ones may take to send their request.
+    // At once, not after the 10 s the idle ones may take: the oldest idle one made room.
+    let t = Instant::now();
+    assert_eq!(get(addr, "/health").status, 200);
+    assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
+    assert_eq!(HttpStats::get(&stats.connections_evicted), 1);
+    idle[0]
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .expect("timeout");
+    let mut told = Vec::new();
+    let _ = idle[0].read_to_end(&mut told);
+    let told = super::fake::parse_reply(&told);
+    assert_eq!(told.status, 503, "{}", told.head);
+    assert!(told.head.contains("Retry-After"), "{}", told.head);
+    drop(idle);
+    wait_until("the idle connections gone", Duration::from_secs(5), || {
+        stats.connections.load(Ordering::Acquire) == 0
+    });
+    // Three streams: nothing to give up, so a newcomer is refused at once.
+    let _streams: Vec<_> = (0..3).map(|_| open_stream(addr, 50)).collect();
     let t = Instant::now();
     let r = get(addr, "/");
     assert_eq!(r.status, 503);
+    assert!(r.head.contains("Retry-After"), "{}", r.head);
     assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
     assert_eq!(HttpStats::get(&stats.connections_refused), 1);
-    drop(idle);
-    wait_until("the idle connections gone", Duration::from_secs(12), || {
-        get(addr, "/health").status == 200
-    });
     // Stopping does not wait for open streams.
-    let _streams: Vec<_> = (0..2).map(|_| open_stream(addr, 50)).collect();
     let t = Instant::now();
     server.stop();
     assert!(
@@ -316,6 +333,50 @@ fn connections_past_the_limit_are_refused_at_once() {
         "stop took {:?}",
         t.elapsed()
     );
+}
+
+/// Issue 28: one source holds at most `max_streams_per_source` live streams (the rest 503 with
+/// `Retry-After`, saying so) and `max_connections_per_source` connections (a newcomer from it
+/// gives up its own oldest idle one, never another source's).
+#[test]
+fn one_source_is_bounded_in_streams_and_connections() {
+    let fake = Fake::new(&platform("t3r3.toml"));
+    let server = fake.serve(HttpConfig {
+        max_streams_per_source: 2,
+        max_connections_per_source: 4,
+        request_timeout: Duration::from_secs(10),
+        ..HttpConfig::default()
+    });
+    let addr = server.local_addr();
+    let (a, _ra) = open_stream(addr, 10);
+    let (b, _rb) = open_stream(addr, 10);
+    assert_eq!((a, b), (200, 200));
+    let third = get(addr, "/api/stream?hz=10");
+    assert_eq!(third.status, 503);
+    assert!(third.head.contains("Retry-After"));
+    assert!(third.body.contains("from this address"), "{}", third.body);
+    // Two streams and two idle connections: the source is at its bound; a third idle one
+    // gives up the first.
+    let stats = server.stats().clone();
+    let mut first = TcpStream::connect(addr).expect("c");
+    let _second = TcpStream::connect(addr).expect("c");
+    wait_until("four connections", Duration::from_secs(5), || {
+        stats.connections.load(Ordering::Acquire) == 4
+    });
+    let _third = TcpStream::connect(addr).expect("c");
+    first
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .expect("timeout");
+    let mut told = Vec::new();
+    let _ = first.read_to_end(&mut told);
+    assert_eq!(super::fake::parse_reply(&told).status, 503);
+    assert_eq!(HttpStats::get(&stats.connections_evicted), 1);
+    assert_eq!(
+        stats.streams_active.load(Ordering::Relaxed),
+        2,
+        "the streams stay"
+    );
+    server.stop();
 }
 
 #[test]
