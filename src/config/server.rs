@@ -149,11 +149,17 @@ pub struct ServerSettings {
     pub udp_peer_rate_hz: f64,
     /// Most TCP connections open at once (every listener together; lowered, with a warning, to
     /// what the descriptor limit `ulimit -n` leaves room for). When all are taken, the least
-    /// recently active one that does not command is closed to make room; when every one
-    /// commands, the newcomer is turned away. Together with the serial ports at most 64 (the
+    /// recently active one that does not command, of the source holding the most, is closed
+    /// to make room; when every one commands, the newcomer is turned away. Together with the serial ports at most 64 (the
     /// stream peers a dialect keeps). 1..=64. Default 32.
     #[serde(default = "default_tcp_max_connections")]
     pub tcp_max_connections: usize,
+    /// Most TCP connections from one source address (an IPv4 address, an IPv6 /64) at once;
+    /// a newcomer from a source that holds this many closes that source's least recently
+    /// active connection that does not command (never another source's), so one host
+    /// re-opening connections cannot push out the others. 1..=64. Default 8.
+    #[serde(default = "default_tcp_max_per_source")]
+    pub tcp_max_per_source: usize,
     /// A TCP connection that is not the commanding host and has been silent this long (s:
     /// nothing read from it, nothing written to it) is closed. Default 30.
     #[serde(default = "default_tcp_idle_timeout_s")]
@@ -292,6 +298,9 @@ pub fn default_udp_peer_rate_hz() -> f64 {
 pub fn default_tcp_max_connections() -> usize {
     32
 }
+pub fn default_tcp_max_per_source() -> usize {
+    8
+}
 pub fn default_tcp_idle_timeout_s() -> f64 {
     30.0
 }
@@ -330,6 +339,7 @@ impl Default for ServerSettings {
             udp_receive_buffer: default_udp_receive_buffer(),
             udp_peer_rate_hz: default_udp_peer_rate_hz(),
             tcp_max_connections: default_tcp_max_connections(),
+            tcp_max_per_source: default_tcp_max_per_source(),
             tcp_idle_timeout_s: default_tcp_idle_timeout_s(),
             tcp_peer_queue_bytes: default_tcp_peer_queue_bytes(),
             plant_refresh_hz: default_plant_refresh_hz(),
@@ -534,6 +544,7 @@ impl ServerSettings {
                 4096..=1 << 30,
             ),
             ("tcp_max_connections", self.tcp_max_connections, 1..=64),
+            ("tcp_max_per_source", self.tcp_max_per_source, 1..=64),
             (
                 "tcp_peer_queue_bytes",
                 self.tcp_peer_queue_bytes,
@@ -695,6 +706,7 @@ mod tests {
             ("[server]\nudp_receive_buffer = 100\n", "udp_receive_buffer"),
             ("[server]\nudp_peer_rate_hz = -1.0\n", "udp_peer_rate_hz"),
             ("[server]\ntcp_max_connections = 0\n", "tcp_max_connections"),
+            ("[server]\ntcp_max_per_source = 0\n", "tcp_max_per_source"),
             ("[server]\ntcp_idle_timeout_s = 0.0\n", "tcp_idle_timeout_s"),
             (
                 "[server]\ntcp_peer_queue_bytes = 10\n",

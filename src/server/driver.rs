@@ -23,6 +23,7 @@ use std::sync::Arc;
 
 use tokio::sync::Notify;
 use tracing::Level;
+use vmp_protocol::sources::{self, Admission, Source};
 use vmp_protocol::{AllowList, Dialect, Event, Farewell, Instant, Peer, PeerClass, Stats};
 
 use super::budget::Budgets;
@@ -112,6 +113,8 @@ pub struct NetLimits {
     pub udp_peer_rate_hz: f64,
     /// `tcp_max_connections`, lowered to what the descriptor limit leaves room for.
     pub tcp_max_connections: usize,
+    /// `tcp_max_per_source`.
+    pub tcp_max_per_source: usize,
     /// `tcp_idle_timeout_s`.
     pub tcp_idle_timeout: std::time::Duration,
     /// `tcp_peer_queue_bytes`.
@@ -133,6 +136,7 @@ impl NetLimits {
         NetLimits {
             udp_peer_rate_hz: s.udp_peer_rate_hz,
             tcp_max_connections: max,
+            tcp_max_per_source: s.tcp_max_per_source,
             tcp_idle_timeout: std::time::Duration::from_secs_f64(s.tcp_idle_timeout_s),
             tcp_peer_queue_bytes: s.tcp_peer_queue_bytes,
         }
@@ -142,8 +146,9 @@ impl NetLimits {
 /// Why the driver closes a TCP connection itself.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum TcpClose {
-    /// The table was full: the least recently active connection that does not command made
-    /// room for a new one.
+    /// The table was full, or the newcomer's source held `tcp_max_per_source`: the least
+    /// recently active connection that does not command (of that source; of the source
+    /// holding the most) made room for a new one.
     Evicted,
     /// Every open connection commands (or the limit is 0): the newcomer is turned away.
     Full,
@@ -412,25 +417,36 @@ impl Driver {
     }
 
     /// A new TCP connection (allowed): its tasks, and whether it is admitted (if not, it was
-    /// told and is closed once the writer has handed that over). A full table makes room by
-    /// closing the least recently active connection that does not command.
+    /// told and is closed once the writer has handed that over). A source holding
+    /// `tcp_max_per_source` makes room by closing its own least recently active connection
+    /// that does not command, a full table by closing that of the source holding the most
+    /// ([`sources::admit`]).
     pub fn tcp_admit(&mut self, from: SocketAddr) -> (ConnTasks, bool) {
         let now = self.now();
         self.counters.tcp_connections += 1;
-        if self.tcp.len() >= self.limits.tcp_max_connections {
-            let victim = self
-                .tcp
-                .activity()
-                .filter(|(a, _)| !self.is_commander(&Peer::Tcp(*a)))
-                .min_by_key(|(a, t)| (*t, *a))
-                .map(|(a, _)| a);
-            match victim {
-                Some(v) => self.close_tcp(now, v, TcpClose::Evicted),
-                None => {
-                    let tasks = self.tcp.insert(from);
-                    self.close_tcp(now, from, TcpClose::Full);
-                    return (tasks, false);
-                }
+        let entries: Vec<_> = self
+            .tcp
+            .activity()
+            .map(|(a, t)| sources::Entry {
+                key: a,
+                source: Source::of(a.ip()),
+                since: (t, a),
+                evictable: !self.is_commander(&Peer::Tcp(a)),
+            })
+            .collect();
+        let limits = &self.limits;
+        match sources::admit(
+            entries,
+            Source::of(from.ip()),
+            limits.tcp_max_per_source,
+            limits.tcp_max_connections,
+        ) {
+            Admission::Room => {}
+            Admission::Evict { key, .. } => self.close_tcp(now, key, TcpClose::Evicted),
+            Admission::Refuse { .. } => {
+                let tasks = self.tcp.insert(from);
+                self.close_tcp(now, from, TcpClose::Full);
+                return (tasks, false);
             }
         }
         (self.tcp.insert(from), true)
