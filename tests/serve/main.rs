@@ -12,6 +12,7 @@ mod fit_live;
 
 mod serve_clients;
 mod serve_config;
+mod serve_exhaustion;
 mod serve_faults;
 mod serve_hardening;
 mod serve_moog_reference_host;
