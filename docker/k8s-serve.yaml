@@ -6,8 +6,21 @@
 #   kubectl port-forward service/vmp 7480:7480     # then open http://localhost:7480/
 #
 # The probes are the daemon's own GET /health: 200 while the physics thread ticks and every
-# transport is bound, 503 otherwise (a stopped worker, a daemon shutting down). Readiness takes
-# the pod out of the Service at once; liveness restarts it after 3 failures in a row.
+# transport is bound, 503 otherwise (a stopped worker, a daemon shutting down).
+#
+# What the port promises under abuse (docs/web.md, "Under abuse"): connections that send no
+# request head never keep /health out, and one source holds at most 16 connections, so another
+# host's flood of idle, slow or re-opened connections costs a probe milliseconds, not an answer
+# (measured on loopback: every probe 200, the slowest a few hundred ms on a loaded 2-core
+# machine). The probes are set so that a short burst of slow answers cannot take the pod out or
+# restart it, while a real failure (503: the physics stopped, shutting down) still acts fast:
+# - timeoutSeconds 3: well above the slowest answer seen under a flood, so a slow answer is
+#   not a failure;
+# - readiness failureThreshold 2 every 5 s: out of the Service after 5-10 s of failures (a 503
+#   at shutdown still takes it out within one period of the second failure), never on one
+#   lost probe: leaving the Service stops the controller traffic and the watchdog parks;
+# - liveness failureThreshold 6 every 10 s: restarted only after a minute of failures, far
+#   longer than any burst, while a stopped physics thread (503 every probe) is still restarted.
 #
 # /metrics is Prometheus' text format; the annotations below are what the common
 # `kubernetes-pods` scrape job reads (a Prometheus Operator user writes a PodMonitor instead).
@@ -52,14 +65,14 @@ spec:
           readinessProbe:
             httpGet: {path: /health, port: http}
             periodSeconds: 5
-            timeoutSeconds: 2
-            failureThreshold: 1
+            timeoutSeconds: 3
+            failureThreshold: 2
           livenessProbe:
             httpGet: {path: /health, port: http}
             initialDelaySeconds: 5
             periodSeconds: 10
-            timeoutSeconds: 2
-            failureThreshold: 3
+            timeoutSeconds: 3
+            failureThreshold: 6
           resources:
             requests: {cpu: "1", memory: 64Mi}
             limits: {memory: 256Mi}
