@@ -544,10 +544,9 @@ fn health_answers_while_one_source_exhausts_the_http_port() {
         sample(&last, "vmp_http_connections_evicted_total").unwrap_or(0.0) > 0.0,
         "{last}"
     );
-    assert!(
-        sample(&last, "vmp_http_streams_refused_total").unwrap_or(0.0) > 0.0,
-        "{last}"
-    );
+    // (Whether the attacker's own stream requests reach the stream bound depends on its own
+    // churn: under load it evicts them before their heads are read. The bound itself is
+    // web::http::one_source_is_bounded_in_streams_and_connections.)
     page.expect("a page from another source gets its stream");
     assert!(
         session.missed.is_empty(),
