@@ -123,6 +123,32 @@ pub fn parse_commands(
     origin: &str,
     platform: &Platform,
 ) -> Result<Commands, InputError> {
+    parse(text, origin, platform, Travel::Checked)
+}
+
+/// As [`parse_commands`], but target rows may lie outside the travel, into the end stops: for
+/// tests of the stops themselves. No command of the binary takes this path.
+pub fn parse_commands_past_travel(
+    text: &str,
+    origin: &str,
+    platform: &Platform,
+) -> Result<Commands, InputError> {
+    parse(text, origin, platform, Travel::Unchecked)
+}
+
+/// Whether target rows are checked against the travel.
+#[derive(Clone, Copy, PartialEq)]
+enum Travel {
+    Checked,
+    Unchecked,
+}
+
+fn parse(
+    text: &str,
+    origin: &str,
+    platform: &Platform,
+    travel: Travel,
+) -> Result<Commands, InputError> {
     let rate = platform.file.controller.rate_hz;
     let mut lines = text
         .lines()
@@ -155,16 +181,17 @@ pub fn parse_commands(
         let targets = match kind {
             InputKind::Targets => {
                 let q = values[1..].to_vec();
-                platform
-                    .kinematics
-                    .check_travel(&q)
-                    .map_err(|source| InputError::OutOfTravel {
-                        path: origin.to_string(),
-                        line: lineno,
-                        row: out.times.len() + 1,
-                        t,
-                        source,
-                    })?;
+                let checked = match travel {
+                    Travel::Checked => platform.kinematics.check_travel(&q),
+                    Travel::Unchecked => Ok(()),
+                };
+                checked.map_err(|source| InputError::OutOfTravel {
+                    path: origin.to_string(),
+                    line: lineno,
+                    row: out.times.len() + 1,
+                    t,
+                    source,
+                })?;
                 q
             }
             InputKind::Poses => {

@@ -4,7 +4,7 @@
 use crate::common;
 use common::*;
 
-use vmp::batch::run::{parse_commands, simulate, RunOptions};
+use vmp::batch::run::{parse_commands, parse_commands_past_travel, simulate, RunOptions};
 use vmp::config::{self, Platform};
 use vmp::sim::{flags, Sim, Snapshot};
 
@@ -184,7 +184,7 @@ fn an_actuator_driven_into_its_end_stop_shows_the_flag_and_stays_sane() {
         "t,m1,m2,m3,m4,m5,m6\n0,{mid},{mid},{mid},{mid},{mid},{mid}\n0.2,{},{mid},{mid},{mid},{mid},{mid}\n2.5,{mid},{mid},{mid},{mid},{mid},{mid}\n",
         hi + 0.05
     );
-    let cmds = parse_commands(&text, "inline", &p).unwrap();
+    let cmds = parse_commands_past_travel(&text, "inline", &p).unwrap();
     let mut flagged = 0;
     let mut longest: f64 = 0.0;
     let mut last = None;

@@ -4,7 +4,9 @@
 use crate::common;
 use common::*;
 
-use vmp::batch::run::{parse_commands, read_commands, simulate, RunOptions};
+use vmp::batch::run::{
+    parse_commands, parse_commands_past_travel, read_commands, simulate, RunOptions,
+};
 use vmp::config::{self, Platform};
 use vmp::sim::{flags, Sim, Snapshot};
 
@@ -122,7 +124,7 @@ fn a_crank_driven_into_its_end_stop_shows_the_flag_and_stays_sane() {
     let p = platform("t3r3");
     // Motor 1 commanded to 100°: the stop at 80° holds it; the others stay at home.
     let text = "t,m1,m2,m3,m4,m5,m6\n0,0,0,0,0,0,0\n0.5,1.745,0,0,0,0,0\n3,0,0,0,0,0,0\n";
-    let cmds = parse_commands(text, "inline", &p).unwrap();
+    let cmds = parse_commands_past_travel(text, "inline", &p).unwrap();
     let mut flagged = 0;
     let mut max_angle: f64 = 0.0;
     let summary = simulate(
