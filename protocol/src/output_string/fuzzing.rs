@@ -196,6 +196,10 @@ pub fn output_string_stream(data: &[u8]) {
     let (mut b, _) = prepared(&setup, now);
     let mut demands: Vec<Demand> = Vec::new();
     let mut ob = Outputs::default();
+    // What the set-up itself queued (the shutdown's park demand) is drained before any chunk,
+    // as the whole run drains it with its one read: an empty stream has no chunk at all.
+    drain(&mut b, &mut ob);
+    demands.extend(ob.demand_list());
     for c in bytes.chunks(chunk) {
         b.handle_stream(now, PEER, c);
         let mut step = Outputs::default();

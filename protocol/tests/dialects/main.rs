@@ -28,6 +28,7 @@ mod vmp_vectors;
 // Regressions, one module each, named after what broke.
 // A homing took its start point from the plant snapshot held when it started (a 0.18 m jump).
 mod moog_homing_starts_from_a_stale_plant_snapshot;
+mod output_string_harness_lost_the_shutdown_demand;
 // A NaN or out-of-stroke plant snapshot before the first call made every homing demand NaN.
 mod moog_nonfinite_plant_reaches_the_demand;
 // After FAULT 3 → DISABLE → restart the homing ramped from the latched setpoint, not the plant.
