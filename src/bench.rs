@@ -210,7 +210,11 @@ fn start_on(
         let on_listen: OnListen = Box::new(move |kind, a| {
             let _ = tx.send((kind, a));
         });
-        serve(&p, &settings, &ServeOptions::default(), s2, Some(on_listen))
+        let opts = ServeOptions {
+            page: Some(crate::web::live_page),
+            ..ServeOptions::default()
+        };
+        serve(&p, &settings, &opts, s2, Some(on_listen))
     });
     let (mut addr, mut http) = (None, None);
     while addr.is_none() || (live && http.is_none()) {

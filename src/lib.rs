@@ -11,6 +11,8 @@
 //! - [`client`]: hosts of the daemon's dialects (the benchmark's and the tests').
 //! - [`bench`]: `vmp bench-serve`, the daemon's latency and memory on this machine.
 //! - [`error`]: what the rooms' errors share (an error with its causes in one line).
+//! - [`telemetry`]: what a running platform shows (the [`telemetry::LiveSource`] the daemon
+//!   implements and `web` serves), the page's scene, the Prometheus format.
 //! - [`web`]: the live view in the browser, `/metrics`, `/health`, and `vmp view`.
 //! - [`sys`]: the one room that talks to the operating system (every `unsafe` is there).
 
@@ -29,4 +31,5 @@ pub mod shadow;
 pub mod sim;
 #[allow(unsafe_code)]
 pub mod sys;
+pub mod telemetry;
 pub mod web;

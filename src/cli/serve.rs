@@ -64,6 +64,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<ExitCode> {
         strict: args.strict,
         signals: true,
         announce: true,
+        page: Some(vmp::web::live_page),
     };
     let report = server::serve(&platform, &settings, &opts, StopHandle::new(), None)?;
     Ok(ExitCode::from(report.exit_code(args.strict)))

@@ -3,7 +3,7 @@
 //! Printed in the metrics line and the exit summary, returned in the [`super::ServeReport`];
 //! the live view and `/metrics` show the traffic per transport too.
 
-use crate::web::TransportCounters;
+use crate::telemetry::TransportCounters;
 
 /// The driver's own counters.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]

@@ -28,6 +28,7 @@ use vmp_protocol::{AllowList, Dialect, Event, Farewell, Instant, Peer, PeerClass
 
 use super::budget::Budgets;
 use super::counters::Counters;
+use super::live::LiveFeed;
 use super::log::{self, Limiters};
 use super::report::Conformance;
 use super::serial::{SendOutcome, SerialOut};
@@ -39,7 +40,6 @@ use super::udp::{self, UdpOut};
 use super::worker::{DemandQueue, DemandSlot, Record, WorkerShared, DEMAND_DELAY_TICKS};
 use crate::sim::{Snapshot, MAX_ACTUATORS};
 use crate::sys::socket::{is_icmp_report, Unreachable};
-use crate::web::LiveFeed;
 
 /// Timing of the driver's own chores.
 #[derive(Copy, Clone, Debug)]

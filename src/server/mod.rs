@@ -17,7 +17,8 @@
 //! - [`timer`]: the driver's microsecond timer (a Linux timerfd).
 //! - [`counters`], [`stop`]: what the driver counts; how a server is asked to stop.
 //! - [`log`]: the log (`tracing`; human lines or JSON), with its rate limits.
-//! - [`live`]: the live view's port, hub and server (`[server] http`, [`crate::web`]).
+//! - [`live`]: the live view's port, the state the worker and driver publish for it, and the
+//!   page it is handed ([`ServeOptions::page`]; `[server] http`).
 //! - [`recorder`], [`report`]: the CSV recorder and the host conformance report.
 //! - [`output_string`]: what `vmp check` prints of an output-string `[server]`.
 //!
@@ -55,6 +56,7 @@ use vmp_protocol::{Dialect, PlatformInfo, Stats};
 
 use crate::config::Platform;
 use crate::sim::Sim;
+use crate::telemetry::StartPage;
 pub use counters::Counters;
 pub use error::ServeError;
 pub use settings::{DialectKind, ServerSettings};
@@ -76,6 +78,9 @@ pub struct ServeOptions {
     /// Print `listening udp ADDR` / `listening tcp ADDR` / `listening serial LINK -> /dev/pts/N`
     /// on stdout (flushed), then `listening http ADDR` when the live view is served.
     pub announce: bool,
+    /// What serves the live view (`[server] http`): the web room's `web::live_page`. Without
+    /// one the port is not bound, whatever `[server] http` says.
+    pub page: Option<StartPage>,
 }
 
 /// What a finished serve run did.
@@ -180,11 +185,14 @@ struct Endpoints {
 }
 
 impl Endpoints {
-    fn open(settings: &ServerSettings) -> Result<Endpoints, ServeError> {
+    fn open(settings: &ServerSettings, page: bool) -> Result<Endpoints, ServeError> {
+        if settings.http.is_some() && !page {
+            tracing::warn!("warning: LIVE VIEW OFF: this caller of serve has no page to serve");
+        }
         Ok(Endpoints {
             udp: udp::bind_all(&settings.udp, settings.udp_receive_buffer)?,
             tcp: tcp::bind_all(&settings.tcp)?,
-            http: live::bind(settings.http),
+            http: live::bind(settings.http.filter(|_| page)),
             serial: serial::open_all(&settings.serial)?,
         })
     }
@@ -198,7 +206,7 @@ pub fn serve(
     stop: StopHandle,
     on_listen: Option<OnListen>,
 ) -> Result<ServeReport, ServeError> {
-    let mut endpoints = Endpoints::open(settings)?;
+    let mut endpoints = Endpoints::open(settings, opts.page.is_some())?;
 
     let info = platform::platform_info(platform);
     let dialect = build_dialect(settings, info, platform)?;
@@ -254,14 +262,17 @@ pub fn serve(
     )
     .map_err(ServeError::Worker)?;
     let shared = worker.shared.clone();
-    let live = live::Live::start(
-        endpoints.http.take(),
-        platform,
-        &dialect_name,
-        &shared,
-        epoch,
-        &stop,
-    );
+    let live = opts.page.and_then(|page| {
+        live::Live::start(
+            endpoints.http.take(),
+            page,
+            platform,
+            &dialect_name,
+            &shared,
+            epoch,
+            &stop,
+        )
+    });
 
     let feed = live.as_ref().map(|l| l.feed(settings, dialect.name()));
     let drv: driver::Shared = Rc::new(RefCell::new(driver::Driver::new(driver::DriverSetup {
@@ -370,7 +381,7 @@ struct Network {
     announce: bool,
     on_listen: Option<OnListen>,
     /// The live view's address and hub, when served.
-    live: Option<(SocketAddr, std::sync::Arc<crate::web::LiveHub>)>,
+    live: Option<(SocketAddr, std::sync::Arc<live::LiveHub>)>,
     /// The line logged once everything is listening.
     banner: String,
 }

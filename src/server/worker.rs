@@ -152,7 +152,7 @@ pub struct WorkerShared {
     /// Set when the physics stopped (diverged).
     pub failed: AtomicBool,
     /// The latest snapshot and the timing histograms, for the live view (never waits).
-    pub live: crate::web::WorkerLive,
+    pub live: super::live::WorkerLive,
 }
 
 /// Lateness histogram: 1 µs buckets up to 10 ms, then one overflow bucket.

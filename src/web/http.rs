@@ -38,9 +38,10 @@ use tokio::sync::Notify;
 
 use vmp_protocol::sources::Source;
 
-use super::metrics::{Exposition, Kind, CONTENT_TYPE as METRICS_TYPE};
 use super::table::{Refused, Table, Ticket};
-use super::{page, Health, LiveMessage, LiveSource, Recording};
+use super::{page, LiveMessage, Recording};
+use crate::telemetry::metrics::{Exposition, Kind, CONTENT_TYPE as METRICS_TYPE};
+use crate::telemetry::{Health, LiveSource};
 
 /// Largest request head (request line and headers), bytes.
 pub const MAX_HEAD: usize = 8192;

@@ -10,8 +10,6 @@
 //! - [`http`]: a small HTTP/1.1 server on its own thread (its own current-thread tokio
 //!   runtime): routes, server-sent events at the rate the page asks for, bounded connections
 //!   and live clients, timeouts. It only reads: nothing it serves can command the platform.
-//! - [`scene`]: the platform description the page draws ([`Scene`], `GET /api/describe`).
-//! - [`metrics`]: the Prometheus text format.
 //! - [`replay`]: a `vmp run` output or a `vmp serve`/`vmp shadow` `--record` file as frames
 //!   ([`Recording`]), each channel the file's, derived (labelled) or absent.
 //! - [`page`]: the page itself (`web/`), embedded in the binary.
@@ -19,160 +17,53 @@
 //! - `table`: the HTTP port's connection table (per-source bounds, which connection a full
 //!   table gives up).
 //! - [`client`]: live pages without a browser, for `vmp bench-serve`.
-//! - [`live`]: what `vmp serve`'s worker and driver publish ([`LiveHub`], the daemon's
-//!   [`LiveSource`]), without ever waiting for the HTTP side.
 //!
-//! The daemon feeds the server through [`LiveSource`]: the description, the latest sampled
-//! [`Frame`], the controller's [`Status`], the recent [`LiveEvent`]s, its metrics and its
-//! [`Health`]. Every call returns at once with a copy: the server never holds anything of the
-//! daemon's across a network write.
+//! The room knows the daemon only as a [`LiveSource`] ([`crate::telemetry`]): the description,
+//! the latest sampled [`Frame`], the controller's [`Status`], the recent [`LiveEvent`]s, its
+//! metrics and its health. Every call returns at once with a copy: the server never holds
+//! anything of the daemon's across a network write. The daemon starts the page through
+//! [`live_page`], which it is handed as a [`crate::telemetry::StartPage`].
 
 pub mod client;
 pub mod http;
-pub mod live;
-pub mod metrics;
 pub mod page;
 pub mod probe;
 pub mod replay;
-pub mod scene;
 mod table;
 pub mod view;
 
-use std::collections::BTreeMap;
+use std::net::{SocketAddr, TcpListener};
+use std::sync::Arc;
 
 use serde::Serialize;
 
 pub use http::{HttpConfig, HttpServer, HttpStats};
-pub use live::{LiveFeed, LiveHub, WorkerLive};
-pub use metrics::Exposition;
 pub use replay::Recording;
-pub use scene::Scene;
 
-use crate::sim::Snapshot;
+use crate::telemetry::{Frame, LiveEvent, LivePage, LiveSource, Status};
 
-/// One sampled state of the machine, as the page draws it.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct Frame {
-    /// Controller tick and simulated time (s).
-    pub tick: u64,
-    pub t: f64,
-    /// True position (crank angle, rad, or length, m) per actuator.
-    pub theta: Vec<f64>,
-    /// Measured (encoder) position per actuator.
-    pub measured: Vec<f64>,
-    /// Target in force per actuator.
-    pub target: Vec<f64>,
-    /// Torque (N·m) or force (N) per actuator.
-    pub effort: Vec<f64>,
-    /// Speed per actuator (rad/s or m/s).
-    pub speed: Vec<f64>,
-    /// Per actuator: [`crate::sim::flags`] bits.
-    pub flags: Vec<u8>,
-    /// Plate pose relative to home [x, y, z, roll, pitch, yaw].
-    pub pose: [f64; 6],
-    /// The virtual IMU: specific force (m/s²) and angular rate (rad/s), sensor frame.
-    pub specific_force: [f64; 3],
-    pub angular_velocity: [f64; 3],
+/// The daemon's live view: `source` served on `listener` with the default [`HttpConfig`] (the
+/// [`crate::telemetry::StartPage`] `vmp serve` hands the daemon).
+pub fn live_page(
+    listener: TcpListener,
+    source: Arc<dyn LiveSource>,
+) -> std::io::Result<Box<dyn LivePage>> {
+    let content = http::Content::Live(source);
+    Ok(Box::new(HttpServer::start(
+        listener,
+        content,
+        HttpConfig::default(),
+    )?))
 }
 
-impl Frame {
-    pub fn from_snapshot(s: &Snapshot) -> Frame {
-        Frame {
-            tick: s.tick,
-            t: s.time,
-            theta: s.theta().to_vec(),
-            measured: s.measured().to_vec(),
-            target: s.target().to_vec(),
-            effort: s.torque().to_vec(),
-            speed: s.speed().to_vec(),
-            flags: s.flags().to_vec(),
-            pose: s.pose,
-            specific_force: s.specific_force,
-            angular_velocity: s.angular_velocity,
-        }
-    }
-}
-
-/// The controller as an operator sees it.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct Status {
-    pub dialect: String,
-    /// The controller's state ("parked", "engaged", "FAULT 3", … the dialect's own names).
-    pub state: String,
-    /// Faults latched since the controller last left a fault.
-    pub faults: Vec<String>,
-    /// The host that commands the platform, if one does ("udp:10.0.0.2:5000").
-    pub host: Option<String>,
-    /// Per transport ("udp", "tcp", "serial"): what came in and went out.
-    pub transports: BTreeMap<String, TransportCounters>,
-    /// Other named counters: ticks, overruns, decode errors, …
-    pub counters: BTreeMap<String, u64>,
-    /// Tick lateness and step time, µs: `lateness_p50`, `lateness_p99`, `lateness_max`, …
-    pub timing_us: BTreeMap<String, f64>,
-    /// Refused commands, by reason.
-    pub refusals: BTreeMap<String, u64>,
-    /// Host conformance rules broken, by rule.
-    pub violations: BTreeMap<String, u64>,
-}
-
-/// One transport's traffic.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct TransportCounters {
-    /// Datagrams (UDP) or chunks read (streams) in, and datagrams or writes out.
-    pub messages_in: u64,
-    pub messages_out: u64,
-    pub bytes_in: u64,
-    pub bytes_out: u64,
-}
-
-impl TransportCounters {
-    /// One message of `bytes` in.
-    pub fn count_in(&mut self, bytes: usize) {
-        self.messages_in += 1;
-        self.bytes_in += bytes as u64;
+impl LivePage for HttpServer {
+    fn addr(&self) -> SocketAddr {
+        self.local_addr()
     }
 
-    /// One message of `bytes` out.
-    pub fn count_out(&mut self, bytes: usize) {
-        self.messages_out += 1;
-        self.bytes_out += bytes as u64;
+    fn stop(self: Box<Self>) {
+        HttpServer::stop(*self);
     }
-}
-
-/// Something that happened, as the page lists it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct LiveEvent {
-    /// Increases by one per event; the stream sends each event once.
-    pub seq: u64,
-    /// Daemon time, s.
-    pub t: f64,
-    /// "violation", "fault", "state", "refused".
-    pub kind: &'static str,
-    /// The rule, fault or state name.
-    pub name: String,
-    pub detail: String,
-}
-
-/// Whether the daemon does its job (`GET /health`).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Health {
-    Ok,
-    /// Why not (the worker stopped ticking, a transport is not bound, …).
-    Unavailable(String),
-}
-
-/// What the daemon shows the HTTP side. Every method returns at once with a copy.
-pub trait LiveSource: Send + Sync + 'static {
-    /// The platform (fixed for the run).
-    fn scene(&self) -> &Scene;
-    /// The latest sampled snapshot (None before the first tick).
-    fn frame(&self) -> Option<Frame>;
-    fn status(&self) -> Status;
-    /// Events with `seq > after`, oldest first, at most `max` (the newest of them).
-    fn events_after(&self, after: u64, max: usize) -> Vec<LiveEvent>;
-    /// Append the daemon's metrics.
-    fn metrics(&self, out: &mut Exposition);
-    fn health(&self) -> Health;
 }
 
 /// One message of the live stream (and the body of `GET /api/snapshot`).

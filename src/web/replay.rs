@@ -22,9 +22,9 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::Scene;
 use crate::config::Platform;
 use crate::recording::col;
+use crate::telemetry::Scene;
 
 /// Frames per second kept at most.
 pub const MAX_FRAME_RATE: f64 = 200.0;
@@ -658,8 +658,8 @@ fn code(
 /// The name of state `code` in `dialect`'s codes, as its controller reports it (vmp: the
 /// feedback's state byte; Moog: bits 0–3 of the status word); a code the dialect does not
 /// define is "unknown state N".
-pub fn state_name(dialect: crate::server::DialectKind, code: u32) -> String {
-    use crate::server::DialectKind;
+pub fn state_name(dialect: crate::config::DialectKind, code: u32) -> String {
+    use crate::config::DialectKind;
     use vmp_protocol::moog::wire::{status, MachineState};
     use vmp_protocol::vmp::wire::WireState;
     let known: Option<&str> = match dialect {
@@ -817,7 +817,7 @@ mod tests {
     /// A `vmp shadow --record` file of `kind`, written by the shadow's own recorder from
     /// `obs(k)` (feedback k at 100 Hz, the model's demand in force `target(k)`); its text.
     fn shadow_file(
-        kind: crate::server::DialectKind,
+        kind: crate::config::DialectKind,
         n: usize,
         rows: usize,
         obs: impl Fn(usize) -> crate::shadow::decode::Observation,
@@ -870,7 +870,7 @@ mod tests {
         // The demand in force leads the pose by 10 mm on every actuator: a replay that shows
         // the targets as the lengths is told apart from one that shows the pose's.
         let text = shadow_file(
-            crate::server::DialectKind::Moog6dof2000e,
+            crate::config::DialectKind::Moog6dof2000e,
             6,
             50,
             |k| Observation {
@@ -954,7 +954,7 @@ mod tests {
         use crate::shadow::decode::Observation;
         let p = shipped("t3r3.toml");
         let text = shadow_file(
-            crate::server::DialectKind::Vmp,
+            crate::config::DialectKind::Vmp,
             6,
             30,
             |k| {
@@ -1025,7 +1025,7 @@ mod tests {
         let n = p.actuator_count();
         let home = p.kinematics.inverse(&[0.0; 6]).expect("home");
         let text = shadow_file(
-            crate::server::DialectKind::Smc3,
+            crate::config::DialectKind::Smc3,
             n,
             10,
             |_| Observation {
@@ -1094,7 +1094,7 @@ mod tests {
     /// a state); a code that is not a whole number is refused with its line.
     #[test]
     fn a_shadow_recordings_state_is_named_in_its_dialect() {
-        use crate::server::DialectKind;
+        use crate::config::DialectKind;
         use crate::shadow::decode::Observation;
         let vmp = shipped("t3r3.toml");
         assert_eq!(vmp.server.dialect, DialectKind::Vmp);

@@ -16,7 +16,7 @@ const LAYERS: &[&[&str]] = &[
     &["kinematics", "sys", "error"],
     &["config"],
     &["sim"],
-    &["recording"],
+    &["recording", "telemetry"],
     &["batch", "server", "client"],
     &["web", "shadow", "bench", "cueing"],
     &["cli"],
@@ -40,11 +40,8 @@ const SIDEWAYS: &[(&str, &str, &str)] = &[
 
 /// Edges the layering does not allow yet, each to be removed by the work named (issue 21).
 /// The test fails when one of them is gone, so that the list only shrinks.
-const PENDING: &[(&str, &str, &str)] = &[(
-    "server",
-    "web",
-    "the daemon holds the live view's hub and feed: web is to read the daemon through a trait",
-)];
+/// (None left: the daemon reaches the live view through `telemetry`'s `LiveSource`.)
+const PENDING: &[(&str, &str, &str)] = &[];
 
 fn layer(room: &str) -> Option<usize> {
     LAYERS.iter().position(|l| l.contains(&room))

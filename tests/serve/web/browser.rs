@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use serde_json::Value;
+use vmp::telemetry::TransportCounters;
 use vmp::web::http::HttpConfig;
-use vmp::web::TransportCounters;
 
 use super::cdp::{browser_or_skip, Browser};
 use super::fake::{platform, Fake};

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use vmp::config::Platform;
 use vmp::kinematics::{Kinematics, Pose};
+use vmp::telemetry::{Exposition, Frame, Health, LiveEvent, LiveSource, Scene, Status};
 use vmp::web::http::{self, Content, HttpConfig, HttpServer};
-use vmp::web::{Exposition, Frame, Health, LiveEvent, LiveSource, Scene, Status};
 
 pub fn platform(name: &str) -> Platform {
     let p = format!("{}/config/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -121,7 +121,7 @@ impl LiveSource for Fake {
         out.single(
             "vmp_fake_ticks_total",
             "Ticks of the fake.",
-            vmp::web::metrics::Kind::Counter,
+            vmp::telemetry::metrics::Kind::Counter,
             self.start.elapsed().as_millis() as f64,
         );
     }
