@@ -40,6 +40,7 @@ mod error;
 pub mod flood;
 mod latency;
 pub mod shadow;
+mod strings;
 use client::{stream, Client, Exchange};
 pub use error::BenchError;
 pub use flood::FloodKind;
@@ -53,6 +54,9 @@ pub struct BenchSettings {
     pub duration: f64,
     /// 60 s latency phase (overrides --duration).
     pub long: bool,
+    /// `--dialect output-string`: frames a second the host sends (1000: the fastest
+    /// SimTools/FlyPT output period).
+    pub string_rate: f64,
     /// Duration of the memory phase at 500 commands/s (s).
     pub mem_duration: f64,
     /// Run the physics thread under SCHED_FIFO at this priority (0: normal scheduling).
@@ -134,6 +138,9 @@ pub enum BenchDialect {
     Vmp,
     /// The Moog 6DOF2000E real-time Ethernet interface.
     Moog6dof2000e,
+    /// A motion program's output string (`protocol/output-string.md`): open loop, so it has a
+    /// benchmark of its own ([`strings`]).
+    OutputString,
 }
 
 impl BenchDialect {
@@ -141,6 +148,7 @@ impl BenchDialect {
         match self {
             BenchDialect::Vmp => DialectKind::Vmp,
             BenchDialect::Moog6dof2000e => DialectKind::Moog6dof2000e,
+            BenchDialect::OutputString => DialectKind::OutputString,
         }
     }
 }
@@ -288,6 +296,12 @@ pub fn run(args: &BenchSettings) -> Result<(), BenchError> {
         Some(p) => config::load(p)?,
         None => config::parse(config::builtin::T3R3, "built-in config/t3r3.toml")?,
     };
+    if args.dialect == BenchDialect::OutputString {
+        if args.flood.is_some() || args.through_shadow || args.live_pages > 0 {
+            return Err(BenchError::OpenLoop);
+        }
+        return strings::run(&strings::platform(platform)?, args);
+    }
     if let Some(kind) = args.flood {
         return flood::run(&platform, args, kind);
     }
@@ -298,15 +312,16 @@ pub fn run(args: &BenchSettings) -> Result<(), BenchError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::client::VmpBench;
     use super::*;
 
-    fn args(dialect: BenchDialect) -> BenchSettings {
+    pub(super) fn args(dialect: BenchDialect) -> BenchSettings {
         BenchSettings {
             dialect,
             duration: 1.0,
             long: false,
+            string_rate: 1000.0,
             mem_duration: 1.0,
             rt_priority: 0,
             net_rt_priority: 0,

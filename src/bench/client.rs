@@ -94,6 +94,7 @@ impl Client {
         Ok(match dialect {
             BenchDialect::Moog6dof2000e => Client::Moog(MoogHost::new(server)?, rate_hz),
             BenchDialect::Vmp => Client::Vmp(VmpBench::new(server, actuators)?),
+            BenchDialect::OutputString => return Err(BenchError::OpenLoop),
         })
     }
 

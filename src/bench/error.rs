@@ -20,6 +20,12 @@ pub enum BenchError {
     KernelRelayOptions,
     #[error("bench-serve options")]
     Settings(#[source] InvalidSetting),
+    /// `--dialect output-string` with a phase that needs replies (the host is open loop).
+    #[error("--dialect output-string measures frame → physics only: --flood, --through-shadow and --live-pages need a dialect that replies")]
+    OpenLoop,
+    /// The platform's output string does not resolve.
+    #[error("the output string: {0}")]
+    OutputString(String),
     #[error("the daemon did not start")]
     NotStarted,
     #[error("the daemon thread panicked")]

@@ -133,6 +133,8 @@ fn flood(
                         buf[..moog.len()].copy_from_slice(&moog);
                         moog.len()
                     }
+                    // Refused before any flood runs ([`BenchError::OpenLoop`]).
+                    BenchDialect::OutputString => 0,
                     BenchDialect::Vmp => {
                         seq = seq.wrapping_add(1);
                         let f = Frame::new(seq, u64::from(seq), Message::Poll).emit();

@@ -21,6 +21,10 @@ pub struct BenchArgs {
     /// 60 s latency phase (overrides --duration).
     #[arg(long)]
     long: bool,
+    /// With `--dialect output-string`: frames a second (1000: the fastest SimTools/FlyPT output
+    /// period).
+    #[arg(long, default_value_t = 1000.0)]
+    string_rate: f64,
     /// Duration of the memory phase at 500 commands/s (s).
     #[arg(long, default_value_t = 10.0)]
     mem_duration: f64,
@@ -129,6 +133,8 @@ super::value_enum! {
         Vmp = "vmp",
         /// The Moog 6DOF2000E real-time Ethernet interface.
         Moog6dof2000e = "moog-6dof2000e",
+        /// A motion program's output string: frame → physics over UDP, TCP and the pty.
+        OutputString = "output-string",
     }
 }
 
@@ -168,6 +174,7 @@ impl BenchArgs {
             dialect: self.dialect.into(),
             duration: self.duration,
             long: self.long,
+            string_rate: self.string_rate,
             mem_duration: self.mem_duration,
             rt_priority: self.rt_priority,
             net_rt_priority: self.net_rt_priority,

@@ -808,4 +808,6 @@ pub mod builtin {
     pub const T1R2: &str = include_str!("../../config/t1r2.toml");
     pub const T3R3: &str = include_str!("../../config/t3r3.toml");
     pub const MOOG_6DOF2000E: &str = include_str!("../../config/moog-6dof2000e.toml");
+    /// The T3R3 behind the FlyPT 6-DoF output string (`vmp bench-serve --dialect output-string`).
+    pub const T3R3_FLYPT: &str = include_str!("../../config/t3r3-flypt.toml");
 }

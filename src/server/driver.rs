@@ -753,6 +753,7 @@ impl Driver {
                 .last_plant_tick
                 .map_or(0, |k| k.saturating_add(DEMAND_DELAY_TICKS)),
             n: d.targets.len(),
+            heard_ns: now.nanos(),
             ..DemandSlot::default()
         };
         let m = d.targets.len().min(MAX_ACTUATORS);

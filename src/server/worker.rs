@@ -49,6 +49,10 @@ pub struct DemandSlot {
     pub targets: [f64; MAX_ACTUATORS],
     /// Drive fraction per actuator (1 = full power).
     pub drive: [f64; MAX_ACTUATORS],
+    /// When the network thread had the message this demand came from (ns since the epoch;
+    /// 0: not known): the worker times it from there to the tick that applies it
+    /// ([`WorkerReport::demand_age`]).
+    pub heard_ns: u64,
 }
 
 impl Default for DemandSlot {
@@ -59,6 +63,7 @@ impl Default for DemandSlot {
             n: 0,
             targets: [0.0; MAX_ACTUATORS],
             drive: [1.0; MAX_ACTUATORS],
+            heard_ns: 0,
         }
     }
 }
@@ -244,6 +249,10 @@ pub struct WorkerReport {
     pub overruns: Overruns,
     pub lateness: Histogram,
     pub step: Histogram,
+    /// Per applied demand, from the moment the network thread had its message to the start
+    /// of the tick that put its targets in force: what the daemon adds between a host's last
+    /// byte and the physics (the transport before it not included).
+    pub demand_age: Histogram,
     /// Why the physics stopped early, if it did.
     pub error: Option<String>,
 }
@@ -458,6 +467,12 @@ fn run(
         if let Due::Apply { slot: d, late } = demand.peek_output_buffer().due(k, seq) {
             seq = d.seq;
             shared.demands.fetch_add(1, Ordering::Relaxed);
+            if d.heard_ns > 0 {
+                let since_epoch = start.saturating_duration_since(epoch).as_nanos() as u64;
+                report
+                    .demand_age
+                    .record(since_epoch.saturating_sub(d.heard_ns));
+            }
             if late {
                 shared.late_demands.fetch_add(1, Ordering::Relaxed);
             }
