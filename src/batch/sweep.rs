@@ -29,6 +29,7 @@
 pub mod exec;
 pub mod metrics;
 pub mod path;
+pub mod runner;
 pub mod spec;
 pub mod table;
 
@@ -37,6 +38,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 pub use exec::{prepare, run_sweep, validate, PrepareError, SweepError, SweepOptions};
+pub use runner::{Runner, RunnerError};
 pub use spec::{Mode, SpecError, Sweep, Variant};
 pub use table::{
     check_query, find_min, merge, parse_shard, parse_where, ConditionError, MergeOptions,
@@ -66,6 +68,9 @@ pub struct SweepSettings {
     pub where_: Option<String>,
     /// No progress bar and no table on stdout.
     pub quiet: bool,
+    /// Runs the inputs that are not command files (the CLI hands in the cue runner, so a
+    /// sweep over vehicle logs is a sweep of `vmp cue` runs, the scores its columns).
+    pub runner: Option<&'static dyn Runner>,
 }
 
 /// `vmp sweep merge`: its settings, one per flag of `vmp sweep merge --help`.
@@ -124,12 +129,12 @@ pub fn run(args: &SweepSettings) -> Result<ExitCode, SweepRunError> {
         }
     }
     if let (Some(p), Some(c)) = (&args.find_min, &conds) {
-        check_query(&sweep.summary_columns(!args.no_timing), p, c)?;
+        check_query(&sweep.summary_columns(!args.no_timing, args.runner), p, c)?;
     }
     let jobs = args.jobs.map(|j| j as usize);
     let variants = sweep.variants();
     if args.dry_run {
-        validate(&sweep, jobs)?;
+        validate(&sweep, jobs, args.runner)?;
         for v in &variants {
             println!("{:>4}  {}", v.index, sweep.name(v));
         }
@@ -150,6 +155,7 @@ pub fn run(args: &SweepSettings) -> Result<ExitCode, SweepRunError> {
         timing: !args.no_timing,
         record_dir: args.record_dir.clone(),
         progress: !args.quiet,
+        runner: args.runner,
     };
     let threads = jobs.unwrap_or_else(rayon::current_num_threads);
     let started = Instant::now();

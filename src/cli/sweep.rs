@@ -1,4 +1,5 @@
-//! `vmp sweep` and `vmp sweep merge`: many variants of a platform, in parallel.
+//! `vmp sweep` and `vmp sweep merge`: many variants of a platform, in parallel (over vehicle
+//! logs: of `vmp cue` runs, the cue scores as the summary's columns).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -19,6 +20,11 @@ same overall (saturated_pct/speed_limited_pct: ticks with any actuator so), pose
 (m), pose_ang_rms/max (rad) against the commanded pose (pose inputs), unreachable (rows skipped
 with unreachable = \"hold\"), lin_acc_peak (m/s^2), ang_acc_peak (rad/s^2), rod_err_max (m),
 wall_s. Rows in variant order, then input order.
+
+Over vehicle logs (`t,fx,fy,fz,p,q,r`) each run is a `vmp cue` run: every `cueing.*` key is a
+parameter and the columns after `ticks` are the cue scores (cue_* the simulated machine,
+ideal_* the ideal one: false_pct, missing_pct, workspace_pct, unreachable_ticks, per axis
+<axis>_rms/_corr/_delay_s/_false_pct/_missing_pct; docs/cueing.md).
 
 Exit status: 0 = done (and --find-min found a variant), 1 = --find-min found none,
 2 = error (bad sweep file, invalid variant, unknown parameter path, ...).";
@@ -122,5 +128,6 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
         find_min: args.find_min.clone(),
         where_: args.where_.clone(),
         quiet: args.quiet,
+        runner: Some(&vmp::cueing::sweep::CUE),
     })?)
 }

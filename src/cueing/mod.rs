@@ -11,11 +11,13 @@
 //! - [`vehicle`]: the vehicle log.
 //! - [`cue`]: `vmp cue`, the washout driving the simulated machine and an ideal one.
 //! - [`omct`]: `vmp omct`, the Objective Motion Cueing Test.
+//! - [`sweep`]: sweeps over vehicle logs, the scores as summary columns.
 
 pub mod cue;
 pub mod filter;
 pub mod omct;
 pub mod perception;
 pub mod score;
+pub mod sweep;
 pub mod vehicle;
 pub mod washout;

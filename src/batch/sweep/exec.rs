@@ -9,6 +9,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::metrics::{self, Metrics};
+use super::runner::{run_other, runner_of, Runner};
 use super::spec::{fmt_value, Input, Sweep, Unreachable, Variant};
 use super::table::{Comment, Table};
 use crate::batch::run::{self, Commands, InputError, InputKind, RunOptions};
@@ -66,6 +67,8 @@ pub struct SweepOptions {
     pub record_dir: Option<PathBuf>,
     /// Show a progress bar (only drawn on a terminal).
     pub progress: bool,
+    /// Runs of another kind, for the inputs it takes ([`Runner`]).
+    pub runner: Option<&'static dyn Runner>,
 }
 
 /// A command file made ready for one variant.
@@ -269,8 +272,14 @@ impl Held {
     }
 }
 
-/// Check every variant (config, actuator count, each input) before anything runs.
-pub fn validate(sweep: &Sweep, jobs: Option<usize>) -> Result<(), SweepError> {
+/// Check every variant (config, actuator count, each input) before anything runs; the
+/// inputs by `runner` when it takes them.
+pub fn validate(
+    sweep: &Sweep,
+    jobs: Option<usize>,
+    runner: Option<&'static dyn Runner>,
+) -> Result<(), SweepError> {
+    let runner = runner_of(sweep, runner);
     let variants = sweep.variants();
     let n0 = match variants.first().map(|v| sweep.platform(v)) {
         Some(Ok(p)) => Some(p.actuator_count()),
@@ -291,8 +300,12 @@ pub fn validate(sweep: &Sweep, jobs: Option<usize>) -> Result<(), SweepError> {
             }
         }
         for i in &sweep.inputs {
-            if let Err(e) = prepare(sweep, &p, i) {
-                return fail(e.to_string());
+            let checked = match runner {
+                Some(r) => r.check(&p, i),
+                None => prepare(sweep, &p, i).map(|_| ()).map_err(|e| e.to_string()),
+            };
+            if let Err(e) = checked {
+                return fail(e);
             }
         }
         None
@@ -317,32 +330,45 @@ fn pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, SweepError> {
 }
 
 /// The outcome of one run.
-struct RunResult {
-    cells: Vec<String>,
-    status: String,
-    wall_s: f64,
-    ticks: u64,
+pub(super) struct RunResult {
+    pub(super) cells: Vec<String>,
+    pub(super) status: String,
+    pub(super) wall_s: f64,
+    pub(super) ticks: u64,
 }
 
 impl Sweep {
     /// Every column the sweep's summary will have (the actuator count from its first variant
-    /// that loads; an invalid sweep is refused by [`validate`] with its reasons).
-    pub fn summary_columns(&self, timing: bool) -> Vec<String> {
+    /// that loads; an invalid sweep is refused by [`validate`] with its reasons), `runner`'s
+    /// metrics when it takes the inputs.
+    pub fn summary_columns(
+        &self,
+        timing: bool,
+        runner: Option<&'static dyn Runner>,
+    ) -> Vec<String> {
         let n = self
             .variants()
             .first()
             .and_then(|v| self.platform(v).ok())
             .map_or(0, |p| p.actuator_count());
-        header(self, n, timing)
+        header(self, n, timing, runner_of(self, runner))
     }
 }
 
-/// The summary's leading columns.
-pub fn header(sweep: &Sweep, n: usize, timing: bool) -> Vec<String> {
+/// The summary's metric columns: the run metrics, or the runner's.
+fn metric_columns(runner: Option<&dyn Runner>, n: usize) -> Vec<String> {
+    match runner {
+        Some(r) => r.columns(n),
+        None => metrics::columns(n),
+    }
+}
+
+/// The summary's columns (the metrics `runner`'s when given).
+pub fn header(sweep: &Sweep, n: usize, timing: bool, runner: Option<&dyn Runner>) -> Vec<String> {
     let mut h = vec!["variant".to_string()];
     h.extend(sweep.parameters.iter().map(|p| p.path.clone()));
     h.extend(["input", "status", "ticks"].map(String::from));
-    h.extend(metrics::columns(n));
+    h.extend(metric_columns(runner, n));
     if timing {
         h.push("wall_s".to_string());
     }
@@ -360,7 +386,7 @@ fn record_path(dir: &Path, variant: usize, width: usize, input: &Input) -> PathB
 
 fn run_one(
     sweep: &Sweep,
-    v: &Variant,
+    (v, runner): (&Variant, Option<&dyn Runner>),
     input: &Input,
     record: Option<PathBuf>,
     mut progress: impl FnMut(u64),
@@ -371,6 +397,9 @@ fn run_one(
         Ok(p) => p,
         Err(e) => return Ok(failed(format!("{e}"), started)),
     };
+    if let Some(r) = runner {
+        return run_other(r, &platform, input, record, &mut progress);
+    }
     let prep = match prepare(sweep, &platform, input) {
         Ok(p) => p,
         Err(e) => return Ok(failed(e.to_string(), started)),
@@ -489,7 +518,8 @@ fn ticks_of(sweep: &Sweep, input: &Input, rate: f64) -> u64 {
 /// order, whatever order the runs finish in.
 pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<Table, SweepError> {
     let (si, sn) = check_options(sweep, opts)?;
-    validate(sweep, opts.jobs)?;
+    validate(sweep, opts.jobs, opts.runner)?;
+    let runner = runner_of(sweep, opts.runner);
     let variants = sweep.variants();
     let base = sweep
         .platform(&variants[0])
@@ -532,7 +562,7 @@ pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<Table, SweepError
                     .record_dir
                     .as_ref()
                     .map(|d| record_path(d, vi, width, input));
-                let r = run_one(sweep, &variants[vi], input, record, |k| {
+                let r = run_one(sweep, (&variants[vi], runner), input, record, |k| {
                     if let Some(b) = &bar {
                         b.inc(k);
                     }
@@ -549,7 +579,13 @@ pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<Table, SweepError
     }
     let mut rows = Vec::with_capacity(items.len());
     for (&(vi, j), r) in items.iter().zip(results) {
-        rows.push(summary_row(sweep, (&variants[vi], j), r?, n, opts.timing));
+        rows.push(summary_row(
+            sweep,
+            (&variants[vi], j),
+            r?,
+            metric_columns(runner, n).len(),
+            opts.timing,
+        ));
     }
     Ok(Table {
         comment: Comment {
@@ -559,7 +595,7 @@ pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<Table, SweepError
             inputs: sweep.inputs.len(),
             shard: opts.shard.filter(|&(_, n)| n > 1),
         },
-        header: header(sweep, n, opts.timing),
+        header: header(sweep, n, opts.timing, runner),
         rows,
     })
 }
@@ -592,12 +628,12 @@ fn check_options(sweep: &Sweep, opts: &SweepOptions) -> Result<(usize, usize), S
     Ok((si, sn))
 }
 
-/// The summary row of variant `v` on input `j`, for `n` actuators.
+/// The summary row of variant `v` on input `j`, with `metric_count` metric columns.
 fn summary_row(
     sweep: &Sweep,
     (v, j): (&Variant, usize),
     r: RunResult,
-    n: usize,
+    metric_count: usize,
     timing: bool,
 ) -> Vec<String> {
     let mut cells = vec![v.index.to_string()];
@@ -605,7 +641,6 @@ fn summary_row(
     cells.push(sweep.inputs[j].name.clone());
     cells.push(r.status);
     cells.push(r.ticks.to_string());
-    let metric_count = metrics::columns(n).len();
     let mut m = r.cells;
     m.resize(metric_count, String::new());
     cells.extend(m);

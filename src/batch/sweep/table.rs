@@ -253,6 +253,11 @@ impl Table {
         add("omega_peak", "peak ω rad/s", 1.0, 2);
         add("endstop_hits", "end-stop hits", 1.0, 0);
         add("lin_acc_peak", "peak acc m/s²", 1.0, 1);
+        add("cue_workspace_pct", "workspace %", 1.0, 1);
+        add("cue_unreachable_ticks", "out of reach ticks", 1.0, 0);
+        add("cue_machine_limited_ticks", "limited ticks", 1.0, 0);
+        add("cue_false_pct", "false cue %", 1.0, 2);
+        add("cue_missing_pct", "missing cue %", 1.0, 2);
         add("wall_s", "wall s", 1.0, 2);
         let mut s = String::new();
         s.push('|');
