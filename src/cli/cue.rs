@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use vmp::config;
-use vmp::cueing::{cue, vehicle};
+use vmp::cueing::{cue, plot, vehicle};
 
 #[derive(clap::Args)]
 pub struct CueArgs {
@@ -25,6 +25,10 @@ pub struct CueArgs {
     /// Write every K-th tick only.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     every: u64,
+    /// Also draw the perceived motion per axis (vehicle, simulated machine, ideal machine)
+    /// with each axis's scores, as SVG.
+    #[arg(long, value_name = "F.svg")]
+    plot: Option<PathBuf>,
 }
 
 pub fn run(args: &CueArgs) -> anyhow::Result<ExitCode> {
@@ -38,12 +42,28 @@ pub fn run(args: &CueArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("cannot create {}", args.output.display()))?;
     let mut out = BufWriter::new(file);
     let started = std::time::Instant::now();
-    let report = cue::cue_to_writer(&platform, &log, args.every, &mut out)
-        .with_context(|| format!("cue run of {} failed", args.vehicle.display()))?;
+    let mut trace = plot::CueTrace::new(platform.file.controller.rate_hz, 100.0);
+    let report = cue::cue_to_writer_and(&platform, &log, (args.every, &mut out), |t| {
+        if args.plot.is_some() {
+            trace.add(t)
+        }
+    })
+    .with_context(|| format!("cue run of {} failed", args.vehicle.display()))?;
     out.flush()
         .with_context(|| format!("cannot write {}", args.output.display()))?;
     let wall = started.elapsed().as_secs_f64();
     print!("{report}");
+    if let Some(path) = &args.plot {
+        let title = format!(
+            "vmp cue {} on {}: false cues {:.2} % of ticks, missing {:.2} %, workspace {:.1} %",
+            args.vehicle.display(),
+            args.config.display(),
+            report.machine.false_pct,
+            report.machine.missing_pct,
+            report.machine.workspace_pct
+        );
+        trace.write_svg(path, &title, &report)?;
+    }
     eprintln!(
         "simulated {:.3} s in {:.3} s wall ({:.1}× real time)",
         report.simulated_s,

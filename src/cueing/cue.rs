@@ -379,6 +379,16 @@ pub fn cue_to_writer<W: Write>(
     every: u64,
     out: &mut W,
 ) -> Result<CueReport, CueError> {
+    cue_to_writer_and(platform, vehicle, (every, out), |_| {})
+}
+
+/// [`cue_to_writer`], `also` seeing every tick too (what `--plot` draws).
+pub fn cue_to_writer_and<W: Write>(
+    platform: &Platform,
+    vehicle: &Vehicle,
+    (every, out): (u64, &mut W),
+    mut also: impl FnMut(&Tick<'_>),
+) -> Result<CueReport, CueError> {
     let rate = platform.file.controller.rate_hz;
     writeln!(out, "{}", header(platform.actuator_count()))?;
     let every = every.max(1);
@@ -386,6 +396,7 @@ pub fn cue_to_writer<W: Write>(
         if t.snapshot.tick % every == 0 {
             write_row(out, rate, t)?;
         }
+        also(t);
         Ok(())
     })
 }

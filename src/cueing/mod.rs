@@ -10,13 +10,17 @@
 //! - [`score`]: RMS perceived error, correlation, delay, false and missing cues, workspace.
 //! - [`vehicle`]: the vehicle log.
 //! - [`cue`]: `vmp cue`, the washout driving the simulated machine and an ideal one.
-//! - [`omct`]: `vmp omct`, the Objective Motion Cueing Test.
+//! - [`omct`]: `vmp omct`, the Objective Motion Cueing Test; [`boundary`]: the user's bounds
+//!   on its gain and phase.
+//! - [`plot`]: `--plot` of both.
 //! - [`sweep`]: sweeps over vehicle logs, the scores as summary columns.
 
+pub mod boundary;
 pub mod cue;
 pub mod filter;
 pub mod omct;
 pub mod perception;
+pub mod plot;
 pub mod score;
 pub mod sweep;
 pub mod vehicle;

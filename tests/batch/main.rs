@@ -9,6 +9,7 @@ mod compare_cli;
 mod compare_library;
 mod compare_validation;
 mod cue;
+mod cue_omct;
 mod cue_sweep;
 mod fit;
 mod run_input;

@@ -41,16 +41,31 @@ pub fn write_svg(
     report: &Report,
     labels: &PlotLabels,
 ) -> Result<(), PlotError> {
-    let err = |e: &dyn std::fmt::Display| PlotError {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
     let n = al.channels.len().max(1);
     let cols = n.min(3);
     let rows = n.div_ceil(cols);
     let (w, h) = (PANEL_W * cols as u32, HEADER_H + PANEL_H * rows as u32 + 10);
-    let root = SVGBackend::new(path, (w, h)).into_drawing_area();
-    draw(&root, al, report, labels, (rows, cols)).map_err(|e| err(&e))?;
+    svg_file(path, (w, h), |root| {
+        draw(root, al, report, labels, (rows, cols))
+    })
+}
+
+/// Why drawing into an SVG failed.
+pub type DrawResult<T> = Result<T, DrawingAreaErrorKind<std::io::Error>>;
+
+/// An SVG file of `size` at `path`, drawn by `draw` (also `vmp cue --plot`'s and `vmp omct
+/// --plot`'s).
+pub fn svg_file(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> DrawResult<()>,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    draw(&root).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     drop(root);
     // The SVG backend reports write errors only through `present`, which it also calls on drop;
@@ -61,8 +76,6 @@ pub fn write_svg(
         Err(e) => Err(err(&e)),
     }
 }
-
-type DrawResult<T> = Result<T, DrawingAreaErrorKind<std::io::Error>>;
 
 fn draw(
     root: &DrawingArea<SVGBackend<'_>, Shift>,
