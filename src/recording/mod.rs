@@ -11,13 +11,14 @@
 //! - The writer: [`header`] and [`write_row`], one row per snapshot, every number in its
 //!   shortest round-trip form (a byte-identical file for the same run).
 //! - The reader: [`Recording`], a time column and named channels, its checks naming the file,
-//!   the line and the column ([`RecordingError`]).
+//!   the line and the column ([`RecordingError`]); [`Rows`], the same reader row by row (for
+//!   `vmp view`, which keeps only part of a long file).
 
 mod read;
 
 use std::io::{self, Write};
 
-pub use read::{Recording, RecordingError};
+pub use read::{Recording, RecordingError, Rows};
 
 use crate::sim::Snapshot;
 

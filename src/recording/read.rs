@@ -154,35 +154,21 @@ impl Recording {
 
     /// Reads CSV from any reader; `source` is the name errors use for it.
     pub fn from_reader<R: Read>(reader: R, source: &str) -> Result<Self, RecordingError> {
-        let mut rdr = csv::ReaderBuilder::new()
-            .has_headers(false)
-            .flexible(true)
-            .trim(csv::Trim::All)
-            .comment(Some(b'#'))
-            .from_reader(reader);
-        let mut record = csv::StringRecord::new();
-        let read = |rdr: &mut csv::Reader<R>,
-                    record: &mut csv::StringRecord|
-         -> Result<bool, RecordingError> {
-            rdr.read_record(record).map_err(|e| csv_error(source, e))
-        };
-
-        if !read(&mut rdr, &mut record)? {
-            return Err(RecordingError::Empty {
-                file: source.to_string(),
-            });
-        }
-        let mut header = header_of(&record, source)?;
+        let mut rows = Rows::new(reader, source)?;
         let mut t: Vec<f64> = Vec::new();
-        let mut columns: Vec<Vec<f64>> = vec![Vec::new(); header.len() - 1];
-        while read(&mut rdr, &mut record)? {
-            push_row(&record, &header, source, &mut t, &mut columns)?;
+        let mut columns: Vec<Vec<f64>> = vec![Vec::new(); rows.header().len() - 1];
+        while let Some((_, row)) = rows.next_row()? {
+            t.push(row[0]);
+            for (c, v) in columns.iter_mut().zip(&row[1..]) {
+                c.push(*v);
+            }
         }
         if t.is_empty() {
             return Err(RecordingError::NoRows {
                 file: source.to_string(),
             });
         }
+        let mut header = rows.header;
         header.remove(0);
         Ok(Self {
             names: header,
@@ -266,6 +252,76 @@ impl Recording {
     }
 }
 
+/// A recording read row by row, for a reader that keeps only part of it (`vmp view` thins a
+/// long file as it reads): the header is checked when it is opened, each row as it comes, with
+/// the same errors as [`Recording::from_reader`].
+pub struct Rows<R: Read> {
+    rdr: csv::Reader<R>,
+    record: csv::StringRecord,
+    /// The column names, `t` first.
+    header: Vec<String>,
+    source: String,
+    /// The last row read, `t` first.
+    row: Vec<f64>,
+    previous: Option<f64>,
+}
+
+impl<R: Read> Rows<R> {
+    /// Read and check the header; `source` is the name errors use for the reader.
+    pub fn new(reader: R, source: &str) -> Result<Self, RecordingError> {
+        let mut rdr = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .comment(Some(b'#'))
+            .from_reader(reader);
+        let mut record = csv::StringRecord::new();
+        if !rdr
+            .read_record(&mut record)
+            .map_err(|e| csv_error(source, e))?
+        {
+            return Err(RecordingError::Empty {
+                file: source.to_string(),
+            });
+        }
+        let header = header_of(&record, source)?;
+        Ok(Self {
+            rdr,
+            record,
+            header,
+            source: source.to_string(),
+            row: Vec::new(),
+            previous: None,
+        })
+    }
+
+    /// The column names, `t` first.
+    pub fn header(&self) -> &[String] {
+        &self.header
+    }
+
+    /// The next row: its 1-based line in the file and its values in the header's order (`t`
+    /// first, increasing; every value finite), or `None` at the end of the file.
+    pub fn next_row(&mut self) -> Result<Option<(u64, &[f64])>, RecordingError> {
+        let more = self
+            .rdr
+            .read_record(&mut self.record)
+            .map_err(|e| csv_error(&self.source, e))?;
+        if !more {
+            return Ok(None);
+        }
+        parse_row(
+            &self.record,
+            &self.header,
+            &self.source,
+            self.previous,
+            &mut self.row,
+        )?;
+        self.previous = self.row.first().copied();
+        Ok(Some((line_of(&self.record), &self.row)))
+    }
+}
+
 /// A cell as a finite number; `Err(true)` when it is not a number at all, `Err(false)` when it
 /// is a non-finite one (`NaN`, `inf`).
 fn parse_cell(cell: &str) -> Result<f64, bool> {
@@ -322,14 +378,15 @@ fn header_of(record: &csv::StringRecord, source: &str) -> Result<Vec<String>, Re
     Ok(header)
 }
 
-/// One data row onto `t` (strictly increasing) and the `columns`.
-fn push_row(
+/// One data row into `out` (`t` first, after `previous`).
+fn parse_row(
     record: &csv::StringRecord,
     header: &[String],
     source: &str,
-    t: &mut Vec<f64>,
-    columns: &mut [Vec<f64>],
+    previous: Option<f64>,
+    out: &mut Vec<f64>,
 ) -> Result<(), RecordingError> {
+    out.clear();
     let file = || source.to_string();
     let line = line_of(record);
     if record.len() != header.len() {
@@ -368,20 +425,16 @@ fn push_row(
                 }
             }
         })?;
-        if i == 0 {
-            if let Some(&previous) = t.last() {
-                if value <= previous {
-                    return Err(RecordingError::TimeNotIncreasing {
-                        file: file(),
-                        line,
-                        t: value,
-                        previous,
-                    });
-                }
+        match previous {
+            Some(previous) if i == 0 && value <= previous => {
+                return Err(RecordingError::TimeNotIncreasing {
+                    file: file(),
+                    line,
+                    t: value,
+                    previous,
+                });
             }
-            t.push(value);
-        } else {
-            columns[i - 1].push(value);
+            _ => out.push(value),
         }
     }
     Ok(())

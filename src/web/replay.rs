@@ -23,7 +23,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::config::Platform;
-use crate::recording::col;
+use crate::recording::{col, RecordingError, Rows};
 use crate::telemetry::Scene;
 
 /// Frames per second kept at most.
@@ -39,12 +39,9 @@ pub enum ReplayError {
         file: String,
         source: std::io::Error,
     },
-    #[error("{file}:{line}: {message}")]
-    Csv {
-        file: String,
-        line: u64,
-        message: String,
-    },
+    /// The file is not a recording ([`crate::recording`] says where and why).
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
     #[error("{file}: not a `vmp run` output or a `--record` file: no column `{column}`")]
     Column { file: String, column: String },
     #[error("{file}: the file has {file_n} actuators, the platform {platform} ({origin}) {platform_n}: give its platform file with --config")]
@@ -64,18 +61,9 @@ pub enum ReplayError {
         line: u64,
         column: String,
         value: String,
-        /// What the cell must be: "a finite number", or a state code.
+        /// What the cell must be: a state code.
         expected: &'static str,
     },
-    #[error("{file}:{line}: time {t} is not finite or goes back (previous {previous})")]
-    Time {
-        file: String,
-        line: u64,
-        t: f64,
-        previous: f64,
-    },
-    #[error("{file}: no rows")]
-    Empty { file: String },
 }
 
 /// Where a channel of a replay comes from: the file's own columns, derived from others (by
@@ -208,81 +196,14 @@ struct Columns {
 }
 
 impl Columns {
-    fn channels(&self) -> Channels {
-        let theta = if self.theta.is_some() {
-            Source::File
-        } else if self.measured.is_some() {
-            Source::Measured
-        } else if self.pose.is_some() {
-            Source::Pose
-        } else {
-            Source::Targets
-        };
-        let pose = match (&self.pose, theta) {
-            (Some(_), _) => Source::File,
-            (None, Source::File) => Source::Theta,
-            (None, other) => other,
-        };
-        Channels {
-            theta,
-            measured: present(&self.measured),
-            effort: present(&self.effort),
-            speed: present(&self.speed),
-            flags: present(&self.flags),
-            pose,
-            imu: present(&self.imu),
-            host: present(&self.host_kind.zip(self.host_count)),
-            state: present(&self.state),
-        }
-    }
-}
-
-impl Recording {
-    /// Read `path` for `platform` (its actuator count must be the file's).
-    pub fn read(path: &Path, platform: &Platform) -> Result<Recording, ReplayError> {
-        let file = path.display().to_string();
-        let f = std::fs::File::open(path).map_err(|source| ReplayError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        Recording::from_reader(f, &file, platform)
-    }
-
-    /// Read CSV text from `r`; `file` names it in errors.
-    pub fn from_reader<R: std::io::Read>(
-        r: R,
+    /// Where each channel is in a file of these `headers` (`t` first), and its actuator
+    /// count, which must be `platform`'s.
+    fn find(
+        headers: &[String],
         file: &str,
         platform: &Platform,
-    ) -> Result<Recording, ReplayError> {
-        let csv_err = |e: csv::Error| {
-            let line = e.position().map_or(0, csv::Position::line);
-            match e.into_kind() {
-                csv::ErrorKind::Io(source) => ReplayError::Io {
-                    file: file.to_string(),
-                    source,
-                },
-                csv::ErrorKind::Utf8 { err, .. } => ReplayError::Csv {
-                    file: file.to_string(),
-                    line,
-                    message: format!("not UTF-8 text (field {})", err.field() + 1),
-                },
-                csv::ErrorKind::UnequalLengths {
-                    expected_len, len, ..
-                } => ReplayError::Csv {
-                    file: file.to_string(),
-                    line,
-                    message: format!("{len} fields, but the header has {expected_len}"),
-                },
-                other => ReplayError::Csv {
-                    file: file.to_string(),
-                    line,
-                    message: format!("{other:?}"),
-                },
-            }
-        };
-        let mut reader = csv::ReaderBuilder::new().has_headers(true).from_reader(r);
-        let headers = reader.headers().map_err(csv_err)?.clone();
-        let find = |name: &str| headers.iter().position(|h| h.trim() == name);
+    ) -> Result<(usize, Columns), ReplayError> {
+        let find = |name: &str| headers.iter().position(|h| h == name);
         let need = |name: String| {
             find(&name).ok_or(ReplayError::Column {
                 file: file.to_string(),
@@ -343,11 +264,56 @@ impl Recording {
                 .map(|name| find(&name))
                 .collect(),
         };
-        let channels = cols.channels();
+        Ok((n, cols))
+    }
+
+    fn channels(&self) -> Channels {
+        let theta = if self.theta.is_some() {
+            Source::File
+        } else if self.measured.is_some() {
+            Source::Measured
+        } else if self.pose.is_some() {
+            Source::Pose
+        } else {
+            Source::Targets
+        };
+        let pose = match (&self.pose, theta) {
+            (Some(_), _) => Source::File,
+            (None, Source::File) => Source::Theta,
+            (None, other) => other,
+        };
+        Channels {
+            theta,
+            measured: present(&self.measured),
+            effort: present(&self.effort),
+            speed: present(&self.speed),
+            flags: present(&self.flags),
+            pose,
+            imu: present(&self.imu),
+            host: present(&self.host_kind.zip(self.host_count)),
+            state: present(&self.state),
+        }
+    }
+}
+
+impl Recording {
+    /// Read `path` for `platform` (its actuator count must be the file's).
+    pub fn read(path: &Path, platform: &Platform) -> Result<Recording, ReplayError> {
+        let file = path.display().to_string();
+        let f = std::fs::File::open(path).map_err(|source| ReplayError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Recording::from_reader(f, &file, platform)
+    }
+
+    /// A recording of `n` actuators with no frame yet, with an array for each channel the
+    /// file has.
+    fn empty(platform: &Platform, file: &str, n: usize, channels: Channels) -> Recording {
         let per_actuator = |s: Source| (s == Source::File).then(|| vec![Vec::new(); n]);
         let host = channels.host == Source::File;
         let imu = channels.imu == Source::File;
-        let mut rec = Recording {
+        Recording {
             scene: Scene::new(platform, "replay", file),
             file: file.to_string(),
             rows: 0,
@@ -368,45 +334,40 @@ impl Recording {
             state_names: Default::default(),
             specific_force: imu.then(|| vec![Vec::new(); 3]),
             angular_velocity: imu.then(|| vec![Vec::new(); 3]),
-        };
+        }
+    }
+
+    /// Read CSV text from `r`; `file` names it in errors.
+    pub fn from_reader<R: std::io::Read>(
+        r: R,
+        file: &str,
+        platform: &Platform,
+    ) -> Result<Recording, ReplayError> {
+        let mut rows = Rows::new(r, file)?;
+        let headers = rows.header().to_vec();
+        let (n, cols) = Columns::find(&headers, file, platform)?;
+        let channels = cols.channels();
+        let mut rec = Recording::empty(platform, file, n, channels);
 
         // First pass over the rows is the only one: the duration is not known before the end,
         // so thin at MAX_FRAME_RATE and, past MAX_FRAMES, halve what is kept.
         let mut step = 1.0 / MAX_FRAME_RATE;
         let mut next_t = f64::NEG_INFINITY;
-        let mut previous = f64::NEG_INFINITY;
         let mut flags_since = vec![0u8; n];
         let mut host_since = 0u64;
         let mut pending: Option<Row> = None;
         let mut last_pose: Vec<f64> = vec![0.0; 6];
-        let mut record = csv::StringRecord::new();
-        while reader.read_record(&mut record).map_err(csv_err)? {
+        while let Some((line, values)) = rows.next_row()? {
             rec.rows += 1;
-            let line = record.position().map_or(rec.rows + 1, |p| p.line());
             let bad = |i: usize, value: String| ReplayError::Number {
                 file: file.to_string(),
                 line,
-                column: headers.get(i).unwrap_or("?").to_string(),
+                column: headers.get(i).map_or("?", String::as_str).to_string(),
                 value,
-                expected: "a finite number",
+                expected: "a state code (a whole number from 0 to 2³²−1)",
             };
-            let num = |i: usize| -> Result<f64, ReplayError> {
-                let v = record.get(i).unwrap_or("").trim();
-                v.parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite())
-                    .ok_or_else(|| bad(i, v.to_string()))
-            };
-            let t = num(cols.t)?;
-            if !t.is_finite() || t < previous {
-                return Err(ReplayError::Time {
-                    file: file.to_string(),
-                    line,
-                    t,
-                    previous,
-                });
-            }
-            previous = t;
+            let num = |i: usize| values.get(i).copied().unwrap_or(f64::NAN);
+            let t = num(cols.t);
             let mut row = Row::read(&cols, &num, &bad)?;
             match &cols.pose {
                 None => {
@@ -462,9 +423,10 @@ impl Recording {
             rec.push(&row, &flags_since, host_since);
         }
         if rec.frames == 0 {
-            return Err(ReplayError::Empty {
+            return Err(RecordingError::NoRows {
                 file: file.to_string(),
-            });
+            }
+            .into());
         }
         Ok(rec)
     }
@@ -590,68 +552,56 @@ struct Row {
 }
 
 impl Row {
+    /// Row values by column (`num`; [`Rows`] has checked every one finite); a state that is
+    /// not a code is refused by `bad`.
     fn read(
         c: &Columns,
-        num: &dyn Fn(usize) -> Result<f64, ReplayError>,
+        num: &dyn Fn(usize) -> f64,
         bad: &dyn Fn(usize, String) -> ReplayError,
     ) -> Result<Row, ReplayError> {
-        let all = |idx: &[usize]| idx.iter().map(|&i| num(i)).collect::<Result<Vec<_>, _>>();
-        let or_empty = |idx: &Option<Vec<usize>>| match idx {
-            Some(idx) => all(idx),
-            None => Ok(Vec::new()),
-        };
-        let target = all(&c.target)?;
-        let measured = or_empty(&c.measured)?;
-        let pose = or_empty(&c.pose)?;
+        let all = |idx: &[usize]| idx.iter().map(|&i| num(i)).collect::<Vec<_>>();
+        let or_empty = |idx: &Option<Vec<usize>>| idx.as_deref().map(all).unwrap_or_default();
+        let target = all(&c.target);
+        let measured = or_empty(&c.measured);
+        let pose = or_empty(&c.pose);
         // What is drawn: the true positions, else the measured ones, else (filled in from the
         // pose by the caller) nothing yet, else the targets.
         let theta = match (&c.theta, &c.measured, &c.pose) {
-            (Some(idx), _, _) => all(idx)?,
+            (Some(idx), _, _) => all(idx),
             (None, Some(_), _) => measured.clone(),
             (None, None, Some(_)) => Vec::new(),
             (None, None, None) => target.clone(),
         };
         Ok(Row {
-            t: num(c.t)?,
+            t: num(c.t),
             theta,
             measured,
             target,
-            effort: or_empty(&c.effort)?,
-            speed: or_empty(&c.speed)?,
+            effort: or_empty(&c.effort),
+            speed: or_empty(&c.speed),
             // Flags are small integers; anything else is cut to the three known bits.
-            flags: or_empty(&c.flags)?
+            flags: or_empty(&c.flags)
                 .iter()
                 .map(|f| (f.clamp(0.0, 255.0) as u8) & 0x07)
                 .collect(),
             pose,
-            host_kind: c.host_kind.map(num).transpose()?.unwrap_or(0.0),
+            host_kind: c.host_kind.map_or(0.0, num),
             host_count: c
                 .host_count
-                .map(num)
-                .transpose()?
-                .map_or(0, |v| v.clamp(0.0, u32::MAX as f64) as u64),
-            state: c.state.map(|i| code(i, num, bad)).transpose()?,
-            imu: c.imu.as_deref().map(all).transpose()?.unwrap_or_default(),
+                .map_or(0, |i| num(i).clamp(0.0, u32::MAX as f64) as u64),
+            state: c.state.map(|i| code(i, num(i), bad)).transpose()?,
+            imu: c.imu.as_deref().map(all).unwrap_or_default(),
         })
     }
 }
 
-/// Column `i` as a state code: a whole number from 0 to 2³²−1 (the recorder writes the code
-/// as it came off the wire); anything else is refused, by `bad`, naming the value.
-fn code(
-    i: usize,
-    num: &dyn Fn(usize) -> Result<f64, ReplayError>,
-    bad: &dyn Fn(usize, String) -> ReplayError,
-) -> Result<u32, ReplayError> {
-    let v = num(i)?;
+/// Column `i`'s value `v` as a state code: a whole number from 0 to 2³²−1 (the recorder
+/// writes the code as it came off the wire); anything else is refused, by `bad`, naming it.
+fn code(i: usize, v: f64, bad: &dyn Fn(usize, String) -> ReplayError) -> Result<u32, ReplayError> {
     if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&v) {
         Ok(v as u32)
     } else {
-        let mut e = bad(i, v.to_string());
-        if let ReplayError::Number { expected, .. } = &mut e {
-            *expected = "a state code (a whole number from 0 to 2³²−1)";
-        }
-        Err(e)
+        Err(bad(i, v.to_string()))
     }
 }
 
@@ -801,8 +751,8 @@ mod tests {
             "{msg}"
         );
         let back = csv(3, 100.0, 9).replacen("\n0.02,", "\n0.001,", 1);
-        assert!(e(&back).contains("goes back"), "{}", e(&back));
-        assert!(e(&(header(3) + "\n")).contains("no rows"));
+        assert!(e(&back).contains("does not increase"), "{}", e(&back));
+        assert!(e(&(header(3) + "\n")).contains("no data rows"));
         let missing = Recording::read(Path::new("/nonexistent/r.csv"), &p).unwrap_err();
         assert!(missing
             .to_string()
