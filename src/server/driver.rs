@@ -30,6 +30,7 @@ use super::budget::Budgets;
 use super::counters::Counters;
 use super::live::LiveFeed;
 use super::log::{self, Limiters};
+use super::pacing::{Line, OverrunLog, StallBudget, Totals};
 use super::report::Conformance;
 use super::serial::{SendOutcome, SerialOut};
 use super::settings::ServerSettings;
@@ -54,6 +55,8 @@ pub struct DriverTiming {
     /// the host: twice the rule's window (the Moog dialect's `rate_window` frames, the vmp
     /// dialect's command period), at least [`RATE_EXCUSE_MIN_NS`].
     pub rate_excuse_ns: u64,
+    /// The longest physics stall the dialect's timing allows (a longer one is a loud line).
+    pub stall_budget: StallBudget,
 }
 
 /// The shortest window of the rate-rule excuse: 1 s.
@@ -66,6 +69,7 @@ impl DriverTiming {
             metrics_ns: (s.metrics_interval_s * 1e9).round() as u64,
             shutdown_timeout_ns: (s.shutdown_timeout_s * 1e9).round() as u64,
             rate_excuse_ns: rate_excuse_ns(s),
+            stall_budget: s.stall_budget(),
         }
     }
 }
@@ -205,7 +209,9 @@ pub struct Driver {
     config: DriverTiming,
     next_refresh: Instant,
     next_metrics: Instant,
-    last_overruns: u64,
+    /// The overrun lines, and whether the pacing floor was logged yet.
+    overruns: OverrunLog,
+    floor_logged: bool,
     shutdown_deadline: Option<Instant>,
     pub done: bool,
     pub parked_on_exit: bool,
@@ -256,7 +262,8 @@ impl Driver {
             next_refresh: Instant::ZERO,
             next_metrics: Instant(timing.metrics_ns),
             config: timing,
-            last_overruns: 0,
+            overruns: OverrunLog::new(Some(timing.stall_budget)),
+            floor_logged: false,
             shutdown_deadline: None,
             done: false,
             parked_on_exit: true,
@@ -897,18 +904,7 @@ impl Driver {
             self.sweep_tcp(now);
         }
 
-        let overruns = self.shared.overruns.load(Ordering::Relaxed);
-        if overruns > self.last_overruns {
-            let new = overruns - self.last_overruns;
-            self.last_overruns = overruns;
-            let worst = self.shared.recent_max_late_ns.swap(0, Ordering::Relaxed);
-            self.log.overrun.log(now, "overrun", Level::WARN, || {
-                format!(
-                    "physics overrun: {new} tick(s) late by more than a period (worst {:.0} µs; {overruns} in all)",
-                    worst as f64 / 1e3
-                )
-            });
-        }
+        self.log_pacing(now);
         if let Some(live) = &mut self.live {
             live.publish(now, &self.counters, &self.dialect.stats(), false);
         }
@@ -931,6 +927,34 @@ impl Driver {
                 );
                 self.parked_on_exit = false;
                 self.done = true;
+            }
+        }
+    }
+
+    /// The pacing floor once it is measured, and the overrun lines ([`super::pacing`]).
+    fn log_pacing(&mut self, now: Instant) {
+        if !self.floor_logged {
+            // What the pacing can promise comes first; the overruns until then are counted
+            // and go into the first summary.
+            let Some(f) = self.shared.floor.get() else {
+                return;
+            };
+            log::info(now, format_args!("{}", f.line()));
+            self.floor_logged = true;
+        }
+        let totals = Totals {
+            overruns: self.shared.overruns.load(Ordering::Relaxed),
+            stalls: self.shared.stalls.load(Ordering::Relaxed),
+        };
+        let worst = if self.overruns.moved(totals) {
+            self.shared.recent_max_late_ns.swap(0, Ordering::Relaxed)
+        } else {
+            0
+        };
+        for line in self.overruns.observe(now, totals, worst) {
+            match line {
+                Line::Summary(m) => tracing::info!(t = now.as_secs_f64(), kind = "overrun", "{m}"),
+                Line::Loud(m) => tracing::warn!(t = now.as_secs_f64(), kind = "stall", "{m}"),
             }
         }
     }

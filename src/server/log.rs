@@ -9,9 +9,10 @@
 //!   `suppressed` on rate-limited lines.
 //!
 //! Lines a host can cause at any rate (refusals, rule violations, faults, denied peers, I/O
-//! errors, overruns) go through a [`Limiter`]: at most one line per second per kind, the rest
-//! counted and mentioned in the next (`(+N similar suppressed)`). A state transition is never
-//! suppressed: each one is a line.
+//! errors) go through a [`Limiter`]: at most one line per second per kind, the rest counted and
+//! mentioned in the next (`(+N similar suppressed)`). Physics overruns are summarised at most
+//! once a minute ([`super::pacing`]). A state transition is never suppressed: each one is a
+//! line.
 
 use std::fmt;
 use std::sync::OnceLock;
@@ -111,7 +112,6 @@ pub struct Limiters {
     pub violation: Limiter,
     pub fault: Limiter,
     pub denied: Limiter,
-    pub overrun: Limiter,
     pub io: Limiter,
     /// ICMP errors naming a UDP peer that does not receive.
     pub unreachable: Limiter,

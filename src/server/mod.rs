@@ -11,7 +11,8 @@
 //! - [`settings`]: the `[server]` table ([`ServerSettings`]).
 //! - [`platform`]: [`PlatformInfo`](vmp_protocol::PlatformInfo) and the
 //!   [`Reach`](vmp_protocol::Reach) of a platform.
-//! - [`worker`]: the paced physics thread.
+//! - [`worker`]: the paced physics thread; [`pacing`]: what its pacing can promise here (logged
+//!   at start-up) and the overrun summaries.
 //! - [`driver`]: the tokio side, between the transports and the dialect ([`driver::Driver`]).
 //! - The transports, one room each: [`udp`], [`tcp`], [`serial`] (pseudo-terminals).
 //! - [`timer`]: the driver's microsecond timer (a Linux timerfd).
@@ -31,6 +32,7 @@ mod error;
 pub mod live;
 pub mod log;
 pub mod output_string;
+pub mod pacing;
 pub mod platform;
 pub mod recorder;
 pub mod report;

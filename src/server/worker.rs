@@ -5,8 +5,9 @@
 //!   deadline, then spins to it, so simulated time (k·Δt) is wall time since the epoch. A late
 //!   tick is never skipped and the deadlines never move: after a stall the worker runs the
 //!   missed ticks back to back until it is on time again, so simulated time cannot drift.
-//! - A tick that starts more than one period after its deadline is an *overrun* (counted; the
-//!   driver logs them, rate-limited: the worker does no I/O).
+//! - A tick that starts more than one period after its deadline is an *overrun* (counted, with
+//!   the stalls they come in; the driver logs a summary of them, [`super::pacing`]: the worker
+//!   does no I/O). Its first ticks measure what the pacing can promise here (the pacing floor).
 //! - Setpoints come in through a triple buffer (latest value wins, wait-free on both sides) and
 //!   snapshots go out through another one: nothing the network holds can stall the physics.
 //!   Each setpoint carries the tick it takes effect at, [`DEMAND_DELAY_TICKS`] after the
@@ -17,10 +18,11 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{SyncSender, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use super::pacing::{Floor, FloorSampler, Pacing};
 use crate::sim::{Sim, Snapshot, MAX_ACTUATORS};
 use crate::sys::sched::{rt_throttled, tighten_timer_slack};
 // The bench and the tests set their threads up as the worker does.
@@ -144,6 +146,10 @@ pub struct WorkerShared {
     pub stop: AtomicBool,
     pub ticks: AtomicU64,
     pub overruns: AtomicU64,
+    /// Runs of consecutive overruns (stalls).
+    pub stalls: AtomicU64,
+    /// The pacing floor, measured over the first ticks (set once).
+    pub floor: OnceLock<Floor>,
     /// Largest lateness since the driver last swapped it to 0 (ns).
     pub recent_max_late_ns: AtomicU64,
     pub max_late_ns: AtomicU64,
@@ -399,20 +405,24 @@ pub fn pacer_baseline(
 }
 
 /// Sleep until `spin` before `deadline`, then spin until it; with `busy`, spin all the way.
-fn wait_until(deadline: Instant, spin: Duration, busy: bool) {
+/// How late the (last) sleep woke, ns; `None` when it did not sleep.
+fn wait_until(deadline: Instant, spin: Duration, busy: bool) -> Option<u64> {
+    let mut overshoot = None;
     loop {
         let now = Instant::now();
         if now >= deadline {
-            return;
+            return overshoot;
         }
         let left = deadline - now;
         if left > spin && !busy {
+            let wake = now + (left - spin);
             std::thread::sleep(left - spin);
+            overshoot = Some(Instant::now().saturating_duration_since(wake).as_nanos() as u64);
         } else {
             while Instant::now() < deadline {
                 std::hint::spin_loop();
             }
-            return;
+            return overshoot;
         }
     }
 }
@@ -447,20 +457,33 @@ fn run(
     let mut report = WorkerReport::default();
     let mut seq = 0u64;
     let mut recorder = recorder;
+    let mut floor = Some(FloorSampler::new(Pacing {
+        period_ns: dt_ns,
+        spin_ns: config.spin.as_nanos() as u64,
+        busy: config.busy,
+    }));
     loop {
         if shared.stop.load(Ordering::Acquire) {
             break;
         }
         let k = sim.tick_index();
         let deadline = epoch + Duration::from_nanos(k.saturating_mul(dt_ns));
-        wait_until(deadline, config.spin, config.busy);
+        let overshoot = wait_until(deadline, config.spin, config.busy);
         let start = Instant::now();
         let late = start.saturating_duration_since(deadline).as_nanos() as u64;
         report.lateness.record(late);
         shared.recent_max_late_ns.fetch_max(late, Ordering::Relaxed);
         shared.max_late_ns.fetch_max(late, Ordering::Relaxed);
+        let stalls = report.overruns.episodes;
         if report.overruns.record(late, dt_ns) {
+            if report.overruns.episodes > stalls {
+                shared.stalls.fetch_add(1, Ordering::Relaxed);
+            }
             shared.overruns.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(f) = floor.as_mut().and_then(|f| f.record(overshoot, late)) {
+            let _ = shared.floor.set(f);
+            floor = None;
         }
 
         demand.update();
