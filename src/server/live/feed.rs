@@ -190,27 +190,7 @@ fn is_fault(state: &str) -> bool {
     state.contains("fault")
 }
 
-/// A refusal's text as a label: numbers as `N` (a reason, not each value), at most 80
-/// characters.
-pub fn reason_label(reason: &str) -> String {
-    let mut out = String::new();
-    let mut in_number = false;
-    for c in reason.chars() {
-        if c.is_ascii_digit() || (in_number && c == '.') {
-            if !in_number {
-                out.push('N');
-                in_number = true;
-            }
-        } else {
-            in_number = false;
-            out.push(c);
-        }
-        if out.len() >= 80 {
-            break;
-        }
-    }
-    out
-}
+pub use super::reason::reason_label;
 
 /// The state a dialect starts in (until its first `Event::State`).
 pub fn initial_state(dialect: DialectKind) -> &'static str {
@@ -279,7 +259,7 @@ mod tests {
             f.on_event(&Event::Rejected {
                 at: Instant(1),
                 peer: peer(),
-                reason: format!("reason {word}{i}"),
+                reason: format!("reason {word}"),
             });
         }
         f.publish(Instant(2), &Counters::default(), &Stats::default(), true);
@@ -355,14 +335,5 @@ mod tests {
         assert_eq!(ev.len(), MAX_EVENTS);
         assert_eq!(ev[0].seq, 11, "the oldest were dropped");
         assert_eq!(h.status().counters["live_events_dropped"], 10);
-    }
-
-    #[test]
-    fn reason_labels_drop_numbers() {
-        assert_eq!(
-            reason_label("udp:10.0.0.2:5000 is the commanding host"),
-            "udp:N:N is the commanding host"
-        );
-        assert_eq!(reason_label("bad length 31"), "bad length N");
     }
 }

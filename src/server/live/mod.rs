@@ -27,6 +27,7 @@
 
 pub mod feed;
 pub mod hub;
+mod reason;
 
 use std::net::{SocketAddr, TcpListener};
 use std::sync::Arc;
