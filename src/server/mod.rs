@@ -216,31 +216,14 @@ pub fn serve(
     let n = platform.actuator_count();
     let rate = platform.file.controller.rate_hz;
 
-    let record_path = opts.record.clone().or_else(|| settings.record.clone());
-    let recorder = match &record_path {
-        Some(p) => Some(
-            recorder::Recorder::start(p, n, rate, settings.record_every, settings.record_queue)
-                .map_err(|source| ServeError::Record {
-                    path: p.display().to_string(),
-                    source,
-                })?,
-        ),
-        None => None,
-    };
+    let recorder = start_recorder(opts, settings, n, rate)?;
 
     let sim = Sim::new(platform);
     let (demand_in, demand_out) = triple_buffer::triple_buffer(&DemandQueue::default());
     let (snap_in, snap_out) = triple_buffer::triple_buffer(&None);
 
     // The network thread (this one), when asked for.
-    let driver_rt = settings.net_rt_priority > 0;
-    if driver_rt {
-        let p = settings.net_rt_priority;
-        match worker::realtime(p) {
-            Ok(()) => tracing::info!("network thread at SCHED_FIFO priority {p}"),
-            Err(e) => tracing::warn!("SCHED_FIFO refused for the network thread ({e})"),
-        }
-    }
+    let driver_rt = network_priority(settings.net_rt_priority);
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -318,25 +301,101 @@ pub fn serve(
     if driver_rt {
         let _ = worker::realtime(0);
     }
-    let (counters, stats, duration_s, parked, mut error, violations, conformance) = {
-        let mut d = drv.borrow_mut();
-        d.close_recorder();
-        (
-            d.counters.clone(),
-            d.stats(),
-            d.now().as_secs_f64(),
-            d.parked_on_exit,
-            d.error.clone(),
-            d.conformance.total(),
-            d.conformance.clone(),
-        )
-    };
+    let mut ended = Ended::from_driver(&mut drv.borrow_mut());
     drop(local);
     drop(rt);
     drop(drv);
     if let Err(e) = run {
-        error.get_or_insert(crate::error::chain(&e));
+        ended.error.get_or_insert(crate::error::chain(&e));
     }
+    Ok(finish(
+        ended,
+        worker_report,
+        recorder,
+        &shared,
+        opts,
+        dialect_name,
+        platform,
+    ))
+}
+
+/// The recorder of `--record` (or `[server] record`), started.
+fn start_recorder(
+    opts: &ServeOptions,
+    settings: &ServerSettings,
+    n: usize,
+    rate: f64,
+) -> Result<Option<recorder::Recorder>, ServeError> {
+    let Some(p) = opts.record.as_ref().or(settings.record.as_ref()) else {
+        return Ok(None);
+    };
+    recorder::Recorder::start(p, n, rate, settings.record_every, settings.record_queue)
+        .map(Some)
+        .map_err(|source| ServeError::Record {
+            path: p.display().to_string(),
+            source,
+        })
+}
+
+/// The network thread (this one) at SCHED_FIFO `priority`, when one is asked for (0: none);
+/// whether it was asked for.
+fn network_priority(priority: u8) -> bool {
+    if priority > 0 {
+        match worker::realtime(priority) {
+            Ok(()) => tracing::info!("network thread at SCHED_FIFO priority {priority}"),
+            Err(e) => tracing::warn!("SCHED_FIFO refused for the network thread ({e})"),
+        }
+    }
+    priority > 0
+}
+
+/// What the driver holds at the end of a run (read before its tasks are dropped).
+struct Ended {
+    counters: Counters,
+    stats: Stats,
+    duration_s: f64,
+    parked: bool,
+    error: Option<String>,
+    violations: u64,
+    conformance: report::Conformance,
+}
+
+impl Ended {
+    /// Close the driver's recorder queue and take what it counted.
+    fn from_driver(d: &mut driver::Driver) -> Ended {
+        d.close_recorder();
+        Ended {
+            counters: d.counters.clone(),
+            stats: d.stats(),
+            duration_s: d.now().as_secs_f64(),
+            parked: d.parked_on_exit,
+            error: d.error.clone(),
+            violations: d.conformance.total(),
+            conformance: d.conformance.clone(),
+        }
+    }
+}
+
+/// The run's report, once the physics has stopped: the recorder drained, the conformance
+/// report written (`--conformance-report`), the exit summary logged.
+fn finish(
+    ended: Ended,
+    worker_report: WorkerReport,
+    recorder: Option<recorder::Recorder>,
+    shared: &worker::WorkerShared,
+    opts: &ServeOptions,
+    dialect_name: String,
+    platform: &Platform,
+) -> ServeReport {
+    let Ended {
+        counters,
+        stats,
+        duration_s,
+        parked,
+        mut error,
+        violations,
+        conformance,
+    } = ended;
     if let Some(e) = &worker_report.error {
         error.get_or_insert(format!("physics: {e}"));
     }
@@ -371,7 +430,7 @@ pub fn serve(
     for line in summary(&report, &conformance).lines() {
         tracing::info!("{line}");
     }
-    Ok(report)
+    report
 }
 
 /// The network side of one serve run: the transports' tasks, the signals, the announcement,
