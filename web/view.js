@@ -546,6 +546,36 @@
       ['x', 'y', 'z'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'sf' + a, k: 1 })), { note, minSpan: 0.5 }));
     charts.push(new Strip('IMU angular rate', 'deg/s',
       ['x', 'y', 'z'].map((l, a) => ({ label: l, color: AXIS_COLORS[a], key: 'av' + a, k: 180 / Math.PI })), { note, minSpan: 1 }));
+    if (cueAxes) buildCueCharts();
+  }
+
+  // A `vmp cue` output (GET /api/recording's `cue`): per axis, the vehicle's motion, what the
+  // machine delivered at the head, and what a rider perceives of each, side by side.
+  let cueAxes = false;
+  const CUE_AXES = ['surge', 'sway', 'heave', 'roll', 'pitch', 'yaw'];
+  const CUE_SERIES = [
+    ['vehicle', '#e0e0e0', 'cue_vehicle', true],
+    ['delivered', '#4fc3f7', 'cue_delivered', false],
+    ['perceived (vehicle)', '#ffb74d', 'cue_perceived_vehicle', true],
+    ['perceived (delivered)', '#f06292', 'cue_perceived_delivered', false],
+  ];
+  function buildCueCharts() {
+    CUE_AXES.forEach((axis, a) => {
+      const rot = a >= 3;
+      charts.push(new Strip(`cue ${axis}: vehicle, delivered, perceived`, rot ? 'deg/s' : 'm/s² less rest',
+        CUE_SERIES.map(([label, color, key, dash]) => ({ label, color, key: key + a, k: rot ? 180 / Math.PI : 1, dash })),
+        { minSpan: rot ? 1 : 0.2 }));
+    });
+  }
+  function loadCue(cue) {
+    cueAxes = !!cue;
+    if (!cue) return;
+    for (let a = 0; a < 6; a++) {
+      for (const [, , key] of CUE_SERIES) {
+        const col = cue[key.slice(4)][a];
+        hist.c[key + a] = col.map((v) => (v === null ? NaN : v));
+      }
+    }
   }
 
   let chartsPaused = false, pausedAt = 0, windowS = 10;
@@ -709,6 +739,7 @@
       hist.c['sf' + a] = rec.specific_force ? rec.specific_force[a] : [];
       hist.c['av' + a] = rec.angular_velocity ? rec.angular_velocity[a] : [];
     }
+    loadCue(rec.cue);
     buildCharts();
     legend();
     player.rec = rec;

@@ -25,6 +25,7 @@
 //! [`live_page`], which it is handed as a [`crate::telemetry::StartPage`].
 
 pub mod client;
+pub mod cue_replay;
 pub mod http;
 pub mod page;
 pub mod probe;

@@ -175,6 +175,8 @@ pub struct Recording {
     /// rate (rad/s), x, y, z each.
     pub specific_force: Option<Vec<Vec<f32>>>,
     pub angular_velocity: Option<Vec<Vec<f32>>>,
+    /// A `vmp cue` output's vehicle, delivered and perceived motion per axis.
+    pub cue: Option<super::cue_replay::CueChannels>,
 }
 
 /// Where each channel is in the file. Only `t` and the targets are required; the rest is
@@ -304,7 +306,10 @@ impl Recording {
             file: file.clone(),
             source,
         })?;
-        Recording::from_reader(f, &file, platform)
+        let mut rec = Recording::from_reader(f, &file, platform)?;
+        let g = nalgebra::Vector3::from(platform.file.simulation.gravity).norm();
+        rec.cue = super::cue_replay::read(path, &rec.t, g)?;
+        Ok(rec)
     }
 
     /// A recording of `n` actuators with no frame yet, with an array for each channel the
@@ -334,6 +339,7 @@ impl Recording {
             state_names: Default::default(),
             specific_force: imu.then(|| vec![Vec::new(); 3]),
             angular_velocity: imu.then(|| vec![Vec::new(); 3]),
+            cue: None,
         }
     }
 

@@ -533,3 +533,133 @@ fn the_page_of_a_shadow_recording_says_what_is_not_in_the_file() {
     drop(b);
     assert!(view.stop().success());
 }
+
+/// `vmp cue` of a 3 s braking step with a pitch rate on the T3R3 into a temporary file.
+fn t3r3_cue(dir: &Path) -> PathBuf {
+    let log = dir.join("brake.vehicle.csv");
+    let mut s = String::from("t,fx,fy,fz,p,q,r\n");
+    for i in 0..=300 {
+        let t = i as f64 / 100.0;
+        let step = if t >= 0.5 { 1.0 } else { 0.0 };
+        s.push_str(&format!("{t},{},0,9.81,0,{},0\n", -3.0 * step, 0.1 * step));
+    }
+    std::fs::write(&log, s).expect("log");
+    let out = dir.join("brake.cue.csv");
+    let o = vmp()
+        .args(["cue", "--config", "config/t3r3.toml", "--vehicle"])
+        .arg(&log)
+        .arg("--output")
+        .arg(&out)
+        .output()
+        .expect("vmp cue");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+/// A `vmp cue` output replays as a recording (the 3-D machine from its positions) with, per
+/// axis, the vehicle's motion, the delivered one and what is perceived of each: the values of
+/// the file's rows at the kept frames, specific force less rest.
+#[test]
+fn a_cue_output_is_served_with_vehicle_delivered_and_perceived() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let file = t3r3_cue(dir.path());
+    let view = View::start(&file, "config/t3r3.toml");
+    let rec: serde_json::Value =
+        serde_json::from_str(&get(view.addr, "/api/recording").body).expect("json");
+    assert_eq!(rec["rows"], 3001);
+    assert_eq!(rec["channels"]["theta"], "file");
+    let frames = rec["frames"].as_u64().expect("frames") as usize;
+    let t: Vec<f64> = rec["t"]
+        .as_array()
+        .expect("t")
+        .iter()
+        .map(|v| v.as_f64().unwrap_or(f64::NAN))
+        .collect();
+    let cue = &rec["cue"];
+    let text = std::fs::read_to_string(&file).expect("the cue output");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            l.split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    for (key, prefix) in [
+        ("vehicle", "veh_"),
+        ("delivered", "head_"),
+        ("perceived_vehicle", "perc_veh_"),
+        ("perceived_delivered", "perc_head_"),
+    ] {
+        let axes = cue[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("no cue.{key}"));
+        assert_eq!(axes.len(), 6, "{key}");
+        for (a, name) in ["fx", "fy", "fz", "p", "q", "r"].iter().enumerate() {
+            let got = axes[a].as_array().expect("an axis");
+            assert_eq!(got.len(), frames, "{key} {name}");
+            let c = col(&format!("{prefix}{name}"));
+            let rest = if *name == "fz" && !prefix.starts_with("perc") {
+                9.81
+            } else {
+                0.0
+            };
+            for k in [0, frames / 3, frames - 1] {
+                let row = rows.iter().find(|r| r[0] >= t[k] - 1e-9).expect("a row");
+                let want = (row[c] - rest) as f32;
+                let v = got[k].as_f64().unwrap_or(f64::NAN) as f32;
+                assert!(
+                    (v - want).abs() <= 1e-4 * want.abs().max(1.0),
+                    "{key} {name} frame {k}: {v} vs {want}"
+                );
+            }
+        }
+    }
+    // The braking is there: the vehicle's surge at the end is −3 m/s².
+    let end = cue["vehicle"][0][frames - 1].as_f64().unwrap_or(f64::NAN);
+    assert!((end + 3.0).abs() < 1e-6, "{end}");
+    drop(view);
+    // A `vmp run` output has no cue channels.
+    let run = t1r2_run(dir.path());
+    let view = View::start(&run, "config/t1r2.toml");
+    let rec: serde_json::Value =
+        serde_json::from_str(&get(view.addr, "/api/recording").body).expect("json");
+    assert!(rec["cue"].is_null(), "{}", rec["cue"]);
+}
+
+/// In the browser, a cue output's page has six more charts (one per axis), each with lines.
+#[test]
+fn the_page_of_a_cue_output_draws_each_axis() {
+    let Some(exe) = browser_or_skip("the_page_of_a_cue_output_draws_each_axis") else {
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tmp");
+    let run = t1r2_run(dir.path());
+    let cue = t3r3_cue(dir.path());
+    let mut b = Browser::launch(&exe, 1400, 1400);
+    let plain = View::start(&run, "config/t1r2.toml");
+    let (_, _, _) = open_replay(&mut b, &plain);
+    let plain_charts = b.eval(CHART_PIXELS).as_array().map_or(0, Vec::len);
+    drop(plain);
+    let view = View::start(&cue, "config/t3r3.toml");
+    let (_, _, _) = open_replay(&mut b, &view);
+    let charts = poll(
+        &mut b,
+        CHART_PIXELS,
+        Duration::from_secs(20),
+        "the cue charts drawn",
+        |c| {
+            c.as_array().is_some_and(|a| {
+                a.len() >= 6
+                    && a[a.len() - 6..]
+                        .iter()
+                        .all(|c| c["ink"].as_u64().unwrap_or(0) > 50)
+            })
+        },
+    );
+    let n = charts.as_array().map_or(0, Vec::len);
+    // The T1R2 has 3 actuator charts, the T3R3 6: 3 more, and the 6 of the cue.
+    assert_eq!(n, plain_charts + 3 + 6, "{charts}");
+}
