@@ -47,6 +47,25 @@ pub mod col {
     /// The axes of an IMU channel.
     pub const AXES: [&str; 3] = ["x", "y", "z"];
 
+    /// The unit of a column, by its name (`None`: flags, or a column of no recording). A
+    /// per-actuator column's is the rotary's or the linear actuator's: the recording does not
+    /// say which.
+    pub fn unit(column: &str) -> Option<&'static str> {
+        let prefix = column.trim_end_matches(|c: char| c.is_ascii_digit());
+        let per_actuator = prefix.len() < column.len();
+        match prefix {
+            TIME => Some("s"),
+            THETA | MEASURED | TARGET if per_actuator => Some("rad or m"),
+            EFFORT if per_actuator => Some("N·m or N"),
+            SPEED if per_actuator => Some("rad/s or m/s"),
+            ROD_ERR | "x" | "y" | "z" => Some("m"),
+            "roll" | "pitch" | "yaw" => Some("rad"),
+            _ if column.starts_with("accel") => Some("m/s²"),
+            _ if column.starts_with("gyro") => Some("rad/s"),
+            _ => None,
+        }
+    }
+
     /// `prefix1..prefixN`: a per-actuator column for `n` actuators.
     pub fn per_actuator(prefix: &str, n: usize) -> impl Iterator<Item = String> + '_ {
         (1..=n).map(move |i| format!("{prefix}{i}"))

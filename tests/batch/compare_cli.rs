@@ -339,6 +339,19 @@ fn plot_is_written_and_shows_every_channel() {
         assert!(text.contains(&format!("{n} · ")), "caption of {n}");
     }
     assert!(text.contains("NRMSE") && text.contains("flat (not scored)"));
+    // Units per channel, from the recording's schema, and the time axis (each text element's
+    // content is a line of its own).
+    let texts: Vec<&str> = text.lines().map(str::trim).collect();
+    for unit in ["rad or m", "N·m or N", "m", "t (s)"] {
+        assert!(texts.contains(&unit), "no axis title {unit}");
+    }
+    // The flat channel (x = 0) is drawn on a sensible span, not on its rounding noise.
+    assert!(
+        !texts
+            .iter()
+            .any(|l| l.ends_with("e-9") || l.ends_with("e-10")),
+        "a ±1e-9 axis"
+    );
     // A, B and B − A per channel, plus the zero line: at least 4 polylines per panel.
     let lines = text.matches("<polyline").count();
     assert!(lines >= 4 * names.len(), "{lines} polylines");

@@ -186,9 +186,16 @@ fn draw_panel(
         t1: if t1 > t0 { t1 } else { t0 + 1.0 },
         buckets: (PANEL_W as usize).max(2),
     };
-    draw_signals(&top, caption, &window, (&al.t, &ch.a), (&al.b_t, &ch.b_own))?;
+    let unit = crate::recording::col::unit(&ch.name).unwrap_or("");
+    draw_signals(
+        &top,
+        (caption.0, caption.1, unit),
+        &window,
+        (&al.t, &ch.a),
+        (&al.b_t, &ch.b_own),
+    )?;
     let diff: Vec<f64> = ch.b.iter().zip(&ch.a).map(|(b, a)| b - a).collect();
-    draw_difference(&bottom, &window, &al.t, &diff)
+    draw_difference(&bottom, &window, unit, (&al.t, &diff))
 }
 
 /// The time span a panel shows, and how many points a series is decimated to.
@@ -201,7 +208,7 @@ struct Window {
 /// A (`(t, a)`) and B (`(b_t, b)`, at its own times) in one chart.
 fn draw_signals(
     area: &DrawingArea<SVGBackend<'_>, Shift>,
-    (caption, worst): (&str, bool),
+    (caption, worst, unit): (&str, bool, &str),
     w: &Window,
     (t, a): (&[f64], &[f64]),
     (b_t, b): (&[f64], &[f64]),
@@ -230,6 +237,7 @@ fn draw_signals(
         .bold_line_style(GRID)
         .y_labels(5)
         .x_labels(8)
+        .y_desc(unit)
         .y_label_formatter(&y_fmt)
         .label_style(("sans-serif", 11))
         .draw()?;
@@ -248,8 +256,8 @@ fn draw_signals(
 fn draw_difference(
     area: &DrawingArea<SVGBackend<'_>, Shift>,
     w: &Window,
-    t: &[f64],
-    diff: &[f64],
+    unit: &str,
+    (t, diff): (&[f64], &[f64]),
 ) -> DrawResult<()> {
     let (t0, t1) = (w.t0, w.t1);
     let (lo, hi) = symmetric_range(diff);
@@ -258,7 +266,7 @@ fn draw_difference(
     let x_fmt = move |v: &f64| format_axis(*v, t1 - t0);
     let mut chart = ChartBuilder::on(area)
         .margin_right(8)
-        .x_label_area_size(20)
+        .x_label_area_size(32)
         .y_label_area_size(58)
         .build_cartesian_2d(t0..t1, lo..hi)?;
     chart
@@ -267,6 +275,8 @@ fn draw_difference(
         .bold_line_style(GRID)
         .y_labels(3)
         .x_labels(8)
+        .x_desc("t (s)")
+        .y_desc(unit)
         .x_label_formatter(&x_fmt)
         .y_label_formatter(&y_fmt)
         .label_style(("sans-serif", 11))
@@ -323,7 +333,15 @@ fn inside<'a>(t: &'a [f64], v: &'a [f64], t0: f64, t1: f64) -> impl Iterator<Ite
         .map(|(_, v)| v)
 }
 
-/// Range of the values with 5 % headroom; a flat set gets a small range around its value.
+/// The smallest span of a signal axis, in the channel's unit (1 mm, 1 mrad, 1 mN·m): a flat
+/// channel is drawn as a flat line, not magnified to its rounding noise.
+const MIN_SPAN: f64 = 1e-3;
+
+/// The smallest half-span of a difference axis: compare's default flat threshold
+/// ([`super::analysis`]'s `flat_below`, 1e-6), below which it scores nothing.
+const MIN_HALF_SPAN_DIFF: f64 = 1e-6;
+
+/// Range of the values with 5 % headroom, at least [`MIN_SPAN`] wide (about their middle).
 fn padded_range<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for &v in values {
@@ -333,18 +351,16 @@ fn padded_range<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     if !lo.is_finite() || !hi.is_finite() {
         return (-1.0, 1.0);
     }
-    let span = hi - lo;
-    if span <= 1e-12 * lo.abs().max(hi.abs()).max(1e-300) || span < 1e-15 {
-        let pad = (lo.abs() * 1e-3).max(1e-9);
-        return (lo - pad, hi + pad);
-    }
-    (lo - 0.05 * span, hi + 0.05 * span)
+    let span = (hi - lo) * 1.1;
+    let mid = 0.5 * (lo + hi);
+    let half = 0.5 * span.max(MIN_SPAN).max(1e-3 * mid.abs());
+    (mid - half, mid + half)
 }
 
 /// A range symmetric about 0 holding all values (the difference panel keeps 0 in the middle).
 fn symmetric_range(values: &[f64]) -> (f64, f64) {
     let m = values.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-    let m = if m > 0.0 { m * 1.1 } else { 1e-9 };
+    let m = (m * 1.1).max(MIN_HALF_SPAN_DIFF);
     (-m, m)
 }
 
@@ -424,6 +440,14 @@ mod tests {
         let (lo, hi) = padded_range([3.0, 3.0].iter());
         assert!(lo < 3.0 && hi > 3.0);
         let (lo, hi) = padded_range([0.0, 10.0].iter());
-        assert_eq!((lo, hi), (-0.5, 10.5));
+        assert!(
+            (lo + 0.5).abs() < 1e-12 && (hi - 10.5).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        // A flat channel: a span of at least 1e-3 about its value, never its rounding noise.
+        assert_eq!(padded_range([0.0, 0.0].iter()), (-5e-4, 5e-4));
+        let (lo, hi) = padded_range([2.0, 2.0 + 1e-12].iter());
+        assert!(hi - lo >= 1e-3 && lo < 2.0 && hi > 2.0, "{lo} {hi}");
+        assert_eq!(symmetric_range(&[0.0; 4]), (-1e-6, 1e-6));
     }
 }
