@@ -25,19 +25,30 @@
 //!   After it, two parameters whose estimates correlate beyond [`TOLD_APART`] cannot be told
 //!   apart, and a parameter whose uncertainty exceeds [`POORLY_DETERMINED`] of its value is
 //!   poorly determined: both are warnings.
+//! - The rows scored ([`rows`]): from `--from` on, and only those where the recording's
+//!   `state` is the controller's engaged state, the 0.5 s of settling after it came back or
+//!   after a pause left out too (`--all-states`: every row); the report counts them by reason.
 //! - The fitted values are rounded to 6 significant digits, and the "after" figures are those
-//!   of the rounded values. `--output` gets the platform file with only those values changed
-//!   ([`output`]), written only when the search converged (no move the recording can tell
-//!   apart from its noise is left: [`solve`]) and the misfit went down.
+//!   of the rounded values. The "before" and "after" figures are both taken at the end, on the
+//!   same rows with the same delay and phase, and the verdict compares the two √ΣNRMSE² printed.
+//! - The verdict ([`verdict`]): a channel left over [`verdict::NOT_REPRODUCED`] times what the
+//!   recording's noise and rounding explain does not reproduce the recording (its worst spans
+//!   of time named, and what to try); the 1-σ uncertainties are scaled by the residuals'
+//!   effective sample size. `--output` gets the platform file with only the fitted values
+//!   changed ([`output`]), written only when the search converged (no move the recording can
+//!   tell apart from its noise is left: [`solve`]), the model reproduces the recording and the
+//!   misfit went down.
 //!
-//! Exit status: 0 fitted (and written), 1 the search did not converge (nothing written),
-//! 2 error.
+//! Exit status: 0 fitted (and written), 1 the search did not converge, the model does not
+//! reproduce the recording, or the misfit did not go down (nothing written), 2 error.
 
 pub mod command;
 pub mod model;
 pub mod output;
 pub mod recording;
+pub mod rows;
 pub mod solve;
+pub mod verdict;
 
 use nalgebra::DMatrix;
 
@@ -83,6 +94,13 @@ pub struct FitReport {
     pub evaluations: usize,
     /// The command delay the figures are for, s.
     pub delay: f64,
+    /// The channels after the fit against what the recording's noise and rounding explain.
+    pub assessment: verdict::Assessment,
+    /// The covariance of the searched parameters' estimates (solver units), the correlation of
+    /// the residuals accounted for ([`verdict`]).
+    pub covariance: DMatrix<f64>,
+    /// The parameters searched (indices into [`FitReport::estimates`]).
+    pub active: Vec<usize>,
 }
 
 impl FitReport {
@@ -95,6 +113,19 @@ impl FitReport {
                 .map(|c| (c.0.as_str(), f(c)))
         };
         (pick(|c| c.1), pick(|c| c.2))
+    }
+
+    /// √ΣNRMSE² (%) with the start values and with the fitted ones, on the same rows with the
+    /// same delay and phase: the two figures the verdict compares.
+    pub fn misfits(&self) -> (f64, f64) {
+        let root = |f: fn(&(String, f64, f64)) -> f64| {
+            self.channels
+                .iter()
+                .map(|c| f(c) * f(c))
+                .sum::<f64>()
+                .sqrt()
+        };
+        (root(|c| c.1), root(|c| c.2))
     }
 
     /// The fitted values of the parameters the search moved.
@@ -245,12 +276,30 @@ struct Phase {
     scan: Scan,
 }
 
-/// The rows put on the controller's ticks at each of [`PHASES`] phases over one tick, each
-/// with its best whole-tick delay at `values`: the best phase. Leaves the problem on it.
-fn best_phase(problem: &mut Problem<'_>, values: &[f64]) -> Result<Phase, EvalError> {
+/// Phases either side of the current one [`best_phase`] tries once the rows are on the ticks.
+pub const NEAR_PHASES: usize = 2;
+
+/// The rows put on the controller's ticks at each of [`PHASES`] phases over one tick (or, with
+/// `near`, the [`NEAR_PHASES`] either side of that one: the phase moves little as the fitted
+/// values do), each with its best whole-tick delay at `values`: the best phase. Leaves the
+/// problem on it.
+fn best_phase(
+    problem: &mut Problem<'_>,
+    values: &[f64],
+    near: Option<f64>,
+) -> Result<Phase, EvalError> {
     let dt = 1.0 / problem.rate_hz();
+    let quarters: Vec<usize> = match near {
+        None => (0..PHASES).collect(),
+        Some(ph) => {
+            let q0 = (ph / dt * PHASES as f64).round() as usize;
+            (0..=2 * NEAR_PHASES)
+                .map(|i| (q0 + PHASES + i - NEAR_PHASES) % PHASES)
+                .collect()
+        }
+    };
     let mut best: Option<Phase> = None;
-    for q in 0..PHASES {
+    for q in quarters {
         let phase = q as f64 * dt / PHASES as f64;
         problem.set_phase(Some(phase));
         let (delay, scan) = best_delay(problem, values)?;
@@ -310,6 +359,7 @@ pub fn fit(
             problem.delay = d;
             let mut report = search(problem, max_iterations, &vec![0.0; p], false)?;
             report.delay = d;
+            finalize(problem, &mut report)?;
             report.notes.insert(
                 0,
                 format!(
@@ -339,7 +389,7 @@ pub fn fit(
         let at_times = misfits(problem, &fitted, &[problem.delay])?
             .first()
             .map_or(f64::INFINITY, |x| x.1);
-        let best = best_phase(problem, &fitted)?;
+        let best = best_phase(problem, &fitted, None)?;
         on_ticks = best.misfit < at_times;
         notes.push(format!(
             "--delay auto: at the fitted values, on the ticks (each row at the latest tick {:.4} ms or more before it, the best of {PHASES} phases) {} (√ΣNRMSE² {:.4} %), against {at_times:.4} % at their own times: {}",
@@ -350,6 +400,7 @@ pub fn fit(
         ));
         if !on_ticks {
             problem.set_phase(None);
+            finalize(problem, &mut report)?;
             notes.append(&mut report.notes);
             report.notes = notes;
             return Ok(report);
@@ -360,7 +411,7 @@ pub fn fit(
     for _ in 0..3 {
         let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
         let (ph2, d2, scan2) = if on_ticks {
-            let b = best_phase(problem, &fitted)?;
+            let b = best_phase(problem, &fitted, problem.phase())?;
             (b.phase, b.delay, b.scan)
         } else {
             let (d2, scan2) = best_delay(problem, &fitted)?;
@@ -387,6 +438,7 @@ pub fn fit(
         report = resume(problem, report, max_iterations)?;
     }
     report.delay = problem.delay;
+    finalize(problem, &mut report)?;
     notes.push(match problem.phase() {
         Some(ph) => format!(
             "rows put on the controller's ticks (each at the latest tick {:.4} ms or more before its time); commands take effect {} after them (--delay auto)",
@@ -418,6 +470,7 @@ fn resume(
         .collect();
     let mut next = search(problem, max_iterations, &init, false)?;
     next.evaluations += report.evaluations;
+    next.iterations += report.iterations;
     Ok(next)
 }
 
@@ -434,8 +487,6 @@ fn search(
     init: &[f64],
     free_delay: bool,
 ) -> Result<FitReport, EvalError> {
-    let p = problem.free.len();
-    let before = problem.nrmse_pct(&problem.values(&vec![0.0; p]))?;
     let residuals_all = |u: &[f64]| problem.residuals(&problem.values(u)).ok();
     let r0 = problem.residuals(&problem.values(init))?;
     let (j0, runs) = solve::jacobian(&residuals_all, init, &r0);
@@ -501,7 +552,6 @@ fn search(
     };
     let cov = solve::covariance(&jac, cost);
     let estimates = estimates_of(problem, &active, &values_of(&ua), &cov);
-    warnings.extend(judge(&estimates, &active, &cov));
     let delay = delay_of(&ua);
     if free_delay {
         let k = active.len();
@@ -516,28 +566,62 @@ fn search(
             1e3 * sigma
         ));
     }
-    let rounded: Vec<f64> = estimates.iter().map(|e| e.fitted).collect();
-    let after = problem.nrmse_pct_with(&rounded, delay)?;
-    let channels = problem
-        .scored
-        .iter()
-        .zip(before.iter().zip(&after))
-        .map(|(s, (b, a))| (s.name.clone(), *b, *a))
-        .collect();
-    notes.push(format!(
-        "{} model runs, {iterations} iterations",
-        evaluations + 1
-    ));
     Ok(FitReport {
         estimates,
-        channels,
+        channels: Vec::new(),
         warnings,
         notes,
         status,
         iterations,
         evaluations: evaluations + 1,
         delay,
+        assessment: verdict::Assessment::default(),
+        covariance: cov,
+        active,
     })
+}
+
+/// The figures the verdict compares, at the problem's final delay and phase on its scored
+/// rows: each channel's NRMSE with the start values and with the fitted (rounded) ones, the
+/// assessment of the latter ([`verdict`]), the uncertainties scaled for the residuals'
+/// correlation, and the warnings of the covariance. Two model runs, side by side.
+fn finalize(problem: &Problem<'_>, report: &mut FitReport) -> Result<(), EvalError> {
+    let start: Vec<f64> = problem.free.iter().map(|f| f.start).collect();
+    let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
+    let (before, after) = rayon::join(
+        || problem.errors_with(&start, report.delay),
+        || problem.errors_with(&fitted, report.delay),
+    );
+    let (before, after) = (before?, after?);
+    let rounding = problem
+        .rounding(&fitted)
+        .map_err(|e| EvalError::Config(e.to_string()))?;
+    let names: Vec<String> = problem.scored.iter().map(|s| s.name.clone()).collect();
+    let times: Vec<f64> = problem.rows.iter().map(|&k| problem.rec.t[k]).collect();
+    let assessment = verdict::assess(&names, &after, &rounding, &times);
+    let pct = |e: &Vec<f64>| {
+        100.0 * (e.iter().map(|x| x * x).sum::<f64>() / e.len().max(1) as f64).sqrt()
+    };
+    report.channels = names
+        .into_iter()
+        .zip(before.iter().zip(&after))
+        .map(|(n, (b, a))| (n, pct(b), pct(a)))
+        .collect();
+    report.evaluations += 2;
+    let k = assessment.inflation;
+    report.covariance *= k;
+    for e in report.estimates.iter_mut() {
+        e.sigma = e.sigma.map(|s| s * k.sqrt());
+    }
+    let warnings = judge(&report.estimates, &report.active, &report.covariance);
+    report.warnings.extend(warnings);
+    report.assessment = assessment;
+    report.notes.push(format!(
+        "{} model runs (the delay and phase scans included), {} iterations",
+        problem.runs(),
+        report.iterations
+    ));
+    Ok(())
 }
 
 /// Screening: the parameters whose 10 % change moves the misfit (Jacobian `j0`) by at least

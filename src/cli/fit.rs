@@ -13,7 +13,10 @@ cmd_pitch,cmd_yaw` (poses sent), and what was measured, any of `thetam1..N`, `th
 run does; a row's command takes effect at the first tick at or after its time plus the delay
 (--delay: 0 for a per-tick file, 2 ticks for a vmp controller's replies, estimated with auto).
 A live session: --from S scores only the rows from S on (the start parked or engaging is
-replayed, not scored), --max-gap S accepts the network's pauses up to S s.
+replayed, not scored), --max-gap S accepts the network's pauses up to S s. Rows whose `state`
+(a vmp shadow recording's) is not the controller's engaged state, and the 0.5 s after it came
+back or after a pause, are replayed, not scored (--all-states scores them); the report counts
+the rows scored and left out, by reason.
 
 Parameters: the sweep's paths (`plate.mass`, `plate.inertia[2]`, `actuators.viscous_friction`,
 `controller.kd`, ...), each a real number.
@@ -21,10 +24,13 @@ Parameters: the sweep's paths (`plate.mass`, `plate.inertia[2]`, `actuators.visc
 Converged means no move the recording can tell apart from its noise is left: the undamped
 step from there is below a tenth of every parameter's 1-σ uncertainty (or the last step below
 0.01 % of its value), or no step lowers the misfit and what is left to gain is within the
-uncertainty.
+uncertainty. A fit whose channels stay over 10 times what the recording's noise and rounding
+explain does not reproduce the recording: it names them, their worst times and what to try.
+The 1-σ uncertainties account for the residuals' correlation in time (an effective sample size).
 
-Exit status: 0 = fitted (and --output written), 1 = did not converge (nothing written),
-2 = error (bad file, bad path, a recording that does not fit the platform).";
+Exit status: 0 = fitted (and --output written), 1 = did not converge, does not reproduce the
+recording, or the misfit did not go down (nothing written), 2 = error (bad file, bad path, a
+recording that does not fit the platform).";
 
 /// `vmp fit`: arguments.
 #[derive(clap::Args, Debug, Clone)]
@@ -64,6 +70,11 @@ pub struct FitArgs {
     /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
     #[arg(long, value_name = "S")]
     max_gap: Option<f64>,
+    /// Score the rows where the recording's `state` is not the controller's engaged state
+    /// (parked, parking, a fault, idle) and the 0.5 s of settling after it or after a pause too
+    /// (default: replayed, not scored).
+    #[arg(long)]
+    all_states: bool,
 }
 
 impl FitArgs {
@@ -80,6 +91,7 @@ impl FitArgs {
             from: self.from,
             delay: self.delay,
             max_gap: self.max_gap,
+            all_states: self.all_states,
         }
     }
 }

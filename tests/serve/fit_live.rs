@@ -86,7 +86,7 @@ fn names(prefix: &str, n: usize) -> Vec<String> {
 const POSE: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
 /// `text` with each `(from, to)` replaced once, checked to change exactly those lines.
-fn changed(text: &str, edits: &[(&str, String)]) -> String {
+pub(crate) fn changed(text: &str, edits: &[(&str, String)]) -> String {
     let mut out = text.to_string();
     for (from, to) in edits {
         assert!(out.contains(from), "`{from}` not in the shipped file");
@@ -116,7 +116,7 @@ fn within(name: &str, got: f64, want: f64, report: &str) {
 
 /// A smooth excitation: per channel, two sines (distinct frequencies across channels) faded in
 /// over 0.5 s.
-fn excitation(tau: f64, channel: usize, amplitude: f64) -> f64 {
+pub(crate) fn excitation(tau: f64, channel: usize, amplitude: f64) -> f64 {
     const F: [(f64, f64); 6] = [
         (0.55, 1.9),
         (0.7, 2.3),
@@ -142,7 +142,7 @@ fn hold(tau: f64, seconds: f64, size: f64) -> f64 {
 
 /// Move `from` towards `to` by at most `step` per channel (the dialects refuse a bigger step;
 /// a host stalled by the load catches up over a few frames instead).
-fn towards(from: &[f64], to: &[f64], step: f64) -> Vec<f64> {
+pub(crate) fn towards(from: &[f64], to: &[f64], step: f64) -> Vec<f64> {
     from.iter()
         .zip(to)
         .map(|(a, b)| a + (b - a).clamp(-step, step))
@@ -184,7 +184,7 @@ fn t3r3_configs(dir: &Path) -> (PathBuf, PathBuf) {
 
 /// `STEM.toml` (the shipped platform) and `STEM-real.toml` (the changed one), each followed
 /// by `server`.
-fn write_pair(
+pub(crate) fn write_pair(
     dir: &Path,
     stem: &str,
     (shipped, real): (&str, &str),
@@ -334,7 +334,12 @@ fn vmp_session(addr: SocketAddr, n: usize, seconds: f64) -> VmpLive {
 }
 
 /// `vmp shadow --config CONFIG --real REAL --listen 127.0.0.1:0 --record REC ARGS…`.
-fn shadow(config: &Path, real: SocketAddr, rec: &Path, args: &[&str]) -> crate::shadow::Proc {
+pub(crate) fn shadow(
+    config: &Path,
+    real: SocketAddr,
+    rec: &Path,
+    args: &[&str],
+) -> crate::shadow::Proc {
     let mut all = vec!["--listen", "127.0.0.1:0", "--record", rec.to_str().unwrap()];
     all.extend_from_slice(args);
     crate::shadow::Proc::shadow(config, &real.to_string(), &all, &["udp"])
@@ -724,7 +729,7 @@ static LIVE: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Hold [`LIVE`] for the rest of the test (one that panicked holding it does not stop the
 /// others).
-fn live_test() -> std::sync::MutexGuard<'static, ()> {
+pub(crate) fn live_test() -> std::sync::MutexGuard<'static, ()> {
     LIVE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
@@ -762,7 +767,7 @@ fn moog_live_session(
 }
 
 /// (physics overruns, ticks) from a daemon's exit summary (`served S s: T ticks, O overruns`).
-fn overruns(stderr: &str) -> (u64, u64) {
+pub(crate) fn overruns(stderr: &str) -> (u64, u64) {
     (
         summary_number(stderr, " overruns in "),
         summary_number(stderr, " ticks, "),

@@ -30,3 +30,6 @@ mod web;
 // Regressions, one module each, named after what broke.
 // A busy physics thread spawned from a SCHED_FIFO thread inherited SCHED_FIFO and was throttled.
 mod regression_busy_worker_inherited_fifo;
+// `vmp fit` on a Moog session with faults, pauses and a park said the misfit did not go down
+// (issue 27).
+mod regression_fit_said_not_down_on_a_moog_session;

@@ -7,8 +7,9 @@ use std::process::ExitCode;
 
 use super::model::{EvalError, FreeError};
 use super::output::{self, OutputError};
-use super::Status;
+use super::verdict::{self, Assessment};
 use super::{fit, fmt_num, recording, Delay, FitInputError, FitRecording, FitReport, Problem};
+use super::{rows, Status};
 use crate::config::ConfigError;
 
 /// `vmp fit`: its settings, one per flag of `vmp fit --help`.
@@ -38,6 +39,9 @@ pub struct FitSettings {
     pub delay: Delay,
     /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
     pub max_gap: Option<f64>,
+    /// Score the rows where the controller reports a state the replay does not model (parked,
+    /// parking, a fault, …) and their settling too ([`rows`]).
+    pub all_states: bool,
 }
 
 /// The report as text: parameters, channels, warnings.
@@ -82,11 +86,18 @@ pub fn render(report: &FitReport, rec: &FitRecording) -> String {
     }
     let _ = writeln!(
         s,
-        "\n| channel | NRMSE before % | after % |\n| --- | ---: | ---: |"
+        "\n| channel | NRMSE before % | after % | noise and rounding % |\n| --- | ---: | ---: | ---: |"
     );
-    for (name, b, a) in &report.channels {
-        let _ = writeln!(s, "| {name} | {b:.4} | {a:.4} |");
+    let floors = report.assessment.channels.iter().map(|c| c.floor);
+    for ((name, b, a), f) in report.channels.iter().zip(floors) {
+        let _ = writeln!(s, "| {name} | {b:.4} | {a:.4} | {:.4} |", 100.0 * f);
     }
+    let (mb, ma) = report.misfits();
+    let _ = writeln!(
+        s,
+        "\nmisfit √ΣNRMSE²: {mb:.4} % with the start values, {ma:.4} % fitted (the same rows, delay and phase); noise and rounding explain {:.4} %",
+        100.0 * report.assessment.floor()
+    );
     if let (Some((bn, b)), Some((an, a))) = report.worst() {
         let _ = writeln!(
             s,
@@ -168,11 +179,10 @@ pub enum FitRunError {
     Input(#[from] FitInputError),
     #[error(transparent)]
     Free(#[from] FreeError),
-    #[error("{origin}: --from {from} s leaves {rows} rows to score (the recording ends at {end} s); a fit needs at least {min}")]
+    #[error("{origin}: {summary} (the recording ends at {end} s); a fit needs at least {min} (--from, --all-states)")]
     TooFewRows {
         origin: String,
-        from: f64,
-        rows: usize,
+        summary: String,
         end: f64,
         min: usize,
     },
@@ -211,29 +221,31 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
     }
     let rec = FitRecording::read_with(&args.recording, platform.actuator_count(), args.max_gap)?;
     rec.check_travel(platform.kinematics.limits())?;
+    let selection = rows::select(&rec, args.from, platform.server.dialect, args.all_states);
+    if selection.rows.len() < recording::MIN_ROWS {
+        return Err(FitRunError::TooFewRows {
+            origin: rec.origin.clone(),
+            summary: selection.summary(),
+            end: rec.duration(),
+            min: recording::MIN_ROWS,
+        });
+    }
     let (mut problem, mut notes) = Problem::new(
         &platform,
         &args.free,
         &rec,
         args.channels.as_deref(),
-        args.from,
+        selection.rows.clone(),
     )?;
-    let scored_rows = problem.scored_times().len();
-    if scored_rows < recording::MIN_ROWS {
-        return Err(FitRunError::TooFewRows {
-            origin: rec.origin.clone(),
-            from: args.from,
-            rows: scored_rows,
-            end: rec.duration(),
-            min: recording::MIN_ROWS,
-        });
-    }
-    if problem.first > 0 {
+    if !selection.left_out.is_empty() {
         notes.push(format!(
-            "rows before {} s ({} of them, to line {}) replayed, not scored (--from)",
-            args.from,
-            problem.first,
-            rec.lines.get(problem.first - 1).copied().unwrap_or(0)
+            "{} (replayed, not scored{})",
+            selection.summary(),
+            if args.all_states {
+                ""
+            } else {
+                "; --all-states scores the rows of every state"
+            }
         ));
     }
     if problem.scored.is_empty() {
@@ -267,9 +279,13 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
     notes.append(&mut report.notes);
     report.notes = notes;
     print!("{}", render(&report, &rec));
-    let (before, after) = report.worst();
-    let improved = matches!((before, after), (Some((_, b)), Some((_, a))) if a < b);
-    match (&report.status, improved) {
+    let (before, after) = report.misfits();
+    let failing = report.assessment.failing();
+    match (&report.status, after < before) {
+        (Status::Converged(_), _) if !failing.is_empty() => {
+            println!("{}", not_reproducing(&report.assessment, args));
+            Ok(ExitCode::from(1))
+        }
         (Status::Converged(why), true) => {
             println!("converged: {why}");
             if let Some(out) = &args.output {
@@ -296,14 +312,60 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
             Ok(ExitCode::SUCCESS)
         }
         (Status::Converged(why), false) => {
-            println!("converged ({why}), but the misfit did not go down: nothing written");
+            println!("converged ({why}), but the misfit did not go down ({before:.4} % with the start values, {after:.4} % fitted): nothing written");
             Ok(ExitCode::from(1))
         }
         (Status::NotConverged(why), _) => {
             println!(
                 "did not converge: {why}; nothing written (the figures above are where the search stopped)"
             );
+            if !failing.is_empty() {
+                println!("{}", not_reproducing(&report.assessment, args));
+            }
             Ok(ExitCode::from(1))
         }
     }
+}
+
+/// The verdict of a fit that does not reproduce the recording: by how much, the channels and
+/// times where it does not, and what to try.
+fn not_reproducing(a: &Assessment, args: &FitSettings) -> String {
+    let (misfit, floor) = (a.misfit(), a.floor());
+    let mut s = format!(
+        "does not reproduce the recording: the misfit left, {:.4} %, is {:.0} times what its noise and rounding explain ({:.4} %); nothing written",
+        100.0 * misfit,
+        misfit / floor.max(f64::MIN_POSITIVE),
+        100.0 * floor
+    );
+    for c in a.failing() {
+        let spans: Vec<String> = c
+            .spans
+            .iter()
+            .map(|(from, to, local)| format!("{from:.1}–{to:.1} s ({:.4} %)", 100.0 * local))
+            .collect();
+        let _ = write!(
+            s,
+            "\n  `{}`: {:.4} %, over {} times its noise and rounding ({:.4} %){}",
+            c.name,
+            100.0 * c.nrmse,
+            verdict::NOT_REPRODUCED,
+            100.0 * c.floor,
+            if spans.is_empty() {
+                String::new()
+            } else {
+                format!(", worst at {}", spans.join(", "))
+            }
+        );
+    }
+    let _ = write!(
+        s,
+        "\nwhat to try: compare the two there (`vmp view`, `vmp compare`); free the parameters this machine differs in (--free); check that {} is this machine (its geometry, its travel, its controller); fix the command delay (--delay); score only what the model can follow (--from, --channels{})",
+        args.config.display(),
+        if args.all_states {
+            "; without --all-states the rows of other states are left out"
+        } else {
+            ""
+        }
+    );
+    s
 }

@@ -8,8 +8,9 @@
 //! used) and two ticks for the replies of a vmp controller (a reply reports the tick k of its
 //! snapshot and the setpoint it has just taken, which the drive applies from tick k + 2 on:
 //! `DEMAND_DELAY_TICKS`); a recording timed by its arrival
-//! (Moog, SMC3) has its own, estimated by [`super::fit`]. Rows before [`Problem::first`] are
-//! replayed but not scored (the start of a live session: parked, engaging). The model's channels are taken at every tick and
+//! (Moog, SMC3) has its own, estimated by [`super::fit`]. Only the rows in [`Problem::rows`] are
+//! scored, the others replayed ([`super::rows`]: before `--from`, the controller in a state the
+//! replay does not model). The model's channels are taken at every tick and
 //! interpolated linearly onto the recording's times (exact when a row is on a tick). Effort
 //! channels (`tau*`) get the moving average `vmp compare` gives them (10 ms), the same operator
 //! on both sides: over the recording's rows, of the recording and of the model sampled at those
@@ -97,8 +98,8 @@ pub struct Problem<'a> {
     /// The command delay, s: a row's command takes effect at the first tick at or after its
     /// time plus this.
     pub delay: f64,
-    /// The first scored row (the rows before it are replayed, not scored).
-    pub first: usize,
+    /// The scored rows, increasing (the others are replayed, not scored: [`super::rows`]).
+    pub rows: Vec<usize>,
     /// The base platform's controller rate, Hz.
     rate: f64,
     /// The rows put on the controller's ticks ([`Problem::set_phase`]): each row at the latest
@@ -106,6 +107,8 @@ pub struct Problem<'a> {
     phase: Option<f64>,
     /// The times the rows are replayed and sampled at: the recording's, or on the ticks.
     times: Vec<f64>,
+    /// Model runs so far.
+    runs: std::sync::atomic::AtomicUsize,
 }
 
 impl<'a> Problem<'a> {
@@ -113,13 +116,14 @@ impl<'a> Problem<'a> {
     /// selects (when `None`: the positions and the pose, `theta*` left out when `thetam*` is
     /// there; efforts and speeds only when the recording has neither).
     ///
-    /// Rows before `from` (s) are replayed but not scored; the command delay starts at 0.
+    /// Only the rows `rows` (increasing indices) are scored; the others are replayed. The
+    /// command delay starts at 0.
     pub fn new(
         platform: &Platform,
         paths: &[String],
         rec: &'a FitRecording,
         channels: Option<&[String]>,
-        from: f64,
+        rows: Vec<usize>,
     ) -> Result<(Problem<'a>, Vec<String>), FreeError> {
         let base = platform.file.to_value().map_err(|e| FreeError::Path {
             path: String::new(),
@@ -127,8 +131,8 @@ impl<'a> Problem<'a> {
         })?;
         let free = free_parameters(&base, paths)?;
         let rate = platform.file.controller.rate_hz;
-        let first = rec.t.partition_point(|&t| t < from);
-        let (scored, notes) = scored_channels(rec, channels, first);
+        let rows: Vec<usize> = rows.into_iter().filter(|&k| k < rec.t.len()).collect();
+        let (scored, notes) = scored_channels(rec, channels, &rows);
         Ok((
             Problem {
                 base,
@@ -137,13 +141,20 @@ impl<'a> Problem<'a> {
                 rec,
                 scored,
                 delay: 0.0,
-                first,
+                rows,
                 rate,
                 phase: None,
                 times: rec.t.clone(),
+                runs: Default::default(),
             },
             notes,
         ))
+    }
+
+    /// The model runs made so far (every replay of the recording, the delay and phase scans'
+    /// included).
+    pub fn runs(&self) -> usize {
+        self.runs.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// The controller rate of the base platform, Hz.
@@ -151,9 +162,9 @@ impl<'a> Problem<'a> {
         self.rate
     }
 
-    /// The scored rows' times.
-    pub fn scored_times(&self) -> &[f64] {
-        &self.times[self.first.min(self.times.len())..]
+    /// The scored rows' times (as replayed: on the ticks when the rows are put there).
+    pub fn scored_times(&self) -> Vec<f64> {
+        self.rows.iter().map(|&k| self.times[k]).collect()
     }
 
     /// The times the rows are replayed and sampled at.
@@ -191,23 +202,32 @@ impl<'a> Problem<'a> {
     /// q²/12); a change of the misfit smaller than that is one the recording's resolution cannot
     /// show ([`super::solve::minimise`] stops there). 0 without an encoder channel.
     pub fn rounding_floor(&self, values: &[f64]) -> Result<f64, ConfigError> {
-        let encoders: Vec<&Scored> = self
-            .scored
-            .iter()
-            .filter(|sc| {
-                self.rec.channels[sc.channel].signal == Signal::Encoder && sc.smoothing_s == 0.0
-            })
-            .collect();
-        if encoders.is_empty() {
-            return Ok(0.0);
+        Ok(self.rounding(values)?.iter().map(|x| x * x).sum())
+    }
+
+    /// Per scored channel, the encoder's rounding over its range, q/(√12·R_c) (0 for a
+    /// channel that is not an unsmoothed encoder position): its share of the floor.
+    pub fn rounding(&self, values: &[f64]) -> Result<Vec<f64>, ConfigError> {
+        let is_encoder = |sc: &Scored| {
+            self.rec.channels[sc.channel].signal == Signal::Encoder && sc.smoothing_s == 0.0
+        };
+        if !self.scored.iter().any(is_encoder) {
+            return Ok(vec![0.0; self.scored.len()]);
         }
         let q = crate::sim::Sim::new(&self.platform(values)?)
             .params()
             .quantum;
-        Ok(encoders
+        Ok(self
+            .scored
             .iter()
-            .map(|sc| (q / sc.range).powi(2) / 12.0)
-            .sum())
+            .map(|sc| {
+                if is_encoder(sc) {
+                    q / (sc.range * 12f64.sqrt())
+                } else {
+                    0.0
+                }
+            })
+            .collect())
     }
 
     /// The platform with the free parameters at `values`.
@@ -232,6 +252,7 @@ impl<'a> Problem<'a> {
 
     /// [`Problem::model`] with the command delay `delay` (s).
     pub fn model_with(&self, values: &[f64], delay: f64) -> Result<Vec<Vec<f64>>, EvalError> {
+        self.runs.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let platform = self
             .platform(values)
             .map_err(|e| EvalError::Config(e.to_string()))?;
@@ -248,7 +269,6 @@ impl<'a> Problem<'a> {
         let mut times = Vec::new();
         let mut series: Vec<Vec<f64>> = vec![Vec::new(); self.scored.len()];
         let at = self.scored_times();
-        let first = self.first.min(self.times.len());
         run::simulate(&platform, &commands, &opts, |s, _| {
             times.push(s.tick as f64 / rate);
             for (out, sc) in series.iter_mut().zip(&self.scored) {
@@ -271,11 +291,10 @@ impl<'a> Problem<'a> {
             .map(|(v, sc)| {
                 if sc.smoothing_s > 0.0 {
                     let sampled = interpolate(&times, v, &self.times);
-                    let mut smooth = moving_average(&self.times, &sampled, sc.smoothing_s);
-                    smooth.drain(..first);
-                    smooth
+                    let smooth = moving_average(&self.times, &sampled, sc.smoothing_s);
+                    self.rows.iter().map(|&k| smooth[k]).collect()
                 } else {
-                    interpolate(&times, v, at)
+                    interpolate(&times, v, &at)
                 }
             })
             .collect())
@@ -288,33 +307,27 @@ impl<'a> Problem<'a> {
 
     /// [`Problem::residuals`] with the command delay `delay` (s).
     pub fn residuals_with(&self, values: &[f64], delay: f64) -> Result<Vec<f64>, EvalError> {
-        let model = self.model_with(values, delay)?;
-        let mut r = Vec::with_capacity(self.scored.len() * self.rec.t.len());
-        for (m, sc) in model.iter().zip(&self.scored) {
-            let w = 1.0 / (sc.range * (sc.reference.len() as f64).sqrt());
-            r.extend(m.iter().zip(&sc.reference).map(|(a, b)| (a - b) * w));
+        let errors = self.errors_with(values, delay)?;
+        let mut r = Vec::with_capacity(self.scored.len() * self.rows.len());
+        for e in errors {
+            let w = 1.0 / (e.len().max(1) as f64).sqrt();
+            r.extend(e.iter().map(|x| x * w));
         }
         Ok(r)
     }
 
-    /// Per scored channel, the NRMSE in % of the model at `values`.
-    pub fn nrmse_pct(&self, values: &[f64]) -> Result<Vec<f64>, EvalError> {
-        self.nrmse_pct_with(values, self.delay)
-    }
-
-    /// [`Problem::nrmse_pct`] with the command delay `delay` (s).
-    pub fn nrmse_pct_with(&self, values: &[f64], delay: f64) -> Result<Vec<f64>, EvalError> {
+    /// Per scored channel, (model − recorded) / R_c at the scored rows, with the parameters
+    /// at `values` and the command delay `delay` (s).
+    pub fn errors_with(&self, values: &[f64], delay: f64) -> Result<Vec<Vec<f64>>, EvalError> {
         let model = self.model_with(values, delay)?;
         Ok(model
             .iter()
             .zip(&self.scored)
             .map(|(m, sc)| {
-                let ss: f64 = m
-                    .iter()
+                m.iter()
                     .zip(&sc.reference)
-                    .map(|(a, b)| (a - b) * (a - b))
-                    .sum();
-                100.0 * (ss / sc.reference.len() as f64).sqrt() / sc.range
+                    .map(|(a, b)| (a - b) / sc.range)
+                    .collect()
             })
             .collect())
     }
@@ -431,11 +444,11 @@ fn free_parameters(base: &toml::Value, paths: &[String]) -> Result<Vec<Free>, Fr
 }
 
 /// The channels to score (`patterns`: `vmp compare`'s), and a note for each left out.
-/// Only the rows from `first` on are scored.
+/// Only the rows `rows` are scored.
 fn scored_channels(
     rec: &FitRecording,
     patterns: Option<&[String]>,
-    first: usize,
+    rows: &[usize],
 ) -> (Vec<Scored>, Vec<String>) {
     let has_encoder = rec.channels.iter().any(|c| c.signal == Signal::Encoder);
     let has_position = rec
@@ -467,12 +480,12 @@ fn scored_channels(
         } else {
             0.0
         };
-        let mut reference = if smoothing_s > 0.0 {
+        let all = if smoothing_s > 0.0 {
             moving_average(&rec.t, &c.values, smoothing_s)
         } else {
             c.values.clone()
         };
-        reference.drain(..first.min(reference.len()));
+        let reference: Vec<f64> = rows.iter().map(|&k| all[k]).collect();
         let (lo, hi) = reference
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
@@ -567,15 +580,27 @@ mod tests {
             .map(|r| (q / r).powi(2) / 12.0)
             .sum();
         let all: Vec<String> = vec!["thetam*".into(), "tau*".into()];
-        let (p, _) =
-            Problem::new(&platform, &["plate.mass".into()], &rec, Some(&all), 0.0).unwrap();
+        let (p, _) = Problem::new(
+            &platform,
+            &["plate.mass".into()],
+            &rec,
+            Some(&all),
+            (0..50).collect(),
+        )
+        .unwrap();
         assert_eq!(p.scored.len(), 6);
         let got = p.rounding_floor(&p.values(&[0.0])).unwrap();
         assert!((got - want).abs() <= 1e-12 * want, "{got} against {want}");
         // Without an encoder channel there is none.
         let efforts: Vec<String> = vec!["tau*".into()];
-        let (p, _) =
-            Problem::new(&platform, &["plate.mass".into()], &rec, Some(&efforts), 0.0).unwrap();
+        let (p, _) = Problem::new(
+            &platform,
+            &["plate.mass".into()],
+            &rec,
+            Some(&efforts),
+            (0..50).collect(),
+        )
+        .unwrap();
         assert_eq!(p.rounding_floor(&p.values(&[0.0])).unwrap(), 0.0);
     }
 }

@@ -102,6 +102,9 @@ pub struct FitRecording {
     pub command_prefix: String,
     /// Every measured channel the file has, in file order.
     pub channels: Vec<Channel>,
+    /// The controller's state code on each row (the `state` column of a shadow recording:
+    /// vmp's wire state, Moog's machine state), when the file has one.
+    pub state: Option<Vec<f64>>,
 }
 
 /// Why a recording does not fit the platform.
@@ -261,6 +264,7 @@ impl FitRecording {
             });
         }
         check_gaps(&rec.t, origin, at, max_gap)?;
+        let state = rec.channel("state").map(<[f64]>::to_vec);
         Ok(FitRecording {
             origin: origin.to_string(),
             t: rec.t,
@@ -268,6 +272,7 @@ impl FitRecording {
             commands,
             command_prefix,
             channels,
+            state,
         })
     }
 

@@ -28,7 +28,8 @@
 //!
 //! Uncertainty: the covariance of the linearised least-squares problem at the solution,
 //! s²·(JᵀJ)⁻¹ with s² = ‖r‖² / (m − p). It takes the samples as independent; a recording's
-//! residuals are correlated in time, so read it as a lower bound.
+//! residuals are correlated in time, and the report scales it by their effective sample size
+//! ([`super::verdict`]).
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
