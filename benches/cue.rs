@@ -3,7 +3,8 @@
 //! `cargo bench --bench cue` (`-- --quick`: the cue runs only).
 //!
 //! Each cue run is made twice and the faster kept; the 1-minute load average is printed with
-//! the figures, since on a shared machine the load, not the code, explains a slow run.
+//! the figures, since on a shared machine the load, not the code, explains a slow run, and so
+//! is the CPU time (what the run costs whatever the load: the real-time factor per CPU second).
 
 use std::path::Path;
 use std::time::Instant;
@@ -16,6 +17,17 @@ fn loadavg() -> String {
         .ok()
         .and_then(|s| s.split_whitespace().next().map(str::to_string))
         .unwrap_or_else(|| "?".into())
+}
+
+/// CPU seconds of this process so far (user + system).
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage fills the struct it is given; a zeroed rusage is a valid value.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
 }
 
 fn main() {
@@ -43,11 +55,12 @@ fn main() {
                     std::process::exit(1);
                 }
             };
-            let mut best = f64::INFINITY;
+            let (mut best, mut best_cpu) = (f64::INFINITY, f64::INFINITY);
             let mut simulated = 0.0;
             for _ in 0..2 {
                 let mut out = Vec::with_capacity(64 << 20);
                 let started = Instant::now();
+                let cpu0 = cpu_seconds();
                 match cue::cue_to_writer(&platform, &v, 1, &mut out) {
                     Ok(r) => simulated = r.simulated_s,
                     Err(e) => {
@@ -56,10 +69,12 @@ fn main() {
                     }
                 }
                 best = best.min(started.elapsed().as_secs_f64());
+                best_cpu = best_cpu.min(cpu_seconds() - cpu0);
             }
             println!(
-                "vmp cue {cfg:<15} {log:<9} {simulated:5.1} s simulated in {best:6.3} s: {:6.1}× real time (one core)",
-                simulated / best
+                "vmp cue {cfg:<15} {log:<9} {simulated:5.1} s simulated in {best:6.3} s wall, {best_cpu:6.3} s CPU: {:6.1}× real time (one core), {:6.1}× per CPU second",
+                simulated / best,
+                simulated / best_cpu
             );
         }
     }
@@ -72,11 +87,13 @@ fn main() {
             }
         };
         let started = Instant::now();
+        let cpu0 = cpu_seconds();
         match omct::run(&platform, true) {
             Ok(points) => println!(
-                "vmp omct t3r3: {} tests in {:.1} s wall on {} threads",
+                "vmp omct t3r3: {} tests in {:.1} s wall, {:.1} s CPU, on {} threads",
                 points.len(),
                 started.elapsed().as_secs_f64(),
+                cpu_seconds() - cpu0,
                 rayon::current_num_threads()
             ),
             Err(e) => {
