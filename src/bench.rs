@@ -33,7 +33,7 @@ use std::time::Duration;
 
 use crate::config::{self, Platform};
 use crate::server::settings::{DialectKind, Pacing, ServerSettings};
-use crate::server::{serve, worker, OnListen, ServeError, ServeOptions, ServeReport, StopHandle};
+use crate::server::{serve, OnListen, ServeError, ServeOptions, ServeReport, StopHandle};
 
 mod client;
 mod error;
@@ -211,7 +211,7 @@ fn start_on(
     let live = settings.http.is_some();
     let thread = std::thread::spawn(move || {
         if let Some(cpu) = net_cpu {
-            if let Err(e) = worker::pin_to_cpu(cpu) {
+            if let Err(e) = crate::sys::sched::pin_to_cpu(cpu) {
                 tracing::warn!("bench: the daemon's network thread not pinned to CPU {cpu} ({e})");
             }
         }

@@ -11,6 +11,7 @@ use super::{
 use crate::config::Platform;
 use crate::server::settings::{Pacing, ServerSettings};
 use crate::server::{worker, ServeReport};
+use crate::sys::sched;
 
 /// One line of lateness figures: count, p50/p99/max, overruns and the stalls they came in.
 pub(super) fn lateness_line(
@@ -167,7 +168,7 @@ pub(super) fn run(platform: &Platform, args: &BenchSettings) -> Result<(), Bench
     print_header(platform, args, &settings);
     if settings.locks_memory() {
         // As `vmp serve` does (here for the pacer baseline too).
-        if let Err(e) = worker::lock_memory() {
+        if let Err(e) = sched::lock_memory() {
             println!("memory not locked ({e})");
         }
     }
@@ -177,7 +178,7 @@ pub(super) fn run(platform: &Platform, args: &BenchSettings) -> Result<(), Bench
     // so the baseline and the daemon are measured under the same scheduling.
     let net_prio = args.net_rt_priority;
     if net_prio > 0 {
-        if let Err(e) = worker::realtime(net_prio) {
+        if let Err(e) = sched::realtime(net_prio) {
             println!("client thread: SCHED_FIFO refused ({e})");
         }
     }
@@ -217,7 +218,7 @@ pub(super) fn run(platform: &Platform, args: &BenchSettings) -> Result<(), Bench
     memory.print(args);
     println!("load average after {}", loadavg());
     if net_prio > 0 {
-        let _ = worker::realtime(0);
+        let _ = sched::realtime(0);
     }
     Ok(())
 }
@@ -278,7 +279,7 @@ fn echo_baseline(net_prio: u8) -> Result<UdpSocket, BenchError> {
     let echo_addr = echo.local_addr()?;
     std::thread::spawn(move || {
         if net_prio > 0 {
-            let _ = worker::realtime(net_prio);
+            let _ = sched::realtime(net_prio);
         }
         let mut buf = [0u8; 2048];
         while let Ok((n, from)) = echo.recv_from(&mut buf) {

@@ -30,9 +30,9 @@ use std::time::{Duration, Instant};
 use super::{bench_settings, loadavg, start_on, BenchError, BenchSettings, Client, Samples};
 use crate::config::Platform;
 use crate::server::settings::ServerSettings;
-use crate::server::worker;
-use crate::shadow::relay::{self, Tuning};
+use crate::shadow::relay::Tuning;
 use crate::shadow::{Forward, Session, ShadowSettings};
+use crate::sys::sched;
 
 /// Where the threads on the path run and at which priority.
 struct Setup {
@@ -57,7 +57,7 @@ impl Setup {
     fn new(args: &BenchSettings, settings: &mut ServerSettings) -> Setup {
         let ll = args.low_latency;
         let busy = args.shadow_busy_poll;
-        let allowed = relay::allowed_cpus().unwrap_or_default();
+        let allowed = sched::allowed_cpus().unwrap_or_default();
         let first = allowed.first().copied().unwrap_or(0);
         // The CPU of the path (the host, the daemons' network threads, the relay): the
         // relay's own unless it busy-polls.
@@ -140,12 +140,12 @@ impl Setup {
     fn enter_host(&self) -> Vec<String> {
         let mut notes = Vec::new();
         if let Some(cpu) = self.host_cpu {
-            if let Err(e) = worker::pin_to_cpu(cpu) {
+            if let Err(e) = sched::pin_to_cpu(cpu) {
                 notes.push(format!("host not pinned to CPU {cpu} ({e})"));
             }
         }
         if self.host_rt > 0 {
-            if let Err(e) = worker::realtime(self.host_rt) {
+            if let Err(e) = sched::realtime(self.host_rt) {
                 notes.push(format!("SCHED_FIFO refused for the host ({e})"));
             }
         }
@@ -170,7 +170,7 @@ pub fn run(platform: &Platform, args: &BenchSettings) -> Result<(), BenchError> 
     let setup = Setup::new(args, &mut settings);
     settings.validate().map_err(BenchError::Settings)?;
     // Every CPU the process may use, for the host thread to get back at the end.
-    let allowed = relay::allowed_cpus().unwrap_or_default();
+    let allowed = sched::allowed_cpus().unwrap_or_default();
     let n = platform.actuator_count();
     println!(
         "bench-serve --through-shadow: dialect {}, {} ({n} actuators), load average before {}",
@@ -214,10 +214,10 @@ pub fn run(platform: &Platform, args: &BenchSettings) -> Result<(), BenchError> 
     println!("latency phase: {rate} commands/s to each host for {duration} s …");
     let m = measure(&mut hosts, rate, duration)?;
     if setup.host_rt > 0 {
-        let _ = worker::realtime(0);
+        let _ = sched::realtime(0);
     }
     if setup.host_cpu.is_some() && !allowed.is_empty() {
-        let _ = relay::restrict_to(&allowed);
+        let _ = sched::restrict_to(&allowed);
     }
     let drops = shadow.queue_drops();
     let mut refused = shadow.relay_refusals();

@@ -232,7 +232,7 @@ pub fn serve(
 
     // Real-time pacing: no page fault may stall the physics thread.
     if settings.locks_memory() {
-        if let Err(e) = worker::lock_memory() {
+        if let Err(e) = crate::sys::sched::lock_memory() {
             tracing::warn!("memory not locked ({e}): page faults may delay ticks");
         }
     }
@@ -299,7 +299,7 @@ pub fn serve(
         l.stop();
     }
     if driver_rt {
-        let _ = worker::realtime(0);
+        let _ = crate::sys::sched::realtime(0);
     }
     let mut ended = Ended::from_driver(&mut drv.borrow_mut());
     drop(local);
@@ -341,7 +341,7 @@ fn start_recorder(
 /// whether it was asked for.
 fn network_priority(priority: u8) -> bool {
     if priority > 0 {
-        match worker::realtime(priority) {
+        match crate::sys::sched::realtime(priority) {
             Ok(()) => tracing::info!("network thread at SCHED_FIFO priority {priority}"),
             Err(e) => tracing::warn!("SCHED_FIFO refused for the network thread ({e})"),
         }

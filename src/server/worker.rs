@@ -24,9 +24,7 @@ use std::time::{Duration, Instant};
 
 use super::pacing::{Floor, FloorSampler, Pacing};
 use crate::sim::{Sim, Snapshot, MAX_ACTUATORS};
-use crate::sys::sched::{rt_throttled, tighten_timer_slack};
-// The bench and the tests set their threads up as the worker does.
-pub use crate::sys::sched::{lock_memory, pin_to_cpu, realtime};
+use crate::sys::sched::{pin_to_cpu, realtime, rt_throttled, tighten_timer_slack};
 
 /// The drive's command latency, in ticks: a demand the dialect made while the latest snapshot
 /// it had was that of tick k is applied by the physics at tick k + `DEMAND_DELAY_TICKS` (its

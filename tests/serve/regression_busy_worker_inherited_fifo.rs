@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use vmp::config::{self, builtin};
-use vmp::server::worker::{self, DemandQueue, Worker, WorkerConfig};
+use vmp::server::worker::{DemandQueue, Worker, WorkerConfig};
 use vmp::sim::Sim;
 
 /// Scheduling policy of this process's thread named `name` (field 41 of /proc/.../stat).
@@ -28,7 +28,7 @@ fn policy_of(name: &str) -> Option<u32> {
 #[test]
 fn busy_worker_started_from_a_fifo_thread_runs_under_normal_scheduling() {
     let t = std::thread::spawn(|| {
-        if let Err(e) = worker::realtime(10) {
+        if let Err(e) = vmp::sys::sched::realtime(10) {
             eprintln!("skipped: SCHED_FIFO not allowed here ({e})");
             return None;
         }

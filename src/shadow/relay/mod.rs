@@ -28,7 +28,6 @@ use std::time::Duration;
 use vmp_protocol::Peer;
 
 // The benchmark keeps its threads where the relay's are.
-pub use crate::sys::sched::{allowed_cpus, restrict_to};
 
 /// How often a relay thread looks at its stop flag while nothing arrives.
 pub const POLL: Duration = Duration::from_millis(50);
