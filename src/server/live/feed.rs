@@ -241,7 +241,10 @@ mod tests {
         let s = h.status();
         assert_eq!(s.violations["step_too_large"], 1);
         assert_eq!(s.refusals["step_too_large"], 1);
-        assert_eq!(s.refusals["datagram of N bytes, expected N"], 2);
+        // Both lengths make one label: the reason's words without its numbers.
+        let label = super::super::reason::reason_label("datagram of 12 bytes, expected 24");
+        assert!(!label.chars().any(|c| c.is_ascii_digit()), "{label}");
+        assert_eq!(s.refusals[&label], 2, "{:?}", s.refusals);
         let ev = h.events_after(0, 10);
         assert_eq!(ev.len(), 4);
         assert_eq!((ev[0].kind, ev[0].seq), ("violation", 1));
