@@ -274,7 +274,7 @@ fn pacer_phase(
 
 /// The echo baseline: a thread on loopback that sends every datagram back (until a lone
 /// 0xff), at `net_prio` under SCHED_FIFO when > 0; the socket that pings it.
-fn echo_baseline(net_prio: u8) -> Result<UdpSocket, BenchError> {
+pub(super) fn echo_baseline(net_prio: u8) -> Result<UdpSocket, BenchError> {
     let echo = UdpSocket::bind("127.0.0.1:0")?;
     let echo_addr = echo.local_addr()?;
     std::thread::spawn(move || {

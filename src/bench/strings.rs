@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use vmp_protocol::output_string::{Resolved, CHANNELS};
 
-use super::latency::lateness_line;
+use super::latency::{echo_baseline, lateness_line};
 use super::{bench_settings, loadavg, start, BenchError, BenchSettings, Samples};
 use crate::config::{platform_info, Platform};
 use crate::server::settings::DialectKind;
@@ -82,19 +82,9 @@ impl Echo {
     fn open(t: Transport) -> Result<Echo, BenchError> {
         match t {
             Transport::Udp => {
-                let echo = UdpSocket::bind("127.0.0.1:0")?;
-                let at = echo.local_addr()?;
-                std::thread::spawn(move || {
-                    let mut b = [0u8; 2048];
-                    while let Ok((n, from)) = echo.recv_from(&mut b) {
-                        if n == 1 && b[0] == 0xff {
-                            break;
-                        }
-                        let _ = echo.send_to(&b[..n], from);
-                    }
-                });
-                let s = UdpSocket::bind("127.0.0.1:0")?;
-                s.set_read_timeout(Some(Duration::from_millis(200)))?;
+                // The default benchmark's echo (it stops at a lone 0xff, sent on drop).
+                let s = echo_baseline(0)?;
+                let at = s.peer_addr()?;
                 Ok(Echo {
                     link: Link::Udp(s, at),
                     buf: vec![0; 2048],
