@@ -9,26 +9,10 @@
 use std::path::Path;
 use std::time::Instant;
 
+mod common;
+use common::{cpu_seconds, loadavg};
 use vmp::config;
 use vmp::cueing::{cue, omct, vehicle};
-
-fn loadavg() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().map(str::to_string))
-        .unwrap_or_else(|| "?".into())
-}
-
-/// CPU seconds of this process so far (user + system).
-fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage fills the struct it is given; a zeroed rusage is a valid value.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return f64::NAN;
-    }
-    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
-}
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");

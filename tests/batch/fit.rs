@@ -95,16 +95,12 @@ fn fit_recovers_the_friction_rotor_inertia_and_payload_of_a_moog_base_within_5_p
     let out = tmp("fit_moog_fitted.toml");
     let _ = std::fs::remove_file(&out);
     let shipped = root().join(MOOG);
-    let (code, stdout, stderr) = vmp_fit(&[
-        "--config",
-        shipped.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let (code, stdout, stderr) = vmp_fit_of(
+        &shipped,
+        &rec,
         "plate.mass,actuators.rotor_inertia,actuators.viscous_friction,sensor.position[2]",
-        "--output",
-        out.to_str().unwrap(),
-    ]);
+        &["--output", out.to_str().unwrap()],
+    );
     assert_eq!(code, Some(0), "{stdout}\n{stderr}");
     // The sensing point does not enter any recorded channel: said so, left alone.
     assert!(
@@ -170,18 +166,12 @@ fn a_fit_that_does_not_converge_says_so_and_writes_nothing() {
     let rec = moog_recording();
     let out = tmp("fit_moog_never.toml");
     let _ = std::fs::remove_file(&out);
-    let (code, stdout, stderr) = vmp_fit(&[
-        "--config",
-        root().join(MOOG).to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let (code, stdout, stderr) = vmp_fit_of(
+        &root().join(MOOG),
+        &rec,
         "plate.mass,actuators.viscous_friction",
-        "--max-iterations",
-        "1",
-        "--output",
-        out.to_str().unwrap(),
-    ]);
+        &["--max-iterations", "1", "--output", out.to_str().unwrap()],
+    );
     assert_eq!(code, Some(1), "{stdout}\n{stderr}");
     assert!(stdout.contains("did not converge"), "{stdout}");
     assert!(stdout.contains("nothing written"), "{stdout}");
@@ -194,14 +184,8 @@ fn a_fit_that_does_not_converge_says_so_and_writes_nothing() {
 fn refused(recording: &str, name: &str) -> String {
     let path = tmp(name);
     std::fs::write(&path, recording).unwrap();
-    let (code, stdout, stderr) = vmp_fit(&[
-        "--config",
-        root().join("config/t1r2.toml").to_str().unwrap(),
-        "--recording",
-        path.to_str().unwrap(),
-        "--free",
-        "plate.mass",
-    ]);
+    let (code, stdout, stderr) =
+        vmp_fit_of(&root().join("config/t1r2.toml"), &path, "plate.mass", &[]);
     assert_eq!(code, Some(2), "{stdout}\n{stderr}");
     stderr.replace(path.to_str().unwrap(), name)
 }
@@ -298,18 +282,12 @@ fn rows_timed_by_the_command_they_answer_are_put_back_on_the_ticks() {
     std::fs::write(&rec, s).unwrap();
     let real = real_moog();
     let fit = |delay: &str| {
-        let (code, stdout, stderr) = vmp_fit(&[
-            "--config",
-            real.to_str().unwrap(),
-            "--recording",
-            rec.to_str().unwrap(),
-            "--free",
+        let (code, stdout, stderr) = vmp_fit_of(
+            &real,
+            &rec,
             "plate.mass",
-            "--max-iterations",
-            "0",
-            "--delay",
-            delay,
-        ]);
+            &["--max-iterations", "0", "--delay", delay],
+        );
         assert_eq!(code, Some(1), "nothing to fit: {stdout}\n{stderr}");
         stdout
     };

@@ -81,6 +81,26 @@ pub fn vmp_fit(args: &[&str]) -> (Option<i32>, String, String) {
     )
 }
 
+/// `vmp fit --config CONFIG --recording RECORDING --free FREE EXTRA…`: exit code, stdout,
+/// stderr. Every fit test names these three; `extra` holds the rest.
+pub fn vmp_fit_of(
+    config: &Path,
+    recording: &Path,
+    free: &str,
+    extra: &[&str],
+) -> (Option<i32>, String, String) {
+    let mut args = vec![
+        "--config",
+        config.to_str().expect("a UTF-8 path"),
+        "--recording",
+        recording.to_str().expect("a UTF-8 path"),
+        "--free",
+        free,
+    ];
+    args.extend_from_slice(extra);
+    vmp_fit(&args)
+}
+
 /// The worst channel's NRMSE (%) before and after, from `vmp fit`'s `worst channel:` line
 /// ("worst channel: thetam3 0.1234 % before, thetam3 0.0012 % after").
 pub fn fit_worst_channel(stdout: &str) -> (f64, f64) {

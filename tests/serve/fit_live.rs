@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 use vmp_protocol::moog::{Command, Mcw};
 use vmp_protocol::vmp::wire::{self as vw, Frame, Message, WireState};
 
-use crate::common::{fit_worst_channel, vmp_fit};
+use crate::common::{fit_worst_channel, vmp_fit_of};
 use crate::serve_common::*;
 
 /// A recording in the shadow's columns, rows kept strictly increasing in `t` (a later row at the
@@ -516,20 +516,9 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
 /// `vmp fit` of the real machine's own file on `rec`, nothing fitted (the figures "before"),
 /// with `extra` arguments; printed.
 fn fit_real_file(real: &Path, rec: &Path, extra: &[&str]) -> (Option<i32>, String, String) {
-    let mut args = vec![
-        "--config",
-        real.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
-        "plate.mass",
-        "--max-iterations",
-        "0",
-        "--max-gap",
-        "0.25",
-    ];
+    let mut args = vec!["--max-iterations", "0", "--max-gap", "0.25"];
     args.extend_from_slice(extra);
-    let out = vmp_fit(&args);
+    let out = vmp_fit_of(real, rec, "plate.mass", &args);
     eprintln!("with the real parameters:\n{}", out.1);
     out
 }
@@ -544,25 +533,24 @@ fn real_file_floor(real: &Path, rec: &Path, from: &str) -> f64 {
 /// Fit `free` from the shipped file to `rec` (scored from `from`), written to `fitted`; it
 /// must converge. Returns the report.
 fn fit_from_shipped(shipped: &Path, rec: &Path, free: &str, from: &str, fitted: &Path) -> String {
-    let (code, stdout, stderr) = vmp_fit(&[
-        "--config",
-        shipped.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let (code, stdout, stderr) = vmp_fit_of(
+        shipped,
+        rec,
         free,
-        "--max-gap",
-        "0.25",
-        "--max-iterations",
-        "60",
-        "--from",
-        from,
-        "--output",
-        fitted.to_str().unwrap(),
-        // One core: the other test thread's test (a daemon keeping real time) has the other.
-        "--jobs",
-        "1",
-    ]);
+        &[
+            "--max-gap",
+            "0.25",
+            "--max-iterations",
+            "60",
+            "--from",
+            from,
+            "--output",
+            fitted.to_str().unwrap(),
+            // One core: the other test thread's test (a daemon keeping real time) has the other.
+            "--jobs",
+            "1",
+        ],
+    );
     eprintln!("{stdout}");
     assert_eq!(code, Some(0), "{stdout}\n{stderr}");
     stdout

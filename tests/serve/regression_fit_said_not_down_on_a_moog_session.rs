@@ -20,7 +20,7 @@ use vmp::client::moog::MoogHost;
 use vmp_protocol::moog::frame::vmp_to_moog;
 use vmp_protocol::moog::{MachineState, Mcw};
 
-use crate::common::vmp_fit;
+use crate::common::vmp_fit_of;
 use crate::fit_live::{changed, excitation, live_test, overruns, shadow, towards, write_pair};
 use crate::serve_common::*;
 
@@ -198,20 +198,19 @@ fn a_moog_session_with_faults_pauses_and_a_park_fits_the_payload_on_its_engaged_
     }
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
-    let (code, out, err) = vmp_fit(&[
-        "--config",
-        shipped.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let (code, out, err) = vmp_fit_of(
+        &shipped,
+        &rec,
         "plate.mass",
-        "--max-gap",
-        "2",
-        "--output",
-        fitted.to_str().unwrap(),
-        "--jobs",
-        "1",
-    ]);
+        &[
+            "--max-gap",
+            "2",
+            "--output",
+            fitted.to_str().unwrap(),
+            "--jobs",
+            "1",
+        ],
+    );
     let fit_s = t_fit.elapsed().as_secs_f64();
     eprintln!("{out}\nfit {fit_s:.1} s");
     assert_eq!(code, Some(0), "{out}\n{err}");
@@ -235,23 +234,22 @@ fn a_moog_session_with_faults_pauses_and_a_park_fits_the_payload_on_its_engaged_
     assert!(error <= 4.0 * sigma + 0.005 * HEAVY_MASS, "{out}");
 
     // Every row scored, nothing fitted: the fault's and the parks' spans do not reproduce.
-    let (code, out, err) = vmp_fit(&[
-        "--config",
-        real.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--free",
+    let (code, out, err) = vmp_fit_of(
+        &real,
+        &rec,
         "plate.mass",
-        "--max-gap",
-        "2",
-        "--all-states",
-        "--max-iterations",
-        "0",
-        "--delay",
-        "0.002",
-        "--jobs",
-        "1",
-    ]);
+        &[
+            "--max-gap",
+            "2",
+            "--all-states",
+            "--max-iterations",
+            "0",
+            "--delay",
+            "0.002",
+            "--jobs",
+            "1",
+        ],
+    );
     assert_eq!(code, Some(1), "{out}\n{err}");
     assert!(
         out.contains("does not reproduce the recording") && out.contains("what to try"),
