@@ -443,43 +443,17 @@ impl OutputStringSettings {
         use OutputStringSettingsError as E;
         let n = info.actuators.len();
         let (template, encoding, start, stop, baud) = self.strings(n)?;
-        if !(self.period_ms.is_finite() && self.period_ms > 0.0) {
-            return Err(E::NotPositive {
-                key: "period_ms",
-                value: self.period_ms,
-            });
-        }
-        if self.watchdog_ms == 0 {
-            return Err(E::NotPositive {
-                key: "watchdog_ms",
-                value: 0.0,
-            });
-        }
+        self.check_timing()?;
         let in_template: Vec<Channel> = template.channels().collect();
         let default_maps: Vec<AxisMap>;
         let maps: &[AxisMap] = if self.axes.is_empty() {
-            default_maps = in_template
-                .iter()
-                .filter(|c| c.index() < 6)
-                .map(|c| AxisMap {
-                    channel: c.to_string(),
-                    actuator: Some(c.index() + 1),
-                    pose: None,
-                    ends: None,
-                    range: None,
-                    reverse: false,
-                    dead_band: 0.0,
-                })
-                .collect();
+            default_maps = default_axes(&in_template);
             &default_maps
         } else {
             &self.axes
         };
         let mut channels: [Option<ChannelMap>; CHANNELS] = [None; CHANNELS];
-        let mut actuator_of: Vec<Option<String>> = vec![None; n];
-        let mut pose_of: [Option<String>; 6] = Default::default();
-        let mut any_pose = false;
-        let mut any_actuator = false;
+        let mut claims = Claims::new(info);
         for m in maps {
             let ch = Channel::from_name(&m.channel).ok_or(E::UnknownChannel(m.channel.clone()))?;
             if channels[ch.index()].is_some() {
@@ -495,83 +469,8 @@ impl OutputStringSettings {
                 });
             }
             let meaning = match (m.actuator, m.pose) {
-                (Some(k), None) => {
-                    any_actuator = true;
-                    if k == 0 || k > n {
-                        return Err(E::NoActuator {
-                            channel: m.channel.clone(),
-                            actuator: k,
-                            count: n,
-                        });
-                    }
-                    if let Some(first) = &actuator_of[k - 1] {
-                        return Err(E::ActuatorTwice {
-                            actuator: k,
-                            first: first.clone(),
-                            second: m.channel.clone(),
-                        });
-                    }
-                    actuator_of[k - 1] = Some(m.channel.clone());
-                    let a = &info.actuators[k - 1];
-                    let home = info.neutral.get(k - 1).copied().unwrap_or(0.0);
-                    let [lo, hi] = m.ends.unwrap_or([a.min, a.max]);
-                    if !(lo.is_finite()
-                        && hi.is_finite()
-                        && lo < home
-                        && home < hi
-                        && lo >= a.min
-                        && hi <= a.max)
-                    {
-                        return Err(E::Ends {
-                            channel: m.channel.clone(),
-                            key: "ends",
-                            lo,
-                            hi,
-                            home,
-                            min: a.min,
-                            max: a.max,
-                        });
-                    }
-                    Meaning::Actuator {
-                        index: k - 1,
-                        ends: [lo, home, hi],
-                    }
-                }
-                (None, Some(axis)) => {
-                    any_pose = true;
-                    let i = axis.index();
-                    if !info.free_axes[i] {
-                        return Err(E::NotFree {
-                            channel: m.channel.clone(),
-                            axis: axis.name(),
-                        });
-                    }
-                    if let Some(first) = &pose_of[i] {
-                        return Err(E::PoseTwice {
-                            axis: axis.name(),
-                            first: first.clone(),
-                            second: m.channel.clone(),
-                        });
-                    }
-                    pose_of[i] = Some(m.channel.clone());
-                    let [rmin, rmax] = info.reach[i];
-                    let [lo, hi] = m.range.unwrap_or([rmin, rmax]);
-                    if !(lo.is_finite() && hi.is_finite() && lo < 0.0 && 0.0 < hi) {
-                        return Err(E::Ends {
-                            channel: m.channel.clone(),
-                            key: "range",
-                            lo,
-                            hi,
-                            home: 0.0,
-                            min: f64::NEG_INFINITY,
-                            max: f64::INFINITY,
-                        });
-                    }
-                    Meaning::Pose {
-                        index: i,
-                        range: [lo, hi],
-                    }
-                }
+                (Some(k), None) => claims.actuator(m, k)?,
+                (None, Some(axis)) => claims.pose(m, axis)?,
                 _ => return Err(E::Meaning(m.channel.clone())),
             };
             channels[ch.index()] = Some(ChannelMap {
@@ -580,7 +479,7 @@ impl OutputStringSettings {
                 dead_band: m.dead_band,
             });
         }
-        if any_pose && any_actuator {
+        if claims.any_pose && claims.any_actuator {
             return Err(E::Mixed);
         }
         if let Some(c) = in_template.iter().find(|c| channels[c.index()].is_none()) {
@@ -600,7 +499,151 @@ impl OutputStringSettings {
             stop,
             baud,
             channels,
-            pose: any_pose,
+            pose: claims.any_pose,
+        })
+    }
+
+    /// `period_ms` finite and positive, `watchdog_ms` not zero.
+    fn check_timing(&self) -> Result<(), OutputStringSettingsError> {
+        use OutputStringSettingsError as E;
+        if !(self.period_ms.is_finite() && self.period_ms > 0.0) {
+            return Err(E::NotPositive {
+                key: "period_ms",
+                value: self.period_ms,
+            });
+        }
+        if self.watchdog_ms == 0 {
+            return Err(E::NotPositive {
+                key: "watchdog_ms",
+                value: 0.0,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The maps when the settings give no `[[axes]]`: channel `a`..`f` drives actuator 1..6 over
+/// its whole travel.
+fn default_axes(in_template: &[Channel]) -> Vec<AxisMap> {
+    in_template
+        .iter()
+        .filter(|c| c.index() < 6)
+        .map(|c| AxisMap {
+            channel: c.to_string(),
+            actuator: Some(c.index() + 1),
+            pose: None,
+            ends: None,
+            range: None,
+            reverse: false,
+            dead_band: 0.0,
+        })
+        .collect()
+}
+
+/// Which channel has claimed each actuator and pose axis so far, while the maps are checked
+/// one by one.
+struct Claims<'a> {
+    info: &'a PlatformInfo,
+    actuator_of: Vec<Option<String>>,
+    pose_of: [Option<String>; 6],
+    any_pose: bool,
+    any_actuator: bool,
+}
+
+impl<'a> Claims<'a> {
+    fn new(info: &'a PlatformInfo) -> Self {
+        Self {
+            info,
+            actuator_of: vec![None; info.actuators.len()],
+            pose_of: Default::default(),
+            any_pose: false,
+            any_actuator: false,
+        }
+    }
+
+    /// Map `m` drives actuator `k` (1-based): it exists, no other channel has it, and the ends
+    /// lie within its travel on either side of its home.
+    fn actuator(&mut self, m: &AxisMap, k: usize) -> Result<Meaning, OutputStringSettingsError> {
+        use OutputStringSettingsError as E;
+        let info = self.info;
+        let n = info.actuators.len();
+        self.any_actuator = true;
+        if k == 0 || k > n {
+            return Err(E::NoActuator {
+                channel: m.channel.clone(),
+                actuator: k,
+                count: n,
+            });
+        }
+        if let Some(first) = &self.actuator_of[k - 1] {
+            return Err(E::ActuatorTwice {
+                actuator: k,
+                first: first.clone(),
+                second: m.channel.clone(),
+            });
+        }
+        self.actuator_of[k - 1] = Some(m.channel.clone());
+        let a = &info.actuators[k - 1];
+        let home = info.neutral.get(k - 1).copied().unwrap_or(0.0);
+        let [lo, hi] = m.ends.unwrap_or([a.min, a.max]);
+        if !(lo.is_finite()
+            && hi.is_finite()
+            && lo < home
+            && home < hi
+            && lo >= a.min
+            && hi <= a.max)
+        {
+            return Err(E::Ends {
+                channel: m.channel.clone(),
+                key: "ends",
+                lo,
+                hi,
+                home,
+                min: a.min,
+                max: a.max,
+            });
+        }
+        Ok(Meaning::Actuator {
+            index: k - 1,
+            ends: [lo, home, hi],
+        })
+    }
+
+    /// Map `m` drives pose axis `axis`: the platform moves in it, no other channel has it, and
+    /// the range holds zero inside.
+    fn pose(&mut self, m: &AxisMap, axis: PoseAxis) -> Result<Meaning, OutputStringSettingsError> {
+        use OutputStringSettingsError as E;
+        self.any_pose = true;
+        let i = axis.index();
+        if !self.info.free_axes[i] {
+            return Err(E::NotFree {
+                channel: m.channel.clone(),
+                axis: axis.name(),
+            });
+        }
+        if let Some(first) = &self.pose_of[i] {
+            return Err(E::PoseTwice {
+                axis: axis.name(),
+                first: first.clone(),
+                second: m.channel.clone(),
+            });
+        }
+        self.pose_of[i] = Some(m.channel.clone());
+        let [lo, hi] = m.range.unwrap_or(self.info.reach[i]);
+        if !(lo.is_finite() && hi.is_finite() && lo < 0.0 && 0.0 < hi) {
+            return Err(E::Ends {
+                channel: m.channel.clone(),
+                key: "range",
+                lo,
+                hi,
+                home: 0.0,
+                min: f64::NEG_INFINITY,
+                max: f64::INFINITY,
+            });
+        }
+        Ok(Meaning::Pose {
+            index: i,
+            range: [lo, hi],
         })
     }
 }

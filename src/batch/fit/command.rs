@@ -259,14 +259,7 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
         });
     }
     if let Some(out) = &args.output {
-        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if !dir.is_dir() {
-                return Err(FitRunError::NoOutputDir {
-                    output: out.display().to_string(),
-                    dir: dir.display().to_string(),
-                });
-            }
-        }
+        check_output_dir(out)?;
     }
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(j) = args.jobs {
@@ -324,6 +317,17 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
             }
             Ok(ExitCode::from(1))
         }
+    }
+}
+
+/// `--output`'s folder exists (checked before the fit, not after its minutes).
+fn check_output_dir(out: &std::path::Path) -> Result<(), FitRunError> {
+    match out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) if !dir.is_dir() => Err(FitRunError::NoOutputDir {
+            output: out.display().to_string(),
+            dir: dir.display().to_string(),
+        }),
+        _ => Ok(()),
     }
 }
 
