@@ -6,6 +6,11 @@
 //!
 //! Output CSV: one row per tick in the columns of a recording ([`crate::recording`], which
 //! writes it).
+//!
+//! `--from-state REC --at T` ([`state`]): the run starts from the state the recording `REC`
+//! shows at `T` instead of from home, and replays the commands from there on.
+
+pub mod state;
 
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -14,7 +19,7 @@ use std::time::Instant;
 use crate::config::Platform;
 use crate::kinematics::Pose;
 use crate::recording::{header, write_row};
-use crate::sim::{flags, Sim, SimError, Snapshot};
+use crate::sim::{flags, Sim, SimError, Snapshot, State, StateError};
 
 /// What a command file holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -387,12 +392,32 @@ pub fn simulate<F>(
     platform: &Platform,
     commands: &Commands,
     opts: &RunOptions,
+    sink: F,
+) -> Result<Summary, RunError>
+where
+    F: FnMut(&Snapshot, Option<usize>) -> Result<(), RunError>,
+{
+    simulate_from(platform, commands, opts, None, sink)
+}
+
+/// [`simulate`] from `start` (a state in the middle of a run, [`Sim::from_state`]) instead of
+/// from home: the first snapshot is of the state's tick, and the command rows due by then are
+/// in force (the latest of them).
+pub fn simulate_from<F>(
+    platform: &Platform,
+    commands: &Commands,
+    opts: &RunOptions,
+    start: Option<&State>,
     mut sink: F,
 ) -> Result<Summary, RunError>
 where
     F: FnMut(&Snapshot, Option<usize>) -> Result<(), RunError>,
 {
-    let mut sim = Sim::new(platform);
+    let mut sim = match start {
+        Some(state) => Sim::from_state(platform, state)?,
+        None => Sim::new(platform),
+    };
+    let first_tick = sim.tick_index();
     let rate = platform.file.controller.rate_hz;
     let duration = opts.duration.unwrap_or_else(|| commands.last_time());
     if !(duration.is_finite() && duration >= 0.0) {
@@ -403,7 +428,7 @@ where
     let mut summary = Summary::default();
     let mut row: Option<usize> = None;
     let mut next = 0usize;
-    for k in 0..=last_tick {
+    for k in first_tick..=last_tick {
         while next < commands.ticks.len() && commands.ticks[next] <= k {
             sim.set_targets(&commands.targets[next])?;
             row = Some(next);
@@ -423,7 +448,7 @@ where
         }
         sink(&s, row)?;
     }
-    summary.simulated_s = last_tick as f64 / rate;
+    summary.simulated_s = last_tick.saturating_sub(first_tick) as f64 / rate;
     summary.wall_s = started.elapsed().as_secs_f64();
     Ok(summary)
 }
@@ -433,24 +458,27 @@ where
 pub enum RunError {
     #[error(transparent)]
     Sim(#[from] SimError),
+    #[error("the start state is not one of this platform")]
+    State(#[from] StateError),
     #[error("cannot write the output")]
     Write(#[from] io::Error),
     #[error("duration {0} is not a finite number ≥ 0")]
     Duration(f64),
 }
 
-/// `vmp run` as a library call: read, simulate, write. Returns the summary.
+/// `vmp run` as a library call: read, simulate (from home, or from `start`), write. Returns
+/// the summary.
 pub fn run_to_writer<W: Write>(
     platform: &Platform,
     commands: &Commands,
-    opts: &RunOptions,
+    (opts, start): (&RunOptions, Option<&State>),
     out: &mut W,
     mut progress: impl FnMut(u64),
 ) -> Result<Summary, RunError> {
     let rate = platform.file.controller.rate_hz;
     writeln!(out, "{}", header(platform.actuator_count()))?;
     let every = opts.every.max(1);
-    simulate(platform, commands, opts, |s, _| {
+    simulate_from(platform, commands, opts, start, |s, _| {
         if s.tick % every == 0 {
             write_row(out, s, rate)?;
         }

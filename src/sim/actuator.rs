@@ -98,6 +98,16 @@ impl Actuator {
         self.integral
     }
 
+    /// A controller in the middle of a run: its integral, the encoder reading of the last tick
+    /// and the measured speed its derivative filter holds.
+    pub fn resumed(integral: f64, prev_measured: f64, filtered_speed: f64) -> Actuator {
+        Actuator {
+            integral,
+            prev_measured: Some(prev_measured),
+            filtered_speed,
+        }
+    }
+
     /// Quantise a position as the encoder does: round(θ / q) · q, or, with an encoder zero z,
     /// z + round((θ − z) / q) · q.
     pub fn quantise(p: &ActuatorParams, theta: f64) -> f64 {

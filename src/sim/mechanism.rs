@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, Vector3};
 use rapier3d_f64::prelude::*;
 
-use super::{na, rot_from_na, snapshot_is_finite, v, Controllers, SimError, Snapshot};
+use super::{na, place_body, rot_from_na, snapshot_is_finite, v, Controllers, SimError, Snapshot};
 use crate::config::{CrankSection, Drive, PartSection};
 use crate::kinematics::{LinearLeg, RotaryLegs};
 use crate::sim::MAX_ACTUATORS;
@@ -36,7 +36,7 @@ impl Stops {
         pos <= self.lo + self.at_stop || pos >= self.hi - self.at_stop
     }
     /// Within the limit window of a stop.
-    fn near(&self, pos: f64) -> bool {
+    pub fn near(&self, pos: f64) -> bool {
         pos <= self.lo + self.margin || pos >= self.hi - self.margin
     }
 }
@@ -53,6 +53,30 @@ impl Mechanism {
         match self {
             Mechanism::Cranks(_) => 0.0,
             Mechanism::Struts(s) => 0.5 * (s.stops.lo + s.stops.hi),
+        }
+    }
+
+    /// The actuators' hard stops.
+    pub fn stops(&self) -> Stops {
+        match self {
+            Mechanism::Cranks(c) => c.stops,
+            Mechanism::Struts(s) => s.stops,
+        }
+    }
+
+    /// Put the actuators at positions `q` (speeds `qdot`), the plate at `plate` moving at
+    /// `motion` (its origin's velocity and its angular velocity, world), each body moving
+    /// with them; the end stops' limits switched on where an actuator is near one.
+    pub fn place(
+        &mut self,
+        world: &mut PhysicsWorld,
+        (q, qdot): (&[f64], &[f64]),
+        plate: PlateFrame<'_>,
+        motion: [Vector3<f64>; 2],
+    ) {
+        match self {
+            Mechanism::Cranks(c) => c.place(world, q, qdot),
+            Mechanism::Struts(s) => s.place(world, plate, motion),
         }
     }
 }
@@ -162,6 +186,31 @@ impl Cranks {
         let body = &bodies[c.body];
         let r = body.rotation();
         na(body.translation()) + na(r.mul_vec3(v(self.crank_length * c.direction)))
+    }
+
+    /// Each crank at angle `q[i]` turning at `qdot[i]` about its shaft.
+    fn place(&mut self, world: &mut PhysicsWorld, q: &[f64], qdot: &[f64]) {
+        for (i, c) in self.cranks.iter_mut().enumerate() {
+            let axis = c.direction.cross(&Vector3::z());
+            let Some(pivot) = world.bodies.get(c.body).map(|b| na(b.translation())) else {
+                continue;
+            };
+            let turn = Rotation::from_axis_angle(v(axis), q[i]);
+            place_body(
+                world,
+                c.body,
+                (pivot, turn),
+                Vector3::zeros(),
+                axis * qdot[i],
+            );
+            c.limits_on = switch_limits(
+                world,
+                c.joint,
+                (c.limits_on, self.stops.near(q[i])),
+                JointAxis::AngX,
+                &self.stops,
+            );
+        }
     }
 
     /// The crank angles into the controllers and `s`, then their torques held on the cranks.
@@ -390,6 +439,37 @@ impl Struts {
             .max((xp - anchor).norm())
             .max((d - len * u).norm());
         (len, u, err)
+    }
+
+    /// Each actuator between its base joint and the plate anchor of `plate` (which moves at
+    /// `motion`: its origin's velocity and its angular velocity), swung there from home without
+    /// a twist about its own axis (the base joint locks it), both parts swinging with the
+    /// anchor's velocity across the axis and the piston sliding with it along the axis.
+    fn place(
+        &mut self,
+        world: &mut PhysicsWorld,
+        (pt, pr): PlateFrame<'_>,
+        [velocity, spin]: [Vector3<f64>; 2],
+    ) {
+        for st in &mut self.struts {
+            let arm = pr * st.anchor;
+            let top = pt + arm;
+            let d = top - st.base;
+            let len = d.norm();
+            let u = d / len;
+            let v_top = velocity + spin.cross(&arm);
+            let swing = u.cross(&v_top) / len;
+            let turn = Rotation::from_rotation_arc(v(st.home_axis), v(u)) * st.home_rotation;
+            place_body(world, st.cylinder, (st.base, turn), Vector3::zeros(), swing);
+            place_body(world, st.piston, (top, turn), v_top, swing);
+            st.limits_on = switch_limits(
+                world,
+                st.joint,
+                (st.limits_on, self.stops.near(len)),
+                JointAxis::LinX,
+                &self.stops,
+            );
+        }
     }
 
     /// How far each actuator has turned about its own axis since home, rad (see

@@ -46,6 +46,7 @@
 pub mod actuator;
 mod mechanism;
 pub mod sensor;
+mod start;
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rapier3d_f64::prelude::*;
@@ -55,6 +56,8 @@ use crate::kinematics::{self, Guide, Kinematics, Legs, Pose};
 use actuator::{Actuator, ActuatorParams};
 use mechanism::{Cranks, Ends, Mechanism, Stops, Struts};
 use sensor::ImuFilter;
+
+pub use start::{State, StateError};
 
 /// The largest number of actuators a platform may have.
 pub const MAX_ACTUATORS: usize = 6;
@@ -187,9 +190,40 @@ pub struct Sim {
     kin: Kinematics,
     plate: Plate,
     mechanism: Mechanism,
+    /// The centre guide's bodies, on a guided platform.
+    guide: Option<GuideBodies>,
     control: Controllers,
     tick: u64,
     dt: f64,
+}
+
+/// The bodies of the centre guide between the ground and the plate.
+#[derive(Debug, Clone, Copy)]
+struct GuideBodies {
+    /// The heave slider (heave-pitch-roll only).
+    slider: Option<RigidBodyHandle>,
+    /// The gimbal between the pitch and the roll joints.
+    gimbal: RigidBodyHandle,
+}
+
+/// Put `body` at `at`, turned by `rotation`, its frame origin moving at `velocity` and the
+/// body turning at `spin` (world): rapier's linear velocity is that of the centre of mass.
+fn place_body(
+    world: &mut PhysicsWorld,
+    body: RigidBodyHandle,
+    (at, rotation): (Vector3<f64>, Rotation),
+    velocity: Vector3<f64>,
+    spin: Vector3<f64>,
+) {
+    if let Some(b) = world.bodies.get_mut(body) {
+        // A body's mass properties are put together at its first step: before that its
+        // centre of mass is at its origin.
+        b.recompute_mass_properties_from_colliders(&world.colliders);
+        b.set_position(rapier3d_f64::math::Pose::from_parts(v(at), rotation), false);
+        let com = na(b.center_of_mass());
+        b.set_linvel(v(velocity + spin.cross(&(com - at))), false);
+        b.set_angvel(v(spin), false);
+    }
 }
 
 fn v(x: Vector3<f64>) -> Vector {
@@ -241,9 +275,16 @@ fn body_at(at: Vector, com: Vector, mass: f64, inertia: [f64; 3]) -> RigidBody {
 /// The centre guide between the ground and the plate, all its joints at the plate origin (at
 /// `h0`): a slider on a prismatic z joint (heave-pitch-roll only), a revolute y (pitch) to the
 /// gimbal, a revolute x (roll) to the plate.
-fn insert_guide(world: &mut PhysicsWorld, ends: Ends, guide: Guide, gs: &GuideSection, h0: f64) {
+fn insert_guide(
+    world: &mut PhysicsWorld,
+    ends: Ends,
+    guide: Guide,
+    gs: &GuideSection,
+    h0: f64,
+) -> GuideBodies {
     let origin = Vector::new(0.0, 0.0, h0);
     // The body the pitch joint hangs from, and where its anchor is in that body.
+    let mut slider_body = None;
     let (pitch_parent, pitch_anchor) = match (guide, gs.slider_mass, gs.slider_inertia) {
         (Guide::HeavePitchRoll, Some(m), Some(i)) => {
             let slider = world.insert_body(body_at(origin, Vector::ZERO, m, i));
@@ -252,6 +293,7 @@ fn insert_guide(world: &mut PhysicsWorld, ends: Ends, guide: Guide, gs: &GuideSe
                 .local_anchor2(Vector::ZERO)
                 .build();
             world.insert_impulse_joint(ends.ground, slider, prismatic);
+            slider_body = Some(slider);
             (slider, Vector::ZERO)
         }
         _ => (ends.ground, origin),
@@ -272,6 +314,10 @@ fn insert_guide(world: &mut PhysicsWorld, ends: Ends, guide: Guide, gs: &GuideSe
         .local_anchor2(Vector::ZERO)
         .build();
     world.insert_impulse_joint(gimbal, ends.plate, roll);
+    GuideBodies {
+        slider: slider_body,
+        gimbal,
+    }
 }
 
 /// The plate body and what is measured on it: pose, twist, and at the sensing point the
@@ -453,6 +499,24 @@ impl Controllers {
     }
 }
 
+/// The actuators' controller parameters of a platform (in the actuator's unit), as
+/// [`Sim::new`] builds its controllers with.
+pub fn controller_params(platform: &Platform) -> ActuatorParams {
+    let f = &platform.file;
+    let drive = platform.drive();
+    ActuatorParams {
+        anti_windup: f.controller.anti_windup,
+        derivative_filter_s: f.controller.derivative_filter_s,
+        ..ActuatorParams::new(
+            &drive,
+            f.controller.kp,
+            f.controller.ki,
+            f.controller.kd,
+            platform.dt(),
+        )
+    }
+}
+
 impl Sim {
     /// Build the world of a validated platform, at the start of a run: plate at home, at rest,
     /// every crank at α = 0 (linear actuator at mid-stroke), integrators at zero, targets at
@@ -495,26 +559,18 @@ impl Sim {
             // `config` builds a platform's kinematics from its file's machine: one kind.
             _ => unreachable!("a platform's legs and its [actuators] are of one kind"),
         };
-        if let (Some(guide), Some(gs)) = (kin.guide(), &f.guide) {
-            insert_guide(&mut world, ends, guide, gs, h0);
-        }
-        let params = ActuatorParams {
-            anti_windup: f.controller.anti_windup,
-            derivative_filter_s: f.controller.derivative_filter_s,
-            ..ActuatorParams::new(
-                &drive,
-                f.controller.kp,
-                f.controller.ki,
-                f.controller.kd,
-                dt,
-            )
+        let guide = match (kin.guide(), &f.guide) {
+            (Some(guide), Some(gs)) => Some(insert_guide(&mut world, ends, guide, gs, h0)),
+            _ => None,
         };
+        let params = controller_params(platform);
         let control = Controllers::new(params, kin.actuator_count(), mechanism.home(), dt);
         Sim {
             world,
             kin,
             plate,
             mechanism,
+            guide,
             control,
             tick: 0,
             dt,

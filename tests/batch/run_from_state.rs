@@ -1,0 +1,154 @@
+//! `vmp run --from-state REC --at T`: a run started from the state its own output shows at T
+//! follows the whole run's rows after T; a state the machine cannot be in is refused with the
+//! file and the line.
+//!
+//! Not bit-identical: rapier keeps what no recording shows (the joints' warm-start impulses,
+//! the solver's corrections in the bodies' velocities), so the resumed run's first step differs
+//! from the whole run's by what those were, and the two stay within about an encoder count
+//! (measured, `docs/run.md`).
+
+use crate::common::*;
+
+const T1R2: &str = "config/t1r2.toml";
+const INPUT: &str = "examples/t1r2_demanding.csv";
+
+/// The whole run's output, made once.
+fn whole() -> std::path::PathBuf {
+    static WHOLE: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    WHOLE
+        .get_or_init(|| {
+            let out = tmp("from_state_whole.csv");
+            vmp_run(&root().join(T1R2), &root().join(INPUT), &out, &["--quiet"]);
+            out
+        })
+        .clone()
+}
+
+/// Worst |a − b| over the rows both have, as a fraction of `a`'s range over those rows.
+fn worst_share(a: &[f64], b: &[f64]) -> f64 {
+    let (lo, hi) = a
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+            (l.min(x), h.max(x))
+        });
+    let worst = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    worst / (hi - lo)
+}
+
+#[test]
+fn a_run_from_its_own_output_at_t_follows_the_whole_run() {
+    let whole_path = whole();
+    let part_path = tmp("from_state_part.csv");
+    let out = vmp_run(
+        &root().join(T1R2),
+        &root().join(INPUT),
+        &part_path,
+        &[
+            "--quiet",
+            "--from-state",
+            whole_path.to_str().unwrap(),
+            "--at",
+            "3",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("starting at t = 3 s from")
+            && err.contains("integrators estimated from the recorded efforts"),
+        "{err}"
+    );
+    let (whole, part) = (Table::read(&whole_path), Table::read(&part_path));
+    let t = part.col("t");
+    let skip = whole.col("t").iter().position(|&x| x == 3.0).unwrap();
+    assert_eq!(t.len() + skip, whole.rows.len(), "every row from 3 s on");
+    assert_eq!(t[0], 3.0);
+    // Positions at T are the recorded ones exactly; so are the torques of the first tick (the
+    // integrators estimated from the recorded efforts).
+    for c in ["theta1", "theta2", "theta3", "tau1", "tau2", "tau3"] {
+        assert_eq!(part.col(c)[0], whole.col(c)[skip], "{c} at 3 s");
+    }
+    // After T: within 1e-3 of each channel's range (measured worst: 3.2e-4, the roll).
+    for c in ["theta1", "theta2", "theta3", "z", "roll", "pitch"] {
+        let share = worst_share(&whole.col(c)[skip..], &part.col(c));
+        assert!(share < 1e-3, "{c}: worst {share:.2e} of its range");
+    }
+    // A resumed run that ignored the state (from home at rest) would be far off.
+    let theta = whole.col("theta2");
+    assert!(
+        (theta[skip] - theta[0]).abs() > 0.05,
+        "the state at 3 s is not home"
+    );
+}
+
+/// The whole run's output with one cell of the row at 3 s replaced.
+fn with_cell(column: &str, value: &str) -> (std::path::PathBuf, usize) {
+    let text = std::fs::read_to_string(whole()).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let c = lines[0].split(',').position(|n| n == column).unwrap();
+    let k = lines.iter().position(|l| l.starts_with("3,")).unwrap();
+    let mut cells: Vec<String> = lines[k].split(',').map(str::to_string).collect();
+    cells[c] = value.to_string();
+    lines[k] = cells.join(",");
+    let path = tmp(&format!("from_state_bad_{column}_{}.csv", value.len()));
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    (path, k + 1)
+}
+
+/// `vmp run` of the T1R2 from `rec`'s state at `at` (s), which must be refused: its stderr.
+fn refused(rec: &std::path::Path, at: &str) -> String {
+    let out = vmp()
+        .args([
+            "run",
+            "--config",
+            root().join(T1R2).to_str().unwrap(),
+            "--input",
+            root().join(INPUT).to_str().unwrap(),
+            "--output",
+            tmp("from_state_never.csv").to_str().unwrap(),
+            "--from-state",
+            rec.to_str().unwrap(),
+            "--at",
+            at,
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "refused with exit code 2");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn a_state_the_machine_cannot_be_in_is_refused_with_its_line() {
+    let (path, line) = with_cell("theta2", "2.5");
+    let e = refused(&path, "3");
+    assert!(
+        e.contains(&format!(
+            "{}:{line} (t = 3 s): not a state of this platform",
+            path.display()
+        )) && e.contains("actuator 2: position 2.5 is outside its travel"),
+        "{e}"
+    );
+    let (path, line) = with_cell("theta1", "NaN");
+    let e = refused(&path, "3");
+    assert!(
+        e.contains(&format!("{}:{line}: column `theta1`", path.display()))
+            && e.contains("is not a finite number"),
+        "{e}"
+    );
+    // A pose the crank angles do not give.
+    let (path, line) = with_cell("z", "0.05");
+    let e = refused(&path, "3");
+    assert!(
+        e.contains(&format!("{}:{line} (t = 3 s)", path.display()))
+            && e.contains("the recorded pose's `z` = 0.05"),
+        "{e}"
+    );
+    let e = refused(&whole(), "99");
+    assert!(
+        e.contains("--at 99 s is outside the recording (0 … 10 s)"),
+        "{e}"
+    );
+}
