@@ -31,15 +31,15 @@ use std::path::PathBuf;
 use std::sync::mpsc;
 use std::time::Duration;
 
+use crate::config::server::{DialectKind, Pacing, ServerSettings};
 use crate::config::{self, Platform};
-use crate::server::settings::{DialectKind, Pacing, ServerSettings};
 use crate::server::{serve, OnListen, ServeError, ServeOptions, ServeReport, StopHandle};
 
 mod client;
 mod error;
-pub mod flood;
+pub(crate) mod flood;
 mod latency;
-pub mod shadow;
+pub(crate) mod shadow;
 mod strings;
 use client::{stream, Client, Exchange};
 pub use error::BenchError;
@@ -259,7 +259,7 @@ fn bench_settings(rate_hz: f64, args: &BenchSettings) -> ServerSettings {
         lock_memory: args.lock_memory,
         spin_us: args
             .spin_us
-            .unwrap_or_else(crate::server::settings::default_spin_us),
+            .unwrap_or_else(crate::config::server::default_spin_us),
         physics_cpu: args.physics_cpu,
         dialect: args.dialect.kind(),
         udp: vec![SocketAddr::from(([127, 0, 0, 1], 0))],

@@ -5,7 +5,8 @@
 //! module is both the CLI and the library the validation tests and sweeps use:
 //!
 //! ```no_run
-//! use vmp::batch::compare::{compare, CompareOptions, Recording};
+//! use vmp::batch::compare::{compare, CompareOptions};
+//! use vmp::recording::Recording;
 //! let a = Recording::read_csv("reference.csv")?;
 //! let b = Recording::read_csv("run.csv")?;
 //! let report = compare(&a, &b, &CompareOptions::default())?;
@@ -18,7 +19,7 @@
 //! The definitions (alignment, delay sign, smoothing) are in [`analysis`].
 
 pub mod analysis;
-pub mod plot;
+pub(crate) mod plot;
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -26,7 +27,8 @@ use std::process::ExitCode;
 
 use serde::Serialize;
 
-pub use crate::recording::{Recording, RecordingError};
+use crate::recording::{Recording, RecordingError};
+
 pub use analysis::score;
 pub use analysis::{
     align, compare, matches_pattern, AlignedChannel, Alignment, ChannelReport, CompareError,

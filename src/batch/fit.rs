@@ -42,13 +42,13 @@
 //! Exit status: 0 fitted (and written), 1 the search did not converge, the model does not
 //! reproduce the recording, or the misfit did not go down (nothing written), 2 error.
 
-pub mod command;
-pub mod model;
-pub mod output;
-pub mod recording;
-pub mod rows;
-pub mod solve;
-pub mod verdict;
+pub(crate) mod command;
+pub(crate) mod model;
+pub(crate) mod output;
+pub(crate) mod recording;
+pub(crate) mod rows;
+pub(crate) mod solve;
+pub(crate) mod verdict;
 
 use nalgebra::DMatrix;
 

@@ -26,12 +26,12 @@
 //!
 //! [`Sim`]: crate::sim::Sim
 
-pub mod exec;
-pub mod metrics;
-pub mod path;
-pub mod runner;
-pub mod spec;
-pub mod table;
+pub(crate) mod exec;
+pub(crate) mod metrics;
+pub(crate) mod path;
+pub(crate) mod runner;
+pub(crate) mod spec;
+pub(crate) mod table;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,8 +1,8 @@
 //! Why a benchmark could not run to its figures.
 
 use crate::client::ClientError;
+use crate::config::server::InvalidSetting;
 use crate::config::ConfigError;
-use crate::server::settings::InvalidSetting;
 use crate::server::ServeError;
 use crate::shadow::ShadowError;
 

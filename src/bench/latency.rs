@@ -8,8 +8,8 @@ use super::client::{stream, Client, Exchange};
 use super::{
     bench_settings, loadavg, rss_kib, start, BenchDialect, BenchError, BenchSettings, Samples,
 };
+use crate::config::server::{Pacing, ServerSettings};
 use crate::config::Platform;
-use crate::server::settings::{Pacing, ServerSettings};
 use crate::server::{worker, ServeReport};
 use crate::sys::sched;
 
@@ -391,7 +391,7 @@ impl Memory {
             "memory RSS every tenth (MiB): {}; rules broken by the bench host {} (the report lists at most {} of each rule with their bytes)",
             series.join(" "),
             self.report.violations,
-            crate::server::settings::default_report_limit()
+            crate::config::server::default_report_limit()
         );
     }
 }

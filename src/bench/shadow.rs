@@ -28,8 +28,8 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use super::{bench_settings, loadavg, start_on, BenchError, BenchSettings, Client, Samples};
+use crate::config::server::ServerSettings;
 use crate::config::Platform;
-use crate::server::settings::ServerSettings;
 use crate::shadow::relay::Tuning;
 use crate::shadow::{Forward, Session, ShadowSettings};
 use crate::sys::sched;

@@ -29,8 +29,8 @@ use vmp_protocol::output_string::{Resolved, CHANNELS};
 
 use super::latency::{echo_baseline, lateness_line};
 use super::{bench_settings, loadavg, start, BenchError, BenchSettings, Samples};
+use crate::config::server::DialectKind;
 use crate::config::{platform_info, Platform};
-use crate::server::settings::DialectKind;
 use crate::server::ServeReport;
 use crate::sys::pty::{make_raw_if_tty, open_terminal, Pty};
 

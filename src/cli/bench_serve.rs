@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use vmp::bench::{BenchDialect, BenchSettings, FloodKind};
-use vmp::server::settings::Pacing;
+use vmp::config::Pacing;
 use vmp::shadow::relay;
 
 use super::shadow::ForwardArg;
@@ -82,7 +82,7 @@ pub struct BenchArgs {
     #[arg(long)]
     through_shadow: bool,
     /// With --through-shadow: the shadow's `--spin-us`.
-    #[arg(long, default_value_t = relay::udp::DEFAULT_SPIN.as_micros() as u64)]
+    #[arg(long, default_value_t = relay::DEFAULT_SPIN.as_micros() as u64)]
     shadow_spin_us: u64,
     /// With --through-shadow: commands a second to each of the two hosts, 1..=1000 (more
     /// round trips a run: the p99 of 3000 sits among the machine's rare stalls, and moves by

@@ -23,7 +23,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use vmp::server::log::{self, LogFormat};
+use vmp::config::LogFormat;
+use vmp::server::log;
 
 #[derive(Parser)]
 #[command(name = "vmp", version, about = "A virtual motion platform")]

@@ -3,8 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use vmp::config::LogFormat;
 use vmp::config::{self, Platform};
-use vmp::server::log::{self, LogFormat};
+use vmp::server::log;
 use vmp::server::{self, ServeOptions, StopHandle};
 
 #[derive(clap::Args)]
@@ -43,8 +44,8 @@ pub fn platform(path: Option<&Path>) -> Result<Platform, config::ConfigError> {
     match path {
         Some(path) => config::load(path),
         None => config::parse(
-            server::settings::DEFAULT_SERVER_TOML,
-            server::settings::DEFAULT_ORIGIN,
+            vmp::config::server::DEFAULT_SERVER_TOML,
+            vmp::config::server::DEFAULT_ORIGIN,
         ),
     }
 }

@@ -43,7 +43,7 @@ pub struct ShadowArgs {
     model_boot: Option<f64>,
     /// UDP: how long the relay keeps polling for the controller's reply after it forwarded a
     /// host's datagram, µs, instead of sleeping until woken (0: sleep at once).
-    #[arg(long, default_value_t = relay::udp::DEFAULT_SPIN.as_micros() as u64)]
+    #[arg(long, default_value_t = relay::DEFAULT_SPIN.as_micros() as u64)]
     spin_us: u64,
     /// Run every relay thread under SCHED_FIFO at this priority, 1..=99 (needs CAP_SYS_NICE;
     /// refused: a warning, normal priority). 0: normal scheduling.

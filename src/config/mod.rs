@@ -35,7 +35,7 @@
 //! Every error names the file, the line and the key, and says what was expected, as
 //! `FILE:LINE: …`.
 
-pub mod cueing;
+pub(crate) mod cueing;
 mod drive;
 mod info;
 mod layout;

@@ -59,10 +59,6 @@ impl Tf {
     pub fn then(&self, other: &Tf) -> Tf {
         Tf::new(mul(&self.num, &other.num), mul(&self.den, &other.den))
     }
-    /// This one times a constant.
-    pub fn scaled(&self, k: f64) -> Tf {
-        Tf::new(self.num.iter().map(|c| c * k).collect(), self.den.clone())
-    }
 }
 
 /// Why a filter cannot be built.

@@ -17,11 +17,11 @@
 
 pub mod boundary;
 pub mod cue;
-pub mod filter;
+pub(crate) mod filter;
 pub mod omct;
-pub mod perception;
+pub(crate) mod perception;
 pub mod plot;
 pub mod score;
 pub mod sweep;
 pub mod vehicle;
-pub mod washout;
+pub(crate) mod washout;

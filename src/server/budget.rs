@@ -64,10 +64,12 @@ impl Budgets {
     }
 
     /// Sources with a bucket of their own.
+    #[cfg(test)]
     pub fn len(&self) -> usize {
         self.sources.len()
     }
 
+    #[cfg(test)]
     pub fn is_empty(&self) -> bool {
         self.sources.is_empty()
     }

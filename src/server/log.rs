@@ -24,8 +24,7 @@ use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields};
 use tracing_subscriber::registry::LookupSpan;
 use vmp_protocol::Instant;
 
-/// How log lines are written (`[server] log_format`, plain data of the config).
-pub use crate::config::LogFormat;
+use crate::config::LogFormat;
 
 /// The format of the subscriber [`init`] installed.
 static INSTALLED: OnceLock<LogFormat> = OnceLock::new();

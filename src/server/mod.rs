@@ -25,23 +25,23 @@
 //!
 //! The benchmark client `vmp bench-serve` is [`crate::bench`], its hosts [`crate::client`].
 
-pub mod budget;
-pub mod counters;
-pub mod driver;
+pub(crate) mod budget;
+pub(crate) mod counters;
+pub(crate) mod driver;
 mod error;
-pub mod live;
+pub(crate) mod live;
 pub mod log;
 pub mod output_string;
-pub mod pacing;
-pub mod platform;
-pub mod recorder;
-pub mod report;
-pub mod serial;
-pub mod settings;
-pub mod stop;
-pub mod tcp;
-pub mod timer;
-pub mod udp;
+pub(crate) mod pacing;
+pub(crate) mod platform;
+pub(crate) mod recorder;
+pub(crate) mod report;
+pub(crate) mod serial;
+pub(crate) mod settings;
+pub(crate) mod stop;
+pub(crate) mod tcp;
+pub(crate) mod timer;
+pub(crate) mod udp;
 pub mod worker;
 
 use std::cell::RefCell;
@@ -56,12 +56,11 @@ use vmp_protocol::smc3::Smc3Dialect;
 use vmp_protocol::vmp::VmpDialect;
 use vmp_protocol::{Dialect, PlatformInfo, Stats};
 
-use crate::config::Platform;
+use crate::config::{DialectKind, Platform, ServerSettings};
 use crate::sim::Sim;
 use crate::telemetry::StartPage;
 pub use counters::Counters;
 pub use error::ServeError;
-pub use settings::{DialectKind, ServerSettings};
 pub use stop::StopHandle;
 pub use worker::DEMAND_DELAY_TICKS;
 use worker::{DemandQueue, Worker, WorkerReport};
@@ -210,7 +209,7 @@ pub fn serve(
 ) -> Result<ServeReport, ServeError> {
     let mut endpoints = Endpoints::open(settings, opts.page.is_some())?;
 
-    let info = platform::platform_info(platform);
+    let info = crate::config::platform_info(platform);
     let dialect = build_dialect(settings, info, platform)?;
     let dialect_name = dialect.name().to_string();
     let n = platform.actuator_count();

@@ -6,7 +6,7 @@ use std::fmt::Write;
 
 use vmp_protocol::output_string::{ByteOrder, OutputType, Segment};
 
-use super::DialectKind;
+use crate::config::DialectKind;
 use crate::config::Platform;
 /// What `vmp check` adds for the output-string dialect: the string, its encoding and line, and
 /// the exact bytes a host sends for "every axis at centre" (hex, and as text where printable).
@@ -17,7 +17,7 @@ pub fn check_lines(p: &Platform) -> String {
     if p.server.dialect != DialectKind::OutputString {
         return s;
     }
-    let info = super::platform::platform_info(p);
+    let info = crate::config::platform_info(p);
     let Ok(r) = p.server.output_string.resolve(&info) else {
         return s;
     };

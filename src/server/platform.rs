@@ -1,10 +1,9 @@
 //! What the dialects see of the machine: [`PlatformInfo`](vmp_protocol::PlatformInfo), built
-//! from a platform by the config ([`platform_info`]), and [`KinematicReach`], the [`Reach`] of
+//! from a platform by the config ([`platform_info`](crate::config::platform_info)), and [`KinematicReach`], the [`Reach`] of
 //! the platform's real kinematics.
 
 use vmp_protocol::{Pose, Reach, ReachError};
 
-pub use crate::config::platform_info;
 use crate::kinematics::{IkError, Kinematics};
 
 /// [`Reach`] over the platform's closed-form IK and travel limits.
@@ -68,6 +67,7 @@ impl Reach for KinematicReach {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::platform_info;
     use crate::config::{self, builtin};
     use vmp_protocol::ActuatorKind;
 

@@ -52,7 +52,6 @@ pub struct RecorderReport {
 pub struct Recorder {
     pub tx: SyncSender<Record>,
     thread: JoinHandle<RecorderReport>,
-    pub path: PathBuf,
 }
 
 impl Recorder {
@@ -70,11 +69,7 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("vmp-recorder".into())
             .spawn(move || write_loop(rx, main, replay, n, rate, every.max(1)))?;
-        Ok(Recorder {
-            tx,
-            thread,
-            path: path.to_path_buf(),
-        })
+        Ok(Recorder { tx, thread })
     }
 
     /// Wait for the writer to drain the queue (every sender must be gone) and flush.

@@ -2,7 +2,7 @@
 //! the config ([`crate::config::server`]), re-exported here; what only the daemon makes of them
 //! (the physics worker's pacing and scheduling) is here.
 
-pub use crate::config::server::*;
+use crate::config::server::{DialectKind, Pacing, ServerSettings};
 
 use super::pacing::StallBudget;
 use super::worker::WorkerConfig;

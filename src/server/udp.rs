@@ -22,8 +22,8 @@ use tokio::sync::Notify;
 
 use super::driver::Shared;
 use super::ServeError;
+use crate::sys::socket::Batch;
 use crate::sys::socket::{self, Unreachable};
-pub use crate::sys::socket::{Batch, Datagram, RECV_BATCH};
 
 /// Most UDP peers whose receiving socket is remembered (when listening on several).
 const MAX_ROUTES: usize = 4096;

@@ -42,12 +42,12 @@
 //! shadow's model at the same rows (the same `t`): `vmp compare R.csv R.model.csv`, `vmp view
 //! R.csv --config F` and `vmp fit --config F --recording R.csv --free …` read both.
 
-pub mod decode;
+pub(crate) mod decode;
 pub mod kernel;
-pub mod model;
-pub mod record;
+pub(crate) mod model;
+pub(crate) mod record;
 pub mod relay;
-pub mod report;
+pub(crate) mod report;
 mod session;
 mod settings;
 mod side;

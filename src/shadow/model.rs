@@ -21,7 +21,8 @@ use vmp_protocol::vmp::VmpDialect;
 use vmp_protocol::{AddressTokens, Demand, Dialect, Event, Instant, Peer, PlantState};
 
 use crate::config::Platform;
-use crate::server::{platform, DialectKind, ServerSettings, DEMAND_DELAY_TICKS};
+use crate::config::{DialectKind, ServerSettings};
+use crate::server::{platform, DEMAND_DELAY_TICKS};
 use crate::sim::{Sim, Snapshot};
 
 use super::ShadowError;
@@ -40,7 +41,7 @@ pub enum ModelDialect {
 impl ModelDialect {
     /// Built as `vmp serve` builds it: the same constructors, settings and platform info.
     pub fn build(settings: &ServerSettings, p: &Platform) -> Result<ModelDialect, ShadowError> {
-        let info = platform::platform_info(p);
+        let info = crate::config::platform_info(p);
         let reach = Box::new(platform::KinematicReach::new(p.kinematics.clone()));
         Ok(match settings.dialect {
             DialectKind::Moog6dof2000e => {
@@ -199,10 +200,6 @@ impl Model {
     /// Simulated time, s (ticks run × Δt).
     pub fn sim_time(&self) -> f64 {
         self.ticks as f64 * self.dt_ns as f64 * 1e-9
-    }
-
-    pub fn dt_ns(&self) -> u64 {
-        self.dt_ns
     }
 
     /// Put the tick grid on the real controller's: its ticks run at shadow times ≡ `offset`

@@ -24,7 +24,6 @@ pub const MAX_MEMORY_ROWS: usize = 600_000;
 #[derive(Clone, Debug)]
 pub struct Layout {
     pub kind: DialectKind,
-    pub n: usize,
     /// Column names after `t`.
     pub names: Vec<String>,
     /// Which of them are measured channels (scored on the per-second line).
@@ -55,7 +54,6 @@ impl Layout {
             .collect();
         Layout {
             kind,
-            n,
             names,
             measured,
         }

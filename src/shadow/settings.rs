@@ -6,7 +6,7 @@ use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 
 use super::{relay, ShadowError};
-use crate::server::{DialectKind, ServerSettings};
+use crate::config::{DialectKind, ServerSettings};
 use crate::sys::sched;
 
 /// Who forwards the traffic between the host and the real controller.

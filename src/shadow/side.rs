@@ -18,7 +18,7 @@ use super::settings::{Forward, ShadowSettings};
 use super::{decode, model, write_file, ShadowError};
 use crate::batch::compare::{self, CompareOptions};
 use crate::config::Platform;
-use crate::server::{DialectKind, ServerSettings};
+use crate::config::{DialectKind, ServerSettings};
 use crate::sys::sched;
 
 /// Everything the model thread owns.

@@ -94,6 +94,7 @@ impl Actuator {
         Actuator::default()
     }
 
+    #[cfg(test)]
     pub fn integral(&self) -> f64 {
         self.integral
     }

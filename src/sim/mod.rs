@@ -43,7 +43,7 @@
 //! latest target, the snapshot of tick k is taken, and then the physics steps over
 //! [t_k, t_k+1) with τ[k].
 
-pub mod actuator;
+pub(crate) mod actuator;
 mod mechanism;
 pub mod sensor;
 mod start;

@@ -19,14 +19,14 @@
 //! nothing else of vmp: std, libc, thiserror, and tokio's reactor (the timerfd and a pty are
 //! registered with it, which is `unsafe`).
 
-pub mod packet;
-pub mod poll;
-pub mod pty;
+pub(crate) mod packet;
+pub(crate) mod poll;
+pub(crate) mod pty;
 pub mod resource;
 pub mod sched;
-pub mod signal;
-pub mod socket;
-pub mod timer;
+pub(crate) mod signal;
+pub(crate) mod socket;
+pub(crate) mod timer;
 
 use std::io;
 

@@ -42,14 +42,6 @@ impl PollSet {
         });
     }
 
-    pub fn len(&self) -> usize {
-        self.fds.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.fds.is_empty()
-    }
-
     /// Block at most `timeout` (rounded down to ms); true if a descriptor is ready (or has an
     /// error to read). An interrupted or failed wait is false.
     pub fn wait(&mut self, timeout: Duration) -> bool {

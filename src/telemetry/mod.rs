@@ -10,7 +10,7 @@
 //!   the physics worker records its timings in.
 
 pub mod metrics;
-pub mod scene;
+pub(crate) mod scene;
 
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, TcpListener};

@@ -25,9 +25,9 @@
 //! [`live_page`], which it is handed as a [`crate::telemetry::StartPage`].
 
 pub mod client;
-pub mod cue_replay;
+pub(crate) mod cue_replay;
 pub mod http;
-pub mod page;
+pub(crate) mod page;
 pub mod probe;
 pub mod replay;
 mod table;

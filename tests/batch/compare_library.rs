@@ -3,7 +3,8 @@
 
 use std::f64::consts::PI;
 
-use vmp::batch::compare::{compare, CompareError, CompareOptions, Recording};
+use vmp::batch::compare::{compare, CompareError, CompareOptions};
+use vmp::recording::Recording;
 
 /// A smooth multi-sine (0.31, 0.73 and 1.9 Hz), peak-to-peak about 2.8.
 fn s(t: f64) -> f64 {

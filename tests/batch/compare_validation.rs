@@ -5,7 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use vmp::batch::compare::{compare, CompareOptions, Recording};
+use vmp::batch::compare::{compare, CompareOptions};
+use vmp::recording::Recording;
 
 fn data(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

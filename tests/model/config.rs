@@ -129,8 +129,7 @@ fn the_container_config_is_the_default_on_every_interface() {
 fn the_moog_platform_is_served_with_the_moog_dialect_on_udp_991() {
     let path = root().join("config/moog-6dof2000e.toml");
     let text = std::fs::read_to_string(&path).unwrap();
-    let s = vmp::server::settings::ServerSettings::from_platform_toml(&text, "moog-6dof2000e.toml")
-        .unwrap();
+    let s = vmp::config::ServerSettings::from_platform_toml(&text, "moog-6dof2000e.toml").unwrap();
     assert_eq!(s.dialect.name(), "moog-6dof2000e");
     assert_eq!(s.udp.len(), 1);
     assert_eq!(s.udp[0].port(), 991);

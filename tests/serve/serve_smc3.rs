@@ -15,7 +15,7 @@ use std::process::{Child, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use vmp::server::ServerSettings;
+use vmp::config::ServerSettings;
 
 const VERSION_REPLY: [u8; 5] = *b"[v\x00\x46]";
 /// The scale of both shipped files: pot 0 and 1023 at ∓1.62710 rad.

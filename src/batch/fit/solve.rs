@@ -71,15 +71,13 @@ impl Status {
 pub struct Outcome {
     /// The solution, in solver units.
     pub u: Vec<f64>,
-    /// ‖r‖² at the start and at the solution.
-    pub cost_start: f64,
+    /// ‖r‖² at the solution.
     pub cost: f64,
     pub iterations: usize,
     /// Model runs.
     pub evaluations: usize,
     pub status: Status,
-    /// The Jacobian at the start and at the solution (m × p).
-    pub jacobian_start: DMatrix<f64>,
+    /// The Jacobian at the solution (m × p).
     pub jacobian: DMatrix<f64>,
 }
 
@@ -178,7 +176,6 @@ pub fn minimise<R: Residuals>(
     let mut c = cost_start;
     let mut evaluations = 0;
     let mut lambda = START_LAMBDA;
-    let mut jacobian_start = None;
     let mut iterations = 0;
     let mut last_j: Option<DMatrix<f64>> = None;
     let status = loop {
@@ -199,9 +196,6 @@ pub fn minimise<R: Residuals>(
                 j
             }
         };
-        if jacobian_start.is_none() {
-            jacobian_start = Some(j.clone());
-        }
         let rv = DVector::from_column_slice(&r);
         let a = j.transpose() * &j;
         let g = j.transpose() * rv;
@@ -258,12 +252,10 @@ pub fn minimise<R: Residuals>(
     };
     Ok(Outcome {
         u,
-        cost_start,
         cost: c,
         iterations,
         evaluations,
         status,
-        jacobian_start: jacobian_start.unwrap_or_else(|| jacobian.clone()),
         jacobian,
     })
 }
@@ -444,7 +436,7 @@ mod tests {
         let f = |u: &[f64]| -> Option<Vec<f64>> { Some(vec![u[0] - 1.0, 2.0 * (u[0] - 1.0)]) };
         let out = from_zero(&f, 2, 20);
         assert!(out.status.converged(), "{:?}", out.status);
-        assert_eq!(out.jacobian_start.column(1).norm(), 0.0);
+        assert_eq!(out.jacobian.column(1).norm(), 0.0);
         assert!((out.u[0] - 1.0).abs() < 1e-9);
     }
 

@@ -177,11 +177,6 @@ impl Metrics {
         }
     }
 
-    /// Overall `saturated_pct`.
-    pub fn saturated_pct(&self) -> f64 {
-        self.pct(self.sat_any)
-    }
-
     /// Overall `track_rms`.
     pub fn track_rms(&self) -> f64 {
         Self::rms(

@@ -7,7 +7,7 @@ impl Driver {
     /// One `recvmmsg` batch of socket `socket`: the kernel's drop counter first, then the
     /// commanding host's datagrams, then the others' (each within its budget), in arrival
     /// order within each.
-    pub fn on_udp_batch(&mut self, socket: usize, batch: &udp::Batch, n: usize) {
+    pub fn on_udp_batch(&mut self, socket: usize, batch: &crate::sys::socket::Batch, n: usize) {
         let now = self.now();
         let drops = (0..n).filter_map(|i| batch.get(i)?.drops).max();
         if let Some(d) = drops {
@@ -16,7 +16,7 @@ impl Driver {
         self.refresh_plant(now);
         // Which datagrams came from the commanding host (as the dialect has it before the
         // batch): served first, then the others in arrival order.
-        let mut first = [false; udp::RECV_BATCH];
+        let mut first = [false; crate::sys::socket::RECV_BATCH];
         for (i, f) in first.iter_mut().enumerate().take(n) {
             *f = batch
                 .get(i)

@@ -37,12 +37,12 @@ use super::log::{self, Limiters};
 use super::pacing::{Line, OverrunLog, StallBudget, Totals};
 use super::report::Conformance;
 use super::serial::{SendOutcome, SerialOut};
-use super::settings::ServerSettings;
 use super::stop::StopHandle;
 use super::tcp::{ConnTasks, TcpOut, TcpSend};
 use super::timer::Timer;
 use super::udp::{self, UdpOut};
 use super::worker::{DemandQueue, DemandSlot, Record, WorkerShared, DEMAND_DELAY_TICKS};
+use crate::config::ServerSettings;
 use crate::sim::{Snapshot, MAX_ACTUATORS};
 use crate::sys::socket::{is_icmp_report, Unreachable};
 
@@ -80,10 +80,12 @@ impl DriverTiming {
 
 fn rate_excuse_ns(s: &ServerSettings) -> u64 {
     let window_s = match s.dialect {
-        super::DialectKind::Moog6dof2000e if s.moog.frame_rate_hz > 0.0 => {
+        crate::config::DialectKind::Moog6dof2000e if s.moog.frame_rate_hz > 0.0 => {
             f64::from(s.moog.rate_window) / s.moog.frame_rate_hz
         }
-        super::DialectKind::Vmp if s.vmp.command_rate_hz > 0.0 => 1.0 / s.vmp.command_rate_hz,
+        crate::config::DialectKind::Vmp if s.vmp.command_rate_hz > 0.0 => {
+            1.0 / s.vmp.command_rate_hz
+        }
         _ => 0.0,
     };
     ((2.0 * window_s * 1e9) as u64).max(RATE_EXCUSE_MIN_NS)
@@ -204,7 +206,7 @@ pub struct Driver {
     /// When the kernel last dropped datagrams on a UDP socket.
     last_drop_at: Option<Instant>,
     /// The buffers of [`Driver::read_pending_udp`] (allocated on first use).
-    pending_batch: Option<Box<udp::Batch>>,
+    pending_batch: Option<Box<crate::sys::socket::Batch>>,
     pub counters: Counters,
     pub conformance: Conformance,
     recorder: Option<SyncSender<Record>>,
@@ -278,10 +280,6 @@ impl Driver {
 
     pub fn now(&self) -> Instant {
         Instant(self.epoch.elapsed().as_nanos() as u64)
-    }
-
-    pub fn dialect_name(&self) -> &'static str {
-        self.dialect.name()
     }
 
     pub fn stats(&self) -> Stats {

@@ -8,7 +8,8 @@ use std::sync::Arc;
 use vmp_protocol::{Event, Instant, Peer, Stats};
 
 use super::hub::{LiveHub, HOST_FRESH_NS, MAX_EVENTS, MAX_REASONS, PUBLISH_NS};
-use crate::server::{Counters, DialectKind};
+use crate::config::DialectKind;
+use crate::server::Counters;
 use crate::telemetry::LiveEvent;
 
 /// The driver's end of the live view (owned by the driver; see the module documentation).

@@ -25,8 +25,8 @@
 //! the key to change, and the controller is served without the page (`/health` then cannot be
 //! reached, so `vmp health` and a container's health check fail and say so).
 
-pub mod feed;
-pub mod hub;
+pub(crate) mod feed;
+pub(crate) mod hub;
 mod reason;
 
 use std::net::{SocketAddr, TcpListener};
@@ -35,10 +35,10 @@ use std::sync::Arc;
 pub use feed::LiveFeed;
 pub use hub::{LiveHub, WorkerLive};
 
-use super::settings::ServerSettings;
 use super::stop::StopHandle;
 use super::worker::WorkerShared;
 use crate::config::Platform;
+use crate::config::ServerSettings;
 use crate::telemetry::{LivePage, Scene, StartPage};
 
 /// Bind the live view's address, if one is configured; one that cannot be bound is a warning

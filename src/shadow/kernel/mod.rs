@@ -17,10 +17,10 @@
 //! Linux only; it needs `CAP_NET_ADMIN` (the table) and `CAP_NET_RAW` (the tap), and `nft`.
 //! IPv4 only (the table is an `ip` one).
 
-pub mod capture;
-pub mod nft;
-pub mod packet;
-pub mod stream;
+pub(crate) mod capture;
+pub(crate) mod nft;
+pub(crate) mod packet;
+pub(crate) mod stream;
 
 use std::net::{SocketAddr, SocketAddrV4};
 

@@ -127,10 +127,12 @@ pub struct Streams {
 }
 
 impl Streams {
+    #[cfg(test)]
     pub fn len(&self) -> usize {
         self.conns.len()
     }
 
+    #[cfg(test)]
     pub fn is_empty(&self) -> bool {
         self.conns.is_empty()
     }

@@ -16,9 +16,11 @@
 //! `--busy-poll`): each thread applies it first thing, and a refusal of the kernel is a
 //! warning (the thread runs on at normal priority, unpinned), as for the daemon's threads.
 
-pub mod serial;
-pub mod tcp;
-pub mod udp;
+pub(crate) mod serial;
+pub(crate) mod tcp;
+pub(crate) mod udp;
+
+pub use udp::DEFAULT_SPIN;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
