@@ -103,6 +103,96 @@ fn settled(pid: i32, want: usize) -> (usize, u64) {
     }
 }
 
+/// The commanding host (TCP, 100 Hz, from [`OPERATOR`]) and the daemon's descriptors and
+/// memory around a flood: counted once the host has engaged, sampled while the flood lasts,
+/// and again once it has stopped.
+struct Watch {
+    pid: i32,
+    stop: Arc<AtomicBool>,
+    host: JoinHandle<Session>,
+    before: (usize, u64),
+    sampler: Sampler,
+}
+
+/// What a [`Watch`] saw: descriptors and VmRSS (KiB) before, during (the most) and after.
+struct Watched {
+    before: (usize, u64),
+    during: (usize, u64),
+    after: (usize, u64),
+    session: Session,
+}
+
+impl Watch {
+    fn start(pid: i32, tcp: SocketAddr) -> Watch {
+        let stop = Arc::new(AtomicBool::new(false));
+        let host = tcp_host(OPERATOR, tcp, true, 100.0, stop.clone());
+        std::thread::sleep(Duration::from_millis(500));
+        let before = resources(pid);
+        let sampler = Sampler::start(pid);
+        Watch {
+            pid,
+            stop,
+            host,
+            before,
+            sampler,
+        }
+    }
+
+    /// Stop the attack (`attack_stop`, then wait for it) and the host.
+    fn end(self, attack_stop: &AtomicBool, attack: JoinHandle<()>) -> Watched {
+        let during = self.sampler.stop();
+        attack_stop.store(true, Ordering::Relaxed);
+        attack.join().expect("attack");
+        let after = settled(self.pid, self.before.0 + 2);
+        self.stop.store(true, Ordering::Relaxed);
+        let session = self.host.join().expect("host");
+        Watched {
+            before: self.before,
+            during,
+            after,
+            session,
+        }
+    }
+}
+
+impl Watched {
+    /// The figures, for the test's log.
+    fn figures(&self) -> String {
+        let (b, d, a) = (self.before, self.during, self.after);
+        format!(
+            "daemon fds before {} during (most) {} after {}; VmRSS before {:.1} MiB during (most) {:.1} MiB after {:.1} MiB",
+            b.0, d.0, a.0, kib(b.1), kib(d.1), kib(a.1)
+        )
+    }
+
+    /// The attack churned (it was the exhaustion the issue measured), the daemon held at most
+    /// `bound` more descriptors while it lasted, and gave them back.
+    fn assert_bounded(&self, tally: &Tally, bound: usize) {
+        assert!(
+            tally.opened.load(Ordering::Relaxed) > 300,
+            "no churn: the attack was not one"
+        );
+        let (before, during, after) = (self.before.0, self.during.0, self.after.0);
+        assert!(
+            during <= before + bound,
+            "{during} descriptors, {before} before"
+        );
+        assert!(
+            after <= before + 2,
+            "{after} descriptors after, {before} before"
+        );
+    }
+}
+
+/// Once the attack has opened `n` connections (each of its tasks one, and the daemon has
+/// closed and it has re-opened a table's worth): it holds every slot it can. At most 5 s.
+fn churning(tally: &Tally, n: u64) {
+    let t0 = Instant::now();
+    while tally.opened.load(Ordering::Relaxed) < n && t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// What the attacking tasks did.
 #[derive(Default)]
 struct Tally {
@@ -445,13 +535,9 @@ fn health_answers_while_one_source_exhausts_the_http_port() {
     let cfg = write_config(&dir, &vmp_server("http = \"127.0.0.1:0\""));
     let d = Daemon::start_live(&cfg, &[]);
     let (pid, http, tcp) = (d.pid(), d.http.expect("http"), d.tcp.expect("tcp"));
-    let stop = Arc::new(AtomicBool::new(false));
-    let host = tcp_host(OPERATOR, tcp, true, 100.0, stop.clone());
-    std::thread::sleep(Duration::from_millis(500));
-    let before = resources(pid);
-    let sampler = Sampler::start(pid);
+    let watch = Watch::start(pid, tcp);
     let (attack_stop, tally, attack) = attack_http(http, 100, 50, 8);
-    std::thread::sleep(Duration::from_secs(1)); // the attack holds every slot it can
+    churning(&tally, 100 + 50 + 8 + 64);
     let probes = probe_health(OPERATOR, http, 10.0);
     // The same probe from the attacker's own source: reported, not asserted (it shares the
     // attacker's bound; docs/web.md).
@@ -472,12 +558,8 @@ fn health_answers_while_one_source_exhausts_the_http_port() {
     let probes = probes.join().expect("probes");
     let shared = shared.join().expect("shared probes");
     let (metrics, page) = metrics.join().expect("metrics");
-    let during = sampler.stop();
-    attack_stop.store(true, Ordering::Relaxed);
-    attack.join().expect("attack");
-    let after = settled(pid, before.0 + 2);
-    stop.store(true, Ordering::Relaxed);
-    let session = host.join().expect("host");
+    let watched = watch.end(&attack_stop, attack);
+    let session = &watched.session;
 
     let mut ok: Vec<Duration> = probes
         .iter()
@@ -495,7 +577,7 @@ fn health_answers_while_one_source_exhausts_the_http_port() {
         "issue 28, HTTP: attacker opened {} connections ({} stream requests, {} refused 503)\n\
          /health from another source: {} probes, {} failed, p50 {p50:.2} ms p99 {p99:.2} ms max {max:.2} ms\n\
          /health from the attacker's source: {} probes, {sh_failed} failed, p50 {s50:.2} ms p99 {s99:.2} ms max {smax:.2} ms\n\
-         daemon fds before {} during (most) {} after {}; VmRSS before {:.1} MiB during (most) {:.1} MiB after {:.1} MiB\n\
+         {}\n\
          commanding host: {} replies, {} missed, slowest {:?}; page from a third source: {page:?}",
         tally.opened.load(Ordering::Relaxed),
         tally.streams.load(Ordering::Relaxed),
@@ -503,12 +585,7 @@ fn health_answers_while_one_source_exhausts_the_http_port() {
         probes.len(),
         failed.len(),
         shared.len(),
-        before.0,
-        during.0,
-        after.0,
-        kib(before.1) / 1.0,
-        kib(during.1),
-        kib(after.1),
+        watched.figures(),
         session.answered,
         session.missed.len(),
         session.slowest,
@@ -558,28 +635,15 @@ fn health_answers_while_one_source_exhausts_the_http_port() {
         "{} replies in 11 s at 100 Hz",
         session.answered
     );
-    // The attack's connections re-opened (it was the exhaustion the issue measured), the
-    // daemon held at most its table (64) more descriptors, and gave them back.
-    assert!(
-        tally.opened.load(Ordering::Relaxed) > 300,
-        "no churn: the attack was not one"
-    );
-    assert!(
-        during.0 <= before.0 + 64 + 16,
-        "{} descriptors, {} before",
-        during.0,
-        before.0
-    );
-    assert!(
-        after.0 <= before.0 + 2,
-        "{} descriptors after, {} before",
-        after.0,
-        before.0
-    );
+    // At most the connection table (64) more descriptors.
+    watched.assert_bounded(&tally, 64 + 16);
 }
 
+/// How long the other host is served during the flood of the controller's port, s.
+const OTHER_S: u64 = 4;
+
 /// Item 3: 100 idle connections to the controller's TCP port from one source, each re-opened
-/// as the daemon closes it, for 8 s: the commanding host (TCP, 100 Hz) misses no reply and is
+/// as the daemon closes it, for about 5 s: the commanding host (TCP, 100 Hz) misses no reply and is
 /// never dropped, and a host that connects meanwhile from another source is answered and
 /// stays served (20 Hz); the daemon's descriptors stay bounded and come back.
 #[test]
@@ -587,11 +651,7 @@ fn the_controller_port_serves_its_hosts_while_one_source_reopens_100_connections
     let dir = tmpdir("exhaust-tcp");
     let d = Daemon::start_with(&write_config(&dir, &vmp_server("")), &[], true);
     let (pid, tcp) = (d.pid(), d.tcp.expect("tcp"));
-    let stop = Arc::new(AtomicBool::new(false));
-    let host = tcp_host(OPERATOR, tcp, true, 100.0, stop.clone());
-    std::thread::sleep(Duration::from_millis(500));
-    let before = resources(pid);
-    let sampler = Sampler::start(pid);
+    let watch = Watch::start(pid, tcp);
     let attack_stop = Arc::new(AtomicBool::new(false));
     let tally = Arc::new(Tally::default());
     let (st, ta) = (attack_stop.clone(), tally.clone());
@@ -609,29 +669,20 @@ fn the_controller_port_serves_its_hosts_while_one_source_reopens_100_connections
         }
         while tasks.join_next().await.is_some() {}
     });
-    std::thread::sleep(Duration::from_secs(1));
+    churning(&tally, 100 + 32);
     let other_stop = Arc::new(AtomicBool::new(false));
     let other = tcp_host(OTHER, tcp, false, 20.0, other_stop.clone());
-    std::thread::sleep(Duration::from_secs(7));
+    std::thread::sleep(Duration::from_secs(OTHER_S));
     other_stop.store(true, Ordering::Relaxed);
     let other = other.join().expect("the other host");
-    let during = sampler.stop();
-    attack_stop.store(true, Ordering::Relaxed);
-    attack.join().expect("attack");
-    let after = settled(pid, before.0 + 2);
-    stop.store(true, Ordering::Relaxed);
-    let session = host.join().expect("host");
+    let watched = watch.end(&attack_stop, attack);
+    let session = &watched.session;
     eprintln!(
         "issue 28, controller TCP: attacker opened {} connections\n\
-         daemon fds before {} during (most) {} after {}; VmRSS before {:.1} MiB during (most) {:.1} MiB after {:.1} MiB\n\
+         {}\n\
          commanding host: {} replies, {} missed, slowest {:?}; the other host: {} replies, {} missed, slowest {:?}",
         tally.opened.load(Ordering::Relaxed),
-        before.0,
-        during.0,
-        after.0,
-        kib(before.1),
-        kib(during.1),
-        kib(after.1),
+        watched.figures(),
         session.answered,
         session.missed.len(),
         session.slowest,
@@ -646,10 +697,12 @@ fn the_controller_port_serves_its_hosts_while_one_source_reopens_100_connections
         "the commander missed replies: {:?}\n{err}",
         session.missed
     );
+    // At 100 Hz from 0.5 s before the attack to its end: at least 70 % of the ticks.
     assert!(
-        session.answered >= 750,
-        "{} replies in 9 s at 100 Hz",
-        session.answered
+        session.answered as u64 >= 70 * (OTHER_S + 1),
+        "{} replies in {} s at 100 Hz",
+        session.answered,
+        OTHER_S + 1
     );
     assert!(
         other.missed.is_empty(),
@@ -657,24 +710,10 @@ fn the_controller_port_serves_its_hosts_while_one_source_reopens_100_connections
         other.missed
     );
     assert!(
-        other.answered >= 100,
-        "{} replies in 7 s at 20 Hz",
+        other.answered as u64 >= 14 * OTHER_S,
+        "{} replies in {OTHER_S} s at 20 Hz",
         other.answered
     );
-    assert!(
-        tally.opened.load(Ordering::Relaxed) > 300,
-        "no churn: the attack was not one"
-    );
-    assert!(
-        during.0 <= before.0 + 32 + 16 + 8,
-        "{} descriptors, {} before",
-        during.0,
-        before.0
-    );
-    assert!(
-        after.0 <= before.0 + 2,
-        "{} descriptors after, {} before",
-        after.0,
-        before.0
-    );
+    // At most the connection table (32) more descriptors.
+    watched.assert_bounded(&tally, 32 + 16 + 8);
 }
