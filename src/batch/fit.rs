@@ -488,8 +488,18 @@ fn search(
     free_delay: bool,
 ) -> Result<FitReport, EvalError> {
     let residuals_all = |u: &[f64]| problem.residuals(&problem.values(u)).ok();
-    let r0 = problem.residuals(&problem.values(init))?;
-    let (j0, runs) = solve::jacobian(&residuals_all, init, &r0);
+    let (r0, j0, runs) = match solve::residuals_and_jacobian(&residuals_all, init) {
+        Some(x) => x,
+        // Say why the model does not run there.
+        None => {
+            return Err(problem
+                .residuals(&problem.values(init))
+                .err()
+                .unwrap_or_else(|| {
+                    EvalError::Run("the model does not run at the start values".into())
+                }))
+        }
+    };
     let mut warnings = Vec::new();
     let mut notes = Vec::new();
     let active = screen(problem, &j0, &mut warnings);
@@ -516,7 +526,7 @@ fn search(
             DMatrix::zeros(r0.len(), 0),
             r0.iter().map(|x| x * x).sum(),
             0,
-            1 + runs,
+            runs,
         )
     } else {
         let (j_active, extra) = if free_delay {
@@ -547,7 +557,7 @@ fn search(
             out.jacobian,
             out.cost,
             out.iterations,
-            out.evaluations + 1 + runs,
+            out.evaluations + runs,
         )
     };
     let cov = solve::covariance(&jac, cost);
@@ -573,7 +583,7 @@ fn search(
         notes,
         status,
         iterations,
-        evaluations: evaluations + 1,
+        evaluations,
         delay,
         assessment: verdict::Assessment::default(),
         covariance: cov,

@@ -1,15 +1,21 @@
-//! The solver: Levenberg–Marquardt on the residual vector, with a forward-difference Jacobian
-//! whose columns — one model run each — go on the rayon pool together, as a sweep's variants
-//! do, and two damped steps tried side by side each iteration.
+//! The solver: Levenberg–Marquardt on the residual vector, with a central-difference Jacobian
+//! whose 2p model runs go on the rayon pool together (with the residuals at the start: 2p + 1),
+//! as a sweep's variants do, and two damped steps tried side by side each iteration: 2p + 2
+//! runs an iteration, an even number, so that two cores share them evenly.
 //!
 //! The method (Marquardt's, with his scaling):
 //!
 //! 1. At u (the free parameters in units of their start value, u = 0 at the start), the
-//!    residuals r and the Jacobian J, column j = (r(u + h·e_j) − r(u)) / h (h = [`FD_STEP`], large enough to stand above the encoder's quantisation;
-//!    −h when +h is not a valid platform).
+//!    residuals r and the Jacobian J, column j = (r(u + h·e_j) − r(u − h·e_j)) / 2h
+//!    (h = [`FD_STEP`], large enough to stand above the encoder's quantisation; one-sided from
+//!    u where a side is not a valid platform). A forward difference's error is of order h,
+//!    and its noise that of one run's rounding over h: at a misfit near the encoder's floor it
+//!    pointed each step off the valley of two correlated parameters (friction and inertia),
+//!    and the search crawled along it (45 iterations on a 22 s recording).
 //! 2. A step δ solves (JᵀJ + λ·diag(JᵀJ))·δ = −Jᵀr, for λ/10 and λ at once; the better of the
-//!    two that lowers ‖r‖² is taken (and its λ kept); when neither does, λ grows 100-fold and
-//!    the two are tried again.
+//!    two that lowers ‖r‖² is taken, and the next λ is its λ scaled by Nielsen's factor
+//!    max(1/3, 1 − (2ρ − 1)³), ρ the gain over the one the local model predicted; when
+//!    neither lowers it, λ grows 100-fold and the two are tried again.
 //! 3. Converged when a step lowers ‖r‖² by less than [`RELATIVE_DECREASE`] of it with every
 //!    |δ_j| < [`SMALL_STEP`], when a step is below [`TINY_STEP`], when the undamped
 //!    (Gauss–Newton) step is below [`WITHIN_SIGMA`] of every parameter's 1-σ uncertainty
@@ -34,8 +40,10 @@
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-/// The forward-difference step, in units of the start value (1 %).
-pub const FD_STEP: f64 = 1e-2;
+/// The central-difference step, in units of the start value (2 %: the difference of two runs
+/// over 4 % of the value stands well above the encoder's rounding; the error of a central
+/// difference is of order h², 4e-4 of the derivative's scale).
+pub const FD_STEP: f64 = 2e-2;
 /// Converged when a step gains less than this fraction of ‖r‖² …
 pub const RELATIVE_DECREASE: f64 = 1e-6;
 /// … with every |δ_j| below this (in units of the start value).
@@ -102,39 +110,95 @@ fn evaluate_all<R: Residuals>(f: &R, points: &[Vec<f64>]) -> Vec<Option<Vec<f64>
     points.par_iter().map(|u| f.residuals(u)).collect()
 }
 
-/// The forward-difference Jacobian at `u` (residuals `r`); the number of runs it took.
-pub fn jacobian<R: Residuals>(f: &R, u: &[f64], r: &[f64]) -> (DMatrix<f64>, usize) {
-    let p = u.len();
-    let shifted = |h: f64| -> Vec<Vec<f64>> {
-        (0..p)
-            .map(|j| {
+/// The points a central-difference Jacobian at `u` is made of: u ± h·e_j for every j, the
+/// + side first.
+fn shifted(u: &[f64]) -> Vec<Vec<f64>> {
+    [FD_STEP, -FD_STEP]
+        .iter()
+        .flat_map(|&h| {
+            (0..u.len()).map(move |j| {
                 let mut v = u.to_vec();
                 v[j] += h;
                 v
             })
-            .collect()
-    };
-    let mut runs = p;
-    let forward = evaluate_all(f, &shifted(FD_STEP));
-    let mut j = DMatrix::zeros(r.len(), p);
-    for (col, fr) in forward.into_iter().enumerate() {
-        let (h, fr) = match fr {
-            Some(fr) => (FD_STEP, Some(fr)),
-            None => {
-                runs += 1;
-                let mut v = u.to_vec();
-                v[col] -= FD_STEP;
-                (-FD_STEP, f.residuals(&v))
-            }
+        })
+        .collect()
+}
+
+/// The Jacobian from the residuals at `sides` (as [`shifted`] lists them) and, where one side
+/// did not run (not a valid platform), at the `centre`: column j =
+/// (r(u + h·e_j) − r(u − h·e_j)) / 2h, or the one-sided difference from the centre; a column
+/// neither side of which runs stays 0 (the parameter cannot move here). `m` rows.
+fn columns(m: usize, centre: Option<&[f64]>, sides: &[Option<Vec<f64>>]) -> DMatrix<f64> {
+    let p = sides.len() / 2;
+    let ok = |k: usize| sides[k].as_deref().filter(|s| s.len() == m);
+    let centre = centre.filter(|c| c.len() == m);
+    let mut j = DMatrix::zeros(m, p);
+    for col in 0..p {
+        let (a, b, h) = match (ok(col), ok(p + col), centre) {
+            (Some(plus), Some(minus), _) => (plus, minus, 2.0 * FD_STEP),
+            (Some(plus), None, Some(c)) => (plus, c, FD_STEP),
+            (None, Some(minus), Some(c)) => (c, minus, FD_STEP),
+            _ => continue,
         };
-        // A column neither side of which runs stays 0: the parameter cannot move here.
-        if let Some(fr) = fr.filter(|fr| fr.len() == r.len()) {
-            for (i, (a, b)) in fr.iter().zip(r).enumerate() {
-                j[(i, col)] = (a - b) / h;
-            }
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            j[(i, col)] = (x - y) / h;
         }
     }
-    (j, runs)
+    j
+}
+
+/// The Jacobian's runs around `centre`, side by side on the pool, the centre's with them
+/// when `r` is `None` (else `r` is the residuals there); the residuals at the centre, the
+/// Jacobian, the number of runs. The residuals at the centre are `None` when the model does
+/// not run there.
+fn jacobian_runs<R: Residuals>(
+    f: &R,
+    centre: &[f64],
+    r: Option<&[f64]>,
+) -> (Option<Vec<f64>>, DMatrix<f64>, usize) {
+    let mut points = shifted(centre);
+    if r.is_none() {
+        points.insert(0, centre.to_vec());
+    }
+    let mut sides = evaluate_all(f, &points);
+    let r = match r {
+        Some(r) => Some(r.to_vec()),
+        None => sides.remove(0),
+    };
+    let m = r
+        .as_ref()
+        .or(sides.iter().flatten().next())
+        .map_or(0, Vec::len);
+    (r.clone(), columns(m, r.as_deref(), &sides), points.len())
+}
+
+/// The central-difference Jacobian at `u` (residuals `r`, the shape the columns must have);
+/// the number of runs it took (2 per parameter, side by side on the pool).
+pub fn jacobian<R: Residuals>(f: &R, u: &[f64], r: &[f64]) -> (DMatrix<f64>, usize) {
+    let (_, j, runs) = jacobian_runs(f, u, Some(r));
+    if j.nrows() == r.len() {
+        (j, runs)
+    } else {
+        // No side ran, or none with the residuals' shape: nothing moves.
+        (DMatrix::zeros(r.len(), u.len()), runs)
+    }
+}
+
+/// The residuals at `u` and the Jacobian there, all 2p + 1 runs side by side; the number of
+/// runs. `None` when the model does not run at `u`.
+pub fn residuals_and_jacobian<R: Residuals>(
+    f: &R,
+    u: &[f64],
+) -> Option<(Vec<f64>, DMatrix<f64>, usize)> {
+    let (r, j, runs) = jacobian_runs(f, u, None);
+    let r = r?;
+    let j = if j.nrows() == r.len() {
+        j
+    } else {
+        DMatrix::zeros(r.len(), u.len())
+    };
+    Some((r, j, runs))
 }
 
 /// The damped step for `lambda`, or `None` when the system is singular.
@@ -306,7 +370,16 @@ fn damped_step<R: Residuals>(
         match best {
             Some((li, cc, rr)) => {
                 let d = steps[li].clone().unwrap_or_else(|| DVector::zeros(p));
-                *lambda = lambdas[li].max(1e-12);
+                // Nielsen's rule: the closer the gain to what the local model predicted, the
+                // less damping next time (down to a third), more when it did worse.
+                let predicted = -(g.dot(&d) + 0.5 * d.dot(&(a * &d)));
+                let ratio = if predicted > 0.0 {
+                    (here.cost - cc) / predicted
+                } else {
+                    0.0
+                };
+                let factor = (1.0 - (2.0 * ratio - 1.0).powi(3)).max(1.0 / 3.0);
+                *lambda = (lambdas[li] * factor).max(1e-12);
                 return Some((d, cc, rr));
             }
             None => *lambda *= 100.0,
@@ -482,25 +555,27 @@ mod tests {
             minimise(&f, (r, j), 100, floor, |_, _, _| {}).unwrap()
         };
         let truth = [0.3, -0.2, -0.2];
-        // Without the floor: stopped at the staircase, not converged, though at the truth.
-        let blind = search(0.0);
-        let Status::NotConverged(why) = &blind.status else {
-            panic!("{:?}", blind.status);
-        };
-        assert!(why.starts_with("no step lowers the misfit"), "{why}");
-        // With it: the same point, converged, and said why.
+        // With it: converged at the truth. (With a forward-difference Jacobian the search
+        // without the floor stopped here, "no step lowers the misfit", not converged; the
+        // central differences' steps now get within 0.01 % first. The rule itself is
+        // `stuck`'s, checked below.)
         let out = search(floor);
-        let Status::Converged(why) = &out.status else {
-            panic!("{:?}", out.status);
+        assert!(out.status.converged(), "{:?}", out.status);
+        assert!(out.cost < floor, "{} against {floor}", out.cost);
+        for (u, t) in out.u.iter().zip(truth) {
+            assert!((u - t).abs() < 1e-3, "{:?}", out.u);
+        }
+        // No step lowers the misfit: a gain the local model predicts below the floor is
+        // convergence, said why; above it (and beyond the uncertainty) it is not.
+        let gn = DVector::from_vec(vec![0.1, 0.1, 0.1]);
+        let Status::Converged(why) = stuck(1.0, 0.01, 0.02, Some(&gn), &[0.01; 3]) else {
+            panic!("below the floor is convergence");
         };
         assert!(
             why.contains("below what the encoder's rounding alone puts into it"),
             "{why}"
         );
-        assert_eq!(out.u, blind.u);
-        assert!(out.cost < floor, "{} against {floor}", out.cost);
-        for (u, t) in out.u.iter().zip(truth) {
-            assert!((u - t).abs() < 1e-3, "{:?}", out.u);
-        }
+        let status = stuck(1.0, 0.01, 0.005, Some(&gn), &[0.01; 3]);
+        assert!(!status.converged(), "{status:?}");
     }
 }
