@@ -17,7 +17,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use vmp::batch::fit::{self, rows, Delay, FitRecording, Problem};
+use vmp::batch::fit::{self, Delay, FitRecording, Problem};
 use vmp::batch::run::{read_commands, run_to_writer, RunOptions};
 use vmp::config::{self, Platform};
 
@@ -68,7 +68,7 @@ fn record(platform: &Platform, input: &Path, seconds: Option<f64>) -> String {
         every: 1,
     };
     let mut out = Vec::new();
-    run_to_writer(platform, &commands, &opts, &mut out, |_| {}).unwrap_or_else(|e| fail(e));
+    run_to_writer(platform, &commands, (&opts, None), &mut out, |_| {}).unwrap_or_else(|e| fail(e));
     String::from_utf8(out).unwrap_or_else(|e| fail(e))
 }
 
@@ -88,10 +88,10 @@ struct Fitted {
 fn fit_once(base: &Platform, text: &str, jobs: Option<usize>) -> Fitted {
     let rec =
         FitRecording::parse(text, "recording", base.actuator_count()).unwrap_or_else(|e| fail(e));
-    let selection = rows::select(&rec, 0.0, base.server.dialect, false);
+    // A `vmp run` recording has no `state` column: every row is scored, as `vmp fit` does.
+    let rows: Vec<usize> = (0..rec.t.len()).collect();
     let free: Vec<String> = FREE.iter().map(|s| s.to_string()).collect();
-    let (mut problem, _) =
-        Problem::new(base, &free, &rec, None, selection.rows).unwrap_or_else(|e| fail(e));
+    let (mut problem, _) = Problem::new(base, &free, &rec, None, rows).unwrap_or_else(|e| fail(e));
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(j) = jobs {
         b = b.num_threads(j);
