@@ -47,6 +47,7 @@ pub(crate) mod model;
 pub(crate) mod output;
 pub(crate) mod recording;
 pub(crate) mod rows;
+pub(crate) mod shooting;
 pub(crate) mod solve;
 pub(crate) mod verdict;
 

@@ -75,6 +75,11 @@ pub struct FitArgs {
     /// (default: replayed, not scored).
     #[arg(long)]
     all_states: bool,
+    /// Multiple shooting: fit in windows replayed from the recording's state at their start,
+    /// when two nearby models part ways within the recording (the window length is chosen
+    /// from that; default: one free replay from home).
+    #[arg(long)]
+    windows: bool,
 }
 
 impl FitArgs {
@@ -92,6 +97,7 @@ impl FitArgs {
             delay: self.delay,
             max_gap: self.max_gap,
             all_states: self.all_states,
+            windows: self.windows,
         }
     }
 }

@@ -42,6 +42,8 @@ pub struct FitSettings {
     /// Score the rows where the controller reports a state the replay does not model (parked,
     /// parking, a fault, …) and their settling too ([`rows`]).
     pub all_states: bool,
+    /// Multiple shooting when two nearby models part ways ([`super::shooting`]).
+    pub windows: bool,
 }
 
 /// The report as text: parameters, channels, warnings.
@@ -267,7 +269,12 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
     }
     let pool = b.build().map_err(FitRunError::Jobs)?;
     let mut report = pool
-        .install(|| fit(&mut problem, args.max_iterations, args.delay))
+        .install(|| {
+            if args.windows {
+                notes.push(super::shooting::choose(&mut problem)?);
+            }
+            fit(&mut problem, args.max_iterations, args.delay)
+        })
         .map_err(FitRunError::Start)?;
     notes.append(&mut report.notes);
     report.notes = notes;

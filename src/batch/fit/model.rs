@@ -109,6 +109,9 @@ pub struct Problem<'a> {
     times: Vec<f64>,
     /// Model runs so far.
     runs: std::sync::atomic::AtomicUsize,
+    /// Multiple shooting ([`super::shooting`]): the scored rows cut into windows, each replayed
+    /// from the recording's state at its first row. `None`: one free run from home.
+    pub windows: Option<Vec<std::ops::Range<usize>>>,
 }
 
 impl<'a> Problem<'a> {
@@ -146,6 +149,7 @@ impl<'a> Problem<'a> {
                 phase: None,
                 times: rec.t.clone(),
                 runs: Default::default(),
+                windows: None,
             },
             notes,
         ))
@@ -261,15 +265,73 @@ impl<'a> Problem<'a> {
             Commands::Targets(rows) => replay(&self.times, rows, rate, delay),
             Commands::Poses(_) => self.pose_replay(&platform, delay)?,
         };
+        if let Some(windows) = &self.windows {
+            return self.windows_model(&platform, &commands, windows);
+        }
+        let at = self.scored_times();
+        self.sampled(&platform, &commands, (0, self.rec.t.len()), None, &at)
+    }
+
+    /// The model's scored channels over each window (indices into [`Problem::rows`]), each
+    /// replayed from the recording's state at its first scored row, the windows side by side
+    /// on the rayon pool, joined in the rows' order.
+    fn windows_model(
+        &self,
+        platform: &Platform,
+        commands: &RunCommands,
+        windows: &[std::ops::Range<usize>],
+    ) -> Result<Vec<Vec<f64>>, EvalError> {
+        use rayon::prelude::*;
+        let rate = platform.file.controller.rate_hz;
+        let parts: Vec<Result<Vec<Vec<f64>>, EvalError>> = windows
+            .par_iter()
+            .map(|w| {
+                let first = self.rows[w.start];
+                let last = self.rows[w.end - 1];
+                let tick = run::tick_of(self.times[first], rate);
+                let (state, _) = run::state::state_at(self.rec, first, tick, platform)
+                    .map_err(|e| EvalError::Run(crate::error::chain(&e)))?;
+                let at: Vec<f64> = self.rows[w.clone()]
+                    .iter()
+                    .map(|&k| self.times[k])
+                    .collect();
+                self.sampled(platform, commands, (first, last + 1), Some(&state), &at)
+            })
+            .collect();
+        let mut out: Vec<Vec<f64>> = vec![Vec::with_capacity(self.rows.len()); self.scored.len()];
+        for part in parts {
+            for (o, p) in out.iter_mut().zip(part?) {
+                o.extend(p);
+            }
+        }
+        Ok(out)
+    }
+
+    /// The scored channels of a replay from `start` (home when `None`) to the row before
+    /// `rows.1`, sampled at `at` (the scored rows' times in `rows`), efforts smoothed over
+    /// the rows `rows.0..rows.1`.
+    fn sampled(
+        &self,
+        platform: &Platform,
+        commands: &RunCommands,
+        rows: (usize, usize),
+        start: Option<&crate::sim::State>,
+        at: &[f64],
+    ) -> Result<Vec<Vec<f64>>, EvalError> {
+        let rate = platform.file.controller.rate_hz;
+        let span = &self.times[rows.0..rows.1];
+        let end = match start {
+            None if rows.1 == self.times.len() => self.rec.duration(),
+            _ => span.last().copied().unwrap_or(0.0),
+        };
         let opts = RunOptions {
-            duration: Some(self.rec.duration()),
+            duration: Some(end),
             every: 1,
         };
         let channels = &self.rec.channels;
         let mut times = Vec::new();
         let mut series: Vec<Vec<f64>> = vec![Vec::new(); self.scored.len()];
-        let at = self.scored_times();
-        run::simulate(&platform, &commands, &opts, |s, _| {
+        run::simulate_from(platform, commands, &opts, start, |s, _| {
             times.push(s.tick as f64 / rate);
             for (out, sc) in series.iter_mut().zip(&self.scored) {
                 let c = &channels[sc.channel];
@@ -290,11 +352,15 @@ impl<'a> Problem<'a> {
             .zip(&self.scored)
             .map(|(v, sc)| {
                 if sc.smoothing_s > 0.0 {
-                    let sampled = interpolate(&times, v, &self.times);
-                    let smooth = moving_average(&self.times, &sampled, sc.smoothing_s);
-                    self.rows.iter().map(|&k| smooth[k]).collect()
+                    let sampled = interpolate(&times, v, span);
+                    let smooth = moving_average(span, &sampled, sc.smoothing_s);
+                    self.rows
+                        .iter()
+                        .filter(|&&k| k >= rows.0 && k < rows.1)
+                        .map(|&k| smooth[k - rows.0])
+                        .collect()
                 } else {
-                    interpolate(&times, v, &at)
+                    interpolate(&times, v, at)
                 }
             })
             .collect())
