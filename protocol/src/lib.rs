@@ -295,6 +295,49 @@ pub struct Stats {
     pub revision_notices: u64,
 }
 
+/// What a dialect decoded of its commanding host's latest frame, for an observer (the live
+/// view): each axis's value and what it commands, and the frames' rate
+/// ([`Dialect::decoded`]). The output-string dialect's, whose frames no event names axis by
+/// axis.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Decoded {
+    /// The axes of the frame, in the template's order.
+    pub axes: Vec<DecodedAxis>,
+    /// Frames per second, over the commanding host's frames applied (0 before two).
+    pub rate_hz: f64,
+    /// The output period configured (ms).
+    pub period_ms: f64,
+    /// Standard deviation, longest and latest of the interval between frames (ms).
+    pub jitter_ms: f64,
+    pub max_interval_ms: f64,
+    pub last_interval_ms: f64,
+    /// Intervals measured.
+    pub intervals: u64,
+    /// The dialect's own counters, each named in words, in the order they are shown.
+    pub counters: Vec<(&'static str, u64)>,
+}
+
+/// One axis of a [`Decoded`] frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct DecodedAxis {
+    /// The channel as configured (`Axis1a`).
+    pub channel: String,
+    /// The number on the wire of the value applied (after clamping; NaN before the first frame).
+    pub raw: f64,
+    /// The axis value, −1…1 (NaN before the first frame).
+    pub value: f64,
+    /// What it commands: `"actuator"` (`index` 1-based) or `"pose"` (`index` 0…5: surge, sway,
+    /// heave, roll, pitch, yaw).
+    pub meaning: &'static str,
+    pub index: usize,
+    /// Its name: `actuator 3`, `heave`.
+    pub name: String,
+    /// The value after reversal and dead band: the fraction of the travel or range, −1…1.
+    pub fraction: f64,
+    /// The target it makes: the actuator's position (rad or m) or the pose axis's (m or rad).
+    pub target: f64,
+}
+
 /// What a peer is to a dialect, for the socket layer's priorities (the commander's traffic
 /// first, then hosts that proved their address, then the rest) and for eviction.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -384,5 +427,10 @@ pub trait Dialect: Send {
     /// only answers).
     fn handle_unreachable(&mut self, now: Instant, peer: Peer) {
         let _ = (now, peer);
+    }
+    /// What the dialect decoded of its host's latest frame, axis by axis ([`Decoded`]). The
+    /// default: nothing (the dialects whose commands their events carry).
+    fn decoded(&self) -> Option<Decoded> {
+        None
     }
 }

@@ -7,12 +7,15 @@ use std::collections::BTreeMap;
 use super::decode::{Framer, Item};
 use super::settings::{
     BeforeStart, BeyondRange, Meaning, OutputStringSettings, OutputStringSettingsError, Resolved,
-    WatchdogAction,
+    WatchdogAction, POSE_AXIS_NAMES,
 };
 use super::template::{bits_for, Channel, OutputType, CHANNELS};
 use crate::outbox::{bump, name_code, outbox_polls, Outbox};
 use crate::refusal::rules;
-use crate::{Demand, Dialect, Instant, Peer, PeerClass, PlantState, PlatformInfo, Pose, Reach};
+use crate::{
+    Decoded, DecodedAxis, Demand, Dialect, Instant, Peer, PeerClass, PlantState, PlatformInfo,
+    Pose, Reach,
+};
 
 /// At most this many peers are tracked at once; bytes from more are dropped and counted.
 pub const MAX_PEERS: usize = 64;
@@ -71,6 +74,31 @@ pub struct OutputStringCounters {
     pub peers_refused_bytes: u64,
     /// Plant values that were missing or not finite.
     pub plant_errors: u64,
+}
+
+impl OutputStringCounters {
+    /// Each counter named in words (the live view's rows), in the order they are shown.
+    pub fn named(&self) -> [(&'static str, u64); 16] {
+        let c = self;
+        [
+            ("frames decoded", c.frames),
+            ("frames applied", c.applied),
+            ("bytes outside a frame", c.skipped_bytes),
+            ("frames that began and broke", c.malformed_frames),
+            ("frames with a value out of range", c.out_of_range_frames),
+            ("values clamped to ±1", c.clamped_values),
+            ("frames of another bit count", c.bit_count_frames),
+            ("frames before the start string", c.frames_before_start),
+            ("start strings", c.starts),
+            ("stop strings", c.stops),
+            ("gaps of more than 3 periods", c.gaps),
+            ("watchdog expiries", c.watchdog_expiries),
+            ("frames from another host", c.foreign_frames),
+            ("frames out of reach", c.unreachable),
+            ("bytes from too many peers", c.peers_refused_bytes),
+            ("plant values missing", c.plant_errors),
+        ]
+    }
 }
 
 /// The commanding host's frame rate and its jitter, over the frames applied.
@@ -560,6 +588,56 @@ impl OutputStringDialect {
     }
 }
 
+impl OutputStringDialect {
+    /// The latest frame applied, axis by axis, and the frames' rate ([`Dialect::decoded`]).
+    pub fn decoded_view(&self) -> Decoded {
+        let enc = self.resolved.encoding;
+        let axes = self
+            .resolved
+            .template
+            .channels()
+            .filter_map(|c| {
+                let map = self.resolved.channels[c.index()]?;
+                let value = self.values[c.index()];
+                let fraction = map.shaped(value);
+                let (meaning, index, name) = match map.meaning {
+                    Meaning::Actuator { index, .. } => {
+                        ("actuator", index + 1, format!("actuator {}", index + 1))
+                    }
+                    Meaning::Pose { index, .. } => {
+                        ("pose", index, POSE_AXIS_NAMES[index].to_string())
+                    }
+                };
+                Some(DecodedAxis {
+                    channel: c.to_string(),
+                    raw: if value.is_finite() {
+                        enc.raw(value)
+                    } else {
+                        f64::NAN
+                    },
+                    value,
+                    meaning,
+                    index,
+                    name,
+                    fraction,
+                    target: map.position(fraction),
+                })
+            })
+            .collect();
+        let t = &self.timing;
+        Decoded {
+            axes,
+            rate_hz: t.rate_hz(),
+            period_ms: self.settings.period_ms,
+            jitter_ms: t.jitter_ms(),
+            max_interval_ms: t.max_ms,
+            last_interval_ms: t.last_ms,
+            intervals: t.intervals,
+            counters: self.counters.named().to_vec(),
+        }
+    }
+}
+
 /// The channel names of a template in order, for the live view and the recorder's header.
 pub fn channel_names(resolved: &Resolved) -> Vec<String> {
     resolved
@@ -572,6 +650,10 @@ pub fn channel_names(resolved: &Resolved) -> Vec<String> {
 impl Dialect for OutputStringDialect {
     fn name(&self) -> &'static str {
         "output-string"
+    }
+
+    fn decoded(&self) -> Option<Decoded> {
+        Some(self.decoded_view())
     }
 
     /// One datagram holds whole frames (a frame cut at its end is broken); a template without

@@ -26,7 +26,7 @@ pub use dialect::{
 pub use settings::{
     AxisMap, BeforeStart, BeyondRange, ChannelMap, Meaning, OutputStringSettings,
     OutputStringSettingsError, PoseAxis, Preset, PresetStrings, Resolved, WatchdogAction,
-    DEFAULT_BAUD, DEFAULT_BITS,
+    DEFAULT_BAUD, DEFAULT_BITS, POSE_AXIS_NAMES,
 };
 pub use template::{
     ByteOrder, Channel, Encoding, OutputType, Segment, Template, TemplateError, CHANNELS, MAX_BITS,

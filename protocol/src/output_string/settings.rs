@@ -132,6 +132,9 @@ pub enum BeyondRange {
     Clamp,
 }
 
+/// The pose axes' names by their index in a [`crate::Pose`].
+pub const POSE_AXIS_NAMES: [&str; 6] = ["surge", "sway", "heave", "roll", "pitch", "yaw"];
+
 /// A pose axis, for firmwares that do the kinematics themselves.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -150,7 +153,7 @@ impl PoseAxis {
         self as usize
     }
     pub fn name(self) -> &'static str {
-        ["surge", "sway", "heave", "roll", "pitch", "yaw"][self.index()]
+        POSE_AXIS_NAMES[self.index()]
     }
 }
 

@@ -11,6 +11,7 @@ mod moog_fuzz_replay;
 mod moog_proptest;
 mod moog_reference_host;
 mod moog_vectors;
+mod output_string_decoded;
 mod output_string_fuzz_replay;
 mod output_string_template;
 mod output_string_vectors;
