@@ -405,7 +405,7 @@
       $('charts').appendChild(div);
       this.ctx = this.canvas.getContext('2d');
     }
-    draw(hist, t1, span) {
+    draw(hist, t1, span, cursor) {
       const c = this.canvas, dpr = window.devicePixelRatio || 1;
       const w = Math.max(1, Math.round(c.clientWidth * dpr)), h = Math.max(1, Math.round(c.clientHeight * dpr));
       if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
@@ -473,6 +473,10 @@
         g.stroke();
       }
       g.setLineDash([]);
+      if (cursor !== null && cursor !== undefined) {
+        g.strokeStyle = '#d8dee6'; g.lineWidth = dpr;
+        g.beginPath(); g.moveTo(X(cursor), top); g.lineTo(X(cursor), top + ph); g.stroke();
+      }
       g.restore();
       // Flag band under the plot: when this actuator was saturated, speed-limited, at a stop.
       if (this.opts.flags !== undefined) {
@@ -486,7 +490,9 @@
         }
       }
       // Latest values, right-aligned after the title (values alone where names do not fit).
-      const last = Math.min(i1, hist.length) - 1;
+      const last = cursor !== null && cursor !== undefined
+        ? Math.max(0, Math.min(hist.length, hist.index(cursor)) - 1)
+        : Math.min(i1, hist.length) - 1;
       if (last >= 0) {
         const texts = (named) => this.series.map((s) => (named ? `${s.label} ` : '') + fmt(hist.c[s.key][last] * s.k));
         const width = (ts) => ts.reduce((m, t) => m + g.measureText(t).width + 10 * dpr, 0);
@@ -586,23 +592,51 @@
   });
   $('window').addEventListener('change', (e) => { windowS = Number(e.target.value) || 10; });
   let chartEnd = 0, chartKey = '';
-  // Redrawn only when something they show changed (new data, time, window, size).
-  function drawCharts(hist, tEnd) {
+  // Redrawn only when something they show changed (new data, time, window, size). `first`:
+  // the first time there is (a replay): until a window has played, the first window is
+  // shown whole, with the time as a cursor.
+  function drawCharts(hist, tEnd, first) {
     chartEnd = tEnd;
-    const end = chartsPaused ? pausedAt : tEnd;
-    const key = `${hist.length}|${end}|${windowS}|${$('charts').clientWidth}|${window.innerHeight}`;
+    let end = chartsPaused ? pausedAt : tEnd;
+    let cursor = null;
+    if (first !== undefined && end < first + windowS) {
+      cursor = end;
+      end = Math.min(first + windowS, hist.t[hist.length - 1]);
+    }
+    const key = `${hist.length}|${end}|${cursor}|${windowS}|${$('charts').clientWidth}|${$('charts').clientHeight}`;
     if (key === chartKey) return;
     chartKey = key;
-    for (const c of charts) c.draw(hist, end, windowS);
+    for (const c of charts) c.draw(hist, end, windowS, cursor);
+  }
+  // Live: how much of the window the history holds yet.
+  function showCollecting(hist) {
+    const n = hist ? hist.length : 0;
+    const span = n > 1 ? hist.t[n - 1] - hist.t[0] : 0;
+    const el = $('collecting');
+    const collecting = span < windowS - 0.25;
+    el.hidden = !collecting;
+    if (collecting) {
+      const text = n ? `collecting: ${span.toFixed(1)} of ${windowS} s` : 'collecting: waiting for the first frame';
+      if (el.textContent !== text) el.textContent = text;
+    }
   }
 
   // ---------------------------------------------------------------- the state panel
-  function table(id, map, hot) {
+  // A table of name → value rows; `titles`: a row's tooltip by its name.
+  function table(id, map, hot, titles) {
     const body = $(id).tBodies[0];
     const keys = Object.keys(map || {});
-    const rows = keys.length ? keys.map((k) => `<tr class="${hot && map[k] ? 'hot' : ''}"><td>${esc(k)}</td><td class="n">${map[k]}</td></tr>`).join('')
+    const title = (k) => (titles && titles[k] ? ` title="${esc(titles[k])}"` : '');
+    const rows = keys.length ? keys.map((k) => `<tr class="${hot && map[k] ? 'hot' : ''}"${title(k)}><td>${esc(k)}</td><td class="n">${map[k]}</td></tr>`).join('')
       : '<tr><td class="muted">none</td></tr>';
     if (body.innerHTML !== rows) body.innerHTML = rows;
+  }
+  // The daemon's counters in words (GET /api/describe's `counters`: the same names and help
+  // as /metrics'); a counter it does not name keeps its key, without the underscores.
+  const words = {};
+  function counterLabel(k) {
+    const w = words[k];
+    return w ? w.label : k.replace(/_/g, ' ');
   }
   function esc(s) {
     return String(s).replace(/[&<>"']/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;' }[c]));
@@ -628,11 +662,38 @@
       counters[`${name} in / out`] = `${c.messages_in} / ${c.messages_out}`;
       counters[`${name} bytes in / out`] = `${c.bytes_in} / ${c.bytes_out}`;
     }
-    Object.assign(counters, st.counters || {});
-    for (const [k, v] of Object.entries(st.timing_us || {})) counters[k + ' µs'] = fmt(v);
-    table('counters', counters, false);
+    const titles = {};
+    const named = (k, label) => { if (words[k]) titles[label] = words[k].help; return label; };
+    for (const [k, v] of Object.entries(st.counters || {})) counters[named(k, counterLabel(k))] = v;
+    for (const [k, v] of Object.entries(st.timing_us || {})) counters[named(k, counterLabel(k) + ' (µs)')] = fmt(v);
+    table('counters', counters, false, titles);
     table('refusals', st.refusals, true);
     table('violations', st.violations, true);
+    showDecoded(st.decoded);
+  }
+  // An output-string session: the host's latest frame axis by axis, its rate against the
+  // configured period, and the string's own counters.
+  function showDecoded(d) {
+    $('input').hidden = !d;
+    $('input-counters').hidden = !d;
+    if (!d) return;
+    const period = d.period_ms > 0 ? ` · configured ${fmt(d.period_ms)} ms (${fmt(1000 / d.period_ms)} /s)` : '';
+    $('framerate').textContent = d.intervals > 0
+      ? `${fmt(d.rate_hz)} frames/s measured${period} · jitter ${fmt(d.jitter_ms)} ms, longest ${fmt(d.max_interval_ms)} ms`
+      : `no frames yet${period}`;
+    const rot = scene && scene.kind === 'rotary';
+    const means = (a) => {
+      if (!isFinite(num(a.target, NaN))) return `${esc(a.name)}: —`;
+      const pct = `${(100 * a.fraction).toFixed(1)} % of its ${a.meaning === 'actuator' ? 'travel' : 'range'}`;
+      const angle = a.meaning === 'actuator' ? rot : a.index >= 3;
+      const pos = angle ? `${fmt(a.target * 180 / Math.PI)}°` : `${fmt(a.target * 1000)} mm`;
+      return `${esc(a.name)} at ${pos} (${pct})`;
+    };
+    const rows = d.axes.map((a) => `<tr><td class="mono">${esc(a.channel)}</td><td class="n">${fmt(num(a.raw, NaN))}</td>`
+      + `<td class="n">${isFinite(num(a.value, NaN)) ? num(a.value, 0).toFixed(4) : '—'}</td><td>${means(a)}</td></tr>`).join('');
+    const body = $('axes').tBodies[0];
+    if (body.innerHTML !== rows) body.innerHTML = rows;
+    table('input-counters', Object.fromEntries(d.counters), false);
   }
   function addEvents(events) {
     if (!events || !events.length) return;
@@ -783,6 +844,8 @@
     $('faults').textContent = NOT_IN_FILE;
     // What only a live daemon knows.
     for (const id of ['refusals', 'violations', 'events', 'events-title']) $(id).hidden = true;
+    // Open playing, the first window on the charts at once.
+    setPlaying(true);
   }
   let replayCounters = {};
 
@@ -840,10 +903,11 @@
       frame = hist.at(player.time);
       $('clock').textContent = `${player.time.toFixed(3)} / ${player.t1.toFixed(3)} s`;
       if (frame && frame.index !== lastStatusIndex) { replayStatus(frame.index, frame.before); lastStatusIndex = frame.index; }
-      drawCharts(hist, player.time);
+      drawCharts(hist, player.time, player.t0);
     } else if (scene && hist) {
       frame = liveFrame();
       if (latest) drawCharts(hist, latest.t);
+      showCollecting(hist);
     }
     if (frame) $('simtime').textContent = `${frame.t.toFixed(3)} s`;
     drawScene(frame);
@@ -877,8 +941,16 @@
       }
     } else {
       $('live-controls').hidden = false;
+      for (const c of scene.counters || []) words[c.key] = c;
       hist = new History(scene.legs.length);
       buildCharts();
+      // What the daemon sampled before this page opened: drawn at once, the stream adds on.
+      try {
+        const r = await fetch('/api/history', { cache: 'no-store' });
+        if (r.ok) for (const f of await r.json()) hist.push(f);
+      } catch (e) {
+        // None: the window fills from the stream ("collecting").
+      }
       streamLoop();
     }
     requestAnimationFrame(loop);

@@ -86,6 +86,19 @@ pub struct Status {
     pub refusals: BTreeMap<String, u64>,
     /// Host conformance rules broken, by rule.
     pub violations: BTreeMap<String, u64>,
+    /// What the dialect decoded of the host's latest frame, axis by axis, and the frames'
+    /// rate (an output-string session; none for the other dialects).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decoded: Option<vmp_protocol::Decoded>,
+}
+
+/// A counter of [`Status::counters`] (or a figure of [`Status::timing_us`]) as the page names
+/// it: its key, a label in words and the sentence `/metrics` gives as its help.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct CounterName {
+    pub key: &'static str,
+    pub label: &'static str,
+    pub help: &'static str,
 }
 
 /// One transport's traffic.
@@ -143,6 +156,11 @@ pub trait LiveSource: Send + Sync + 'static {
     fn status(&self) -> Status;
     /// Events with `seq > after`, oldest first, at most `max` (the newest of them).
     fn events_after(&self, after: u64, max: usize) -> Vec<LiveEvent>;
+    /// Frames sampled before now, oldest first (what a page just opened draws at once). The
+    /// default: none.
+    fn history(&self) -> Vec<Frame> {
+        Vec::new()
+    }
     /// Append the daemon's metrics.
     fn metrics(&self, out: &mut Exposition);
     fn health(&self) -> Health;

@@ -53,6 +53,9 @@ pub struct Scene {
     pub rate_hz: f64,
     /// The serving dialect (live), or the file replayed.
     pub source: String,
+    /// The daemon's counters named in words (live; empty for a replay).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub counters: Vec<super::CounterName>,
 }
 
 fn arr(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
@@ -107,6 +110,7 @@ impl Scene {
             sensor: platform.file.sensor.position,
             rate_hz: platform.file.controller.rate_hz,
             source: source.to_string(),
+            counters: Vec::new(),
         }
     }
 

@@ -22,6 +22,8 @@
 //!   otherwise. Each write must complete within [`HttpConfig::write_timeout`]: a client that
 //!   stops reading (its window and the small send buffer, [`STREAM_SNDBUF`], full) or vanished
 //!   is dropped, and nothing queues for it: every message is the latest sample.
+//! - `GET /api/history`: the frames the daemon sampled before now (10 Hz, the last 60 s), which
+//!   a page just opened draws at once before its stream adds to them.
 
 use std::borrow::Cow;
 use std::io;
@@ -609,6 +611,9 @@ fn route(ctx: &Ctx, req: &Request) -> Response {
                 events: &events,
             };
             Response::json(serde_json::to_string(&msg).unwrap_or_default())
+        }
+        ("/api/history", Content::Live(src)) => {
+            Response::json(serde_json::to_string(&src.history()).unwrap_or_default())
         }
         ("/api/recording", Content::Replay(rec)) => Response::json(rec.to_json()),
         ("/metrics", content) => {

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// The number for v ∈ [−1, 1] at `bits` (not 14), rounded half to even.
-fn number(v: f64, bits: u32) -> u64 {
+pub fn number(v: f64, bits: u32) -> u64 {
     let half = (1u64 << (bits - 1)) as f64;
     let r = if v > 0.0 {
         v * half + half - 1.0

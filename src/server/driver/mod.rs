@@ -576,7 +576,7 @@ impl Driver {
 
         self.log_pacing(now);
         if let Some(live) = &mut self.live {
-            live.publish(now, &self.counters, &self.dialect.stats(), false);
+            live.publish(now, &self.counters, &*self.dialect, false);
         }
         if self.config.metrics_ns > 0 && now >= self.next_metrics {
             self.next_metrics = now.add_nanos(self.config.metrics_ns);

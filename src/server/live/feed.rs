@@ -5,9 +5,9 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
-use vmp_protocol::{Event, Instant, Peer, Stats};
+use vmp_protocol::{Decoded, Dialect, Event, Instant, Peer, Stats};
 
-use super::hub::{LiveHub, HOST_FRESH_NS, MAX_EVENTS, MAX_REASONS, PUBLISH_NS};
+use super::hub::{LiveHub, HISTORY_NS, HOST_FRESH_NS, MAX_EVENTS, MAX_REASONS, PUBLISH_NS};
 use crate::config::DialectKind;
 use crate::server::Counters;
 use crate::telemetry::LiveEvent;
@@ -29,6 +29,9 @@ pub struct LiveFeed {
     seq: u64,
     events_dropped: u64,
     next_publish: u64,
+    next_sample: u64,
+    /// The tick of the last frame sampled into the history.
+    sampled: Option<u64>,
 }
 
 impl LiveFeed {
@@ -54,6 +57,8 @@ impl LiveFeed {
             seq: 0,
             events_dropped: 0,
             next_publish: 0,
+            next_sample: 0,
+            sampled: None,
         }
     }
 
@@ -123,8 +128,36 @@ impl LiveFeed {
     }
 
     /// Hand the view to the hub when [`PUBLISH_NS`] has passed (`force`: now), unless the
-    /// HTTP side holds it (then the next call tries again).
-    pub fn publish(&mut self, now: Instant, counters: &Counters, stats: &Stats, force: bool) {
+    /// HTTP side holds it (then the next call tries again); sample the history every
+    /// [`HISTORY_NS`].
+    pub fn publish(
+        &mut self,
+        now: Instant,
+        counters: &Counters,
+        dialect: &dyn Dialect,
+        force: bool,
+    ) {
+        self.publish_with(
+            now,
+            counters,
+            || (dialect.stats(), dialect.decoded()),
+            force,
+        );
+    }
+
+    /// [`LiveFeed::publish`] with the dialect's stats and decoded frame from `input`, called
+    /// only when the view is handed over.
+    fn publish_with(
+        &mut self,
+        now: Instant,
+        counters: &Counters,
+        input: impl FnOnce() -> (Stats, Option<Decoded>),
+        force: bool,
+    ) {
+        if now.nanos() >= self.next_sample {
+            self.next_sample = now.nanos().saturating_add(HISTORY_NS);
+            self.sampled = self.hub.sample_history(self.sampled);
+        }
         if !force && now.nanos() < self.next_publish {
             return;
         }
@@ -132,6 +165,8 @@ impl LiveFeed {
             return;
         };
         self.next_publish = now.nanos().saturating_add(PUBLISH_NS);
+        let (stats, decoded) = input();
+        let stats = &stats;
         let host = self
             .host
             .filter(|(_, at)| now.since(*at) <= HOST_FRESH_NS)
@@ -156,6 +191,7 @@ impl LiveFeed {
         s.counters = driver_counters(counters, stats, self.events_dropped);
         s.refusals.clone_from(&self.refusals);
         s.violations.clone_from(&self.violations);
+        s.decoded = decoded;
         for e in self.pending.drain(..) {
             if p.events.len() >= MAX_EVENTS {
                 p.events.pop_front();
@@ -210,6 +246,10 @@ mod tests {
     use crate::telemetry::LiveSource;
     use std::net::SocketAddr;
 
+    fn none() -> (Stats, Option<Decoded>) {
+        (Stats::default(), None)
+    }
+
     fn peer() -> Peer {
         Peer::Udp(SocketAddr::from(([127, 0, 0, 1], 5000)))
     }
@@ -238,7 +278,7 @@ mod tests {
                 reason: format!("datagram of {n} bytes, expected 24"),
             });
         }
-        f.publish(Instant(10), &Counters::default(), &Stats::default(), true);
+        f.publish_with(Instant(10), &Counters::default(), none, true);
         let s = h.status();
         assert_eq!(s.violations["step_too_large"], 1);
         assert_eq!(s.refusals["step_too_large"], 1);
@@ -266,7 +306,7 @@ mod tests {
                 reason: format!("reason {word}"),
             });
         }
-        f.publish(Instant(2), &Counters::default(), &Stats::default(), true);
+        f.publish_with(Instant(2), &Counters::default(), none, true);
         let r = h.status().refusals;
         assert_eq!(r.len(), MAX_REASONS + 1, "{r:?}");
         assert_eq!(r["other"], 5);
@@ -294,7 +334,7 @@ mod tests {
             from: "engaged",
             to: "fault_2",
         });
-        f.publish(s(1.5), &Counters::default(), &Stats::default(), true);
+        f.publish_with(s(1.5), &Counters::default(), none, true);
         let st = h.status();
         assert_eq!(
             (st.state.as_str(), st.faults.clone(), st.host.clone()),
@@ -310,9 +350,9 @@ mod tests {
             to: "idle",
         });
         // Within PUBLISH_NS of the last: not published yet.
-        f.publish(s(1.52), &Counters::default(), &Stats::default(), false);
+        f.publish_with(s(1.52), &Counters::default(), none, false);
         assert_eq!(h.status().state, "fault_2");
-        f.publish(s(3.0), &Counters::default(), &Stats::default(), false);
+        f.publish_with(s(3.0), &Counters::default(), none, false);
         let st = h.status();
         assert_eq!(st.state, "idle");
         assert!(st.faults.is_empty());
@@ -331,10 +371,10 @@ mod tests {
                 detail: String::new(),
             });
         }
-        f.publish(Instant(1), &Counters::default(), &Stats::default(), true);
+        f.publish_with(Instant(1), &Counters::default(), none, true);
         drop(guard);
         assert!(h.events_after(0, 1000).is_empty(), "the hub was busy");
-        f.publish(Instant(2), &Counters::default(), &Stats::default(), true);
+        f.publish_with(Instant(2), &Counters::default(), none, true);
         let ev = h.events_after(0, 1000);
         assert_eq!(ev.len(), MAX_EVENTS);
         assert_eq!(ev[0].seq, 11, "the oldest were dropped");

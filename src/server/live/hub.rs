@@ -12,7 +12,9 @@ use crate::sim::Snapshot;
 use crate::telemetry::metrics::{
     AtomicHistogram, Exposition, Kind, LATENESS_BOUNDS_NS, STEP_BOUNDS_NS,
 };
-use crate::telemetry::{Frame, Health, LiveEvent, LiveSource, Scene, Status, TransportCounters};
+use crate::telemetry::{
+    CounterName, Frame, Health, LiveEvent, LiveSource, Scene, Status, TransportCounters,
+};
 
 /// How often the driver hands its view to the hub (ns): 20 Hz.
 pub const PUBLISH_NS: u64 = 50_000_000;
@@ -24,6 +26,11 @@ pub const MAX_REASONS: usize = 32;
 pub const HOST_FRESH_NS: u64 = 1_000_000_000;
 /// `/health` is 503 when the physics is this far behind wall time (s).
 pub const HEALTH_BEHIND_S: f64 = 0.5;
+/// How often the driver samples a frame into the history a page opened later draws (ns):
+/// 10 Hz.
+pub const HISTORY_NS: u64 = 100_000_000;
+/// Frames of history kept: 60 s at 10 Hz (the page's widest window).
+pub const HISTORY_LEN: usize = 600;
 
 pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panic elsewhere while copying a value leaves a value: use it.
@@ -91,6 +98,8 @@ pub struct LiveHub {
     epoch: std::time::Instant,
     rate_hz: f64,
     pub(super) published: Mutex<Published>,
+    /// Frames sampled every [`HISTORY_NS`], the newest [`HISTORY_LEN`].
+    history: Mutex<VecDeque<Frame>>,
     /// Set once every transport is bound and its task runs.
     serving: AtomicBool,
     /// Set when the daemon has stopped serving.
@@ -108,12 +117,15 @@ impl LiveHub {
         rate_hz: f64,
         stop: StopHandle,
     ) -> Arc<LiveHub> {
+        let mut scene = scene;
+        scene.counters = counter_names();
         Arc::new(LiveHub {
             scene,
             worker,
             epoch,
             rate_hz,
             published: Mutex::new(Published::default()),
+            history: Mutex::new(VecDeque::with_capacity(HISTORY_LEN)),
             serving: AtomicBool::new(false),
             stopped: AtomicBool::new(false),
             stop,
@@ -128,6 +140,24 @@ impl LiveHub {
     /// The daemon has stopped serving its transports.
     pub fn set_stopped(&self) {
         self.stopped.store(true, Ordering::Release);
+    }
+
+    /// The driver's sample of the latest frame into the history, unless the HTTP side is
+    /// copying it (then this sample is skipped) or the physics has not ticked since `last`.
+    /// The tick sampled.
+    pub(super) fn sample_history(&self, last: Option<u64>) -> Option<u64> {
+        let snap = self.worker.live.latest()?;
+        if Some(snap.tick) == last {
+            return last;
+        }
+        let Ok(mut h) = self.history.try_lock() else {
+            return last;
+        };
+        if h.len() >= HISTORY_LEN {
+            h.pop_front();
+        }
+        h.push_back(Frame::from_snapshot(&snap));
+        Some(snap.tick)
     }
 
     fn tick_count(&self) -> u64 {
@@ -164,37 +194,19 @@ impl LiveHub {
         ])
     }
 
-    fn worker_counters(&self) -> [(&'static str, &'static str, u64); 6] {
+    /// The worker's counters, each with its name ([`WORKER_COUNTERS`], in that order).
+    fn worker_counters(&self) -> impl Iterator<Item = (&'static CounterName, u64)> {
         let w = &self.worker;
         let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
-        [
-            ("ticks", "Controller ticks run.", get(&w.ticks)),
-            (
-                "overruns",
-                "Ticks that started more than a period late.",
-                get(&w.overruns),
-            ),
-            (
-                "demand_errors",
-                "Setpoints the physics refused (wrong count or not finite).",
-                get(&w.demand_errors),
-            ),
-            (
-                "late_demands",
-                "Setpoints the physics took after their tick (published too late for it).",
-                get(&w.late_demands),
-            ),
-            (
-                "records_dropped",
-                "Recorder rows dropped: the writer fell behind.",
-                get(&w.records_dropped),
-            ),
-            (
-                "live_snapshots_skipped",
-                "Ticks whose snapshot the live view did not get (it was reading the last).",
-                get(&w.live.skipped),
-            ),
-        ]
+        let values = [
+            get(&w.ticks),
+            get(&w.overruns),
+            get(&w.demand_errors),
+            get(&w.late_demands),
+            get(&w.records_dropped),
+            get(&w.live.skipped),
+        ];
+        WORKER_COUNTERS.iter().zip(values)
     }
 }
 
@@ -209,8 +221,8 @@ impl LiveSource for LiveHub {
 
     fn status(&self) -> Status {
         let mut s = lock(&self.published).status.clone();
-        for (name, _, v) in self.worker_counters() {
-            s.counters.insert(name.into(), v);
+        for (c, v) in self.worker_counters() {
+            s.counters.insert(c.key.into(), v);
         }
         s.timing_us = self.timing_us();
         s
@@ -225,26 +237,24 @@ impl LiveSource for LiveHub {
             .collect()
     }
 
+    fn history(&self) -> Vec<Frame> {
+        lock(&self.history).iter().cloned().collect()
+    }
+
     fn metrics(&self, e: &mut Exposition) {
         let (status, commanding) = {
             let p = lock(&self.published);
             (p.status.clone(), p.commanding)
         };
         write_metrics(e, &status, commanding);
-        for (name, help, v) in self.worker_counters() {
-            e.single(&format!("vmp_{name}_total"), help, Kind::Counter, v as f64);
+        for (c, v) in self.worker_counters() {
+            let name = format!("vmp_{}_total", c.key);
+            e.single(&name, c.help, Kind::Counter, v as f64);
         }
         let live = &self.worker.live;
-        live.lateness.write(
-            e,
-            "vmp_tick_lateness_seconds",
-            "How late each controller tick started after its deadline.",
-        );
-        live.step.write(
-            e,
-            "vmp_step_seconds",
-            "Time of one tick's physics (the controller step and the rapier steps).",
-        );
+        live.lateness
+            .write(e, "vmp_tick_lateness_seconds", LATENESS_HELP);
+        live.step.write(e, "vmp_step_seconds", STEP_HELP);
         e.single(
             "vmp_physics_behind_seconds",
             "How far the physics is behind wall time (it catches up after a stall).",
@@ -349,74 +359,128 @@ fn write_metrics(e: &mut Exposition, s: &Status, commanding: bool) {
             .iter()
             .map(|(k, v)| (vec![("rule", k.as_str())], *v as f64)),
     );
-    for (key, name, help) in DRIVER_COUNTERS {
-        if let Some(v) = s.counters.get(*key) {
-            e.single(name, help, Kind::Counter, *v as f64);
+    for c in DRIVER_COUNTERS {
+        if let Some(v) = s.counters.get(c.key) {
+            let name = format!("vmp_{}_total", c.key);
+            e.single(&name, c.help, Kind::Counter, *v as f64);
         }
     }
 }
 
-/// The driver's and the dialect's counters in the status (key, metric, help).
-const DRIVER_COUNTERS: &[(&str, &str, &str)] = &[
-    (
+const fn counter(key: &'static str, label: &'static str, help: &'static str) -> CounterName {
+    CounterName { key, label, help }
+}
+
+/// The worker's counters in the status: key (`vmp_<key>_total` in `/metrics`), label, help.
+const WORKER_COUNTERS: &[CounterName] = &[
+    counter("ticks", "controller ticks", "Controller ticks run."),
+    counter(
+        "overruns",
+        "ticks started late (overruns)",
+        "Ticks that started more than a period late.",
+    ),
+    counter(
+        "demand_errors",
+        "setpoints the physics refused",
+        "Setpoints the physics refused (wrong count or not finite).",
+    ),
+    counter(
+        "late_demands",
+        "setpoints taken after their tick",
+        "Setpoints the physics took after their tick (published too late for it).",
+    ),
+    counter(
+        "records_dropped",
+        "recorder rows dropped",
+        "Recorder rows dropped: the writer fell behind.",
+    ),
+    counter(
+        "live_snapshots_skipped",
+        "snapshots the live view missed",
+        "Ticks whose snapshot the live view did not get (it was reading the last).",
+    ),
+];
+
+/// The figures of the status's `timing_us`, named as the page shows them (µs).
+const TIMING_NAMES: &[CounterName] = &[
+    counter("lateness_p50", "tick lateness, median", LATENESS_HELP),
+    counter(
+        "lateness_p99",
+        "tick lateness, 99th percentile",
+        LATENESS_HELP,
+    ),
+    counter("lateness_max", "tick lateness, worst", LATENESS_HELP),
+    counter("step_p50", "physics step, median", STEP_HELP),
+    counter("step_mean", "physics step, mean", STEP_HELP),
+    counter("step_max", "physics step, worst", STEP_HELP),
+];
+const LATENESS_HELP: &str = "How late each controller tick started after its deadline.";
+const STEP_HELP: &str = "Time of one tick's physics (the controller step and the rapier steps).";
+
+/// Every counter and timing figure of the status, named in words: the page's labels, and
+/// the help of the same counter in `/metrics`.
+pub fn counter_names() -> Vec<CounterName> {
+    [WORKER_COUNTERS, DRIVER_COUNTERS, TIMING_NAMES].concat()
+}
+
+/// The driver's and the dialect's counters in the status: key (`vmp_<key>_total` in
+/// `/metrics`), label, help.
+const DRIVER_COUNTERS: &[CounterName] = &[
+    counter(
         "decode_errors",
-        "vmp_decode_errors_total",
+        "input not decoded",
         "Input the dialect could not decode.",
     ),
-    (
+    counter(
         "refused_commands",
-        "vmp_refused_commands_total",
+        "commands refused",
         "Host commands the dialect refused.",
     ),
-    (
+    counter(
         "ignored_peers",
-        "vmp_ignored_peers_total",
+        "input from other peers ignored",
         "Input from peers the dialect ignores (not the commanding host, not allowed).",
     ),
-    (
+    counter(
         "denied",
-        "vmp_denied_total",
+        "denied by [server] allow",
         "Datagrams and connections from hosts outside [server] allow.",
     ),
-    (
+    counter(
         "send_errors",
-        "vmp_send_errors_total",
+        "replies not sent",
         "Replies that could not be sent.",
     ),
-    (
-        "recv_errors",
-        "vmp_recv_errors_total",
-        "Failed socket reads.",
-    ),
-    (
+    counter("recv_errors", "failed socket reads", "Failed socket reads."),
+    counter(
         "host_commands",
-        "vmp_host_commands_total",
+        "host commands accepted",
         "Host commands the dialect accepted.",
     ),
-    (
+    counter(
         "state_changes",
-        "vmp_state_changes_total",
+        "state changes",
         "Controller state changes.",
     ),
-    ("faults", "vmp_faults_total", "Faults latched."),
-    (
+    counter("faults", "faults latched", "Faults latched."),
+    counter(
         "replies_dropped",
-        "vmp_replies_dropped_total",
+        "replies dropped: too many waiting",
         "Replies the dialect dropped: too many waiting.",
     ),
-    (
+    counter(
         "events_dropped",
-        "vmp_events_dropped_total",
+        "events dropped: too many waiting",
         "Events the dialect dropped: too many waiting.",
     ),
-    (
+    counter(
         "live_events_dropped",
-        "vmp_live_events_dropped_total",
+        "events the live view missed",
         "Events the live view did not get: more came than it keeps.",
     ),
-    (
+    counter(
         "tcp_connections",
-        "vmp_tcp_connections_total",
+        "TCP connections accepted",
         "TCP connections accepted.",
     ),
 ];

@@ -90,7 +90,7 @@ impl MovingHost {
     }
 }
 
-fn json(addr: SocketAddr, path: &str) -> Value {
+pub(super) fn json(addr: SocketAddr, path: &str) -> Value {
     let r = get(addr, path);
     assert_eq!(r.status, 200, "{path}: {}", r.head);
     serde_json::from_str(&r.body).unwrap_or_else(|e| panic!("{path}: {e}: {}", r.body))

@@ -6,4 +6,5 @@ mod cdp;
 mod daemon;
 mod fake;
 mod http;
+mod output_string;
 mod view;

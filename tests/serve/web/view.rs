@@ -219,6 +219,15 @@ fn the_replay_plays_pauses_scrubs_and_changes_speed_in_the_browser() {
             .and_then(|s| s.parse().ok())
             .unwrap_or(f64::NAN)
     };
+    // It opens playing: the clock moves on its own; pause to scrub.
+    assert_eq!(text(&mut b, "play"), "Pause", "the replay opens playing");
+    let c0 = clock(&mut b);
+    b.wait_for(
+        &format!("parseFloat(document.getElementById('clock').textContent) > {c0} + 0.2"),
+        long,
+        "the replay plays from the start",
+    );
+    b.eval("document.getElementById('play').click(), true");
     // Scrub to `t`, then wait for the frame that draws it (the clock, the 3D view and the
     // charts are drawn in the same animation frame).
     let scrub = |b: &mut Browser, t: f64| {
@@ -372,6 +381,8 @@ fn open_replay(
         long,
         "the recording loads",
     );
+    // Paused (it opens playing): the facts are of one time.
+    b.eval("(() => { const p = document.getElementById('play'); if (p.textContent === 'Pause') p.click(); return true; })()");
     b.eval(
         "(() => { const s = document.getElementById('scrub'); \
          s.value = (Number(s.min) + Number(s.max)) / 2; s.dispatchEvent(new Event('input')); return true; })()",
