@@ -2,7 +2,7 @@
 //! vehicle log, the output written to memory) and the whole OMCT on every core.
 //! `cargo bench --bench cue` (`-- --quick`: the cue runs only).
 //!
-//! Each cue run is made twice and the faster kept; the 1-minute load average is printed with
+//! Each cue run is made twice (into one buffer) and the faster kept; the 1-minute load average is printed with
 //! the figures, since on a shared machine the load, not the code, explains a slow run, and so
 //! is the CPU time (what the run costs whatever the load: the real-time factor per CPU second).
 
@@ -41,8 +41,11 @@ fn main() {
             };
             let (mut best, mut best_cpu) = (f64::INFINITY, f64::INFINITY);
             let mut simulated = 0.0;
+            // One buffer for both runs: the second writes into memory already mapped, as
+            // `vmp cue` writing to a file does (a fresh 64 MB each run was page faults).
+            let mut out = Vec::with_capacity(64 << 20);
             for _ in 0..2 {
-                let mut out = Vec::with_capacity(64 << 20);
+                out.clear();
                 let started = Instant::now();
                 let cpu0 = cpu_seconds();
                 match cue::cue_to_writer(&platform, &v, 1, &mut out) {

@@ -29,6 +29,7 @@ use super::washout::{self, Command, Washout};
 use crate::batch::run::tick_of;
 use crate::config::Platform;
 use crate::kinematics::Kinematics;
+use crate::recording::number;
 use crate::sim::{flags, Sim, SimError, Snapshot};
 
 /// Bits of the `limits` column.
@@ -223,32 +224,37 @@ pub struct Tick<'a> {
 }
 
 /// Write one tick as a CSV row (the columns of [`header`]), numbers in their shortest
-/// round-trip form.
-pub fn write_row<W: Write>(w: &mut W, rate: f64, t: &Tick<'_>) -> io::Result<()> {
+/// round-trip form; `row` is the buffer the row is made in (kept from tick to tick, so that
+/// a run allocates none).
+pub fn write_row<W: Write>(
+    w: &mut W,
+    row: &mut Vec<u8>,
+    rate: f64,
+    t: &Tick<'_>,
+) -> io::Result<()> {
     let s = t.snapshot;
-    write!(w, "{}", s.tick as f64 / rate)?;
+    row.clear();
+    number::push_f64(row, s.tick as f64 / rate);
     let (vf, vw) = t.vehicle;
     let (idf, idw) = t.ideal;
-    for x in vf
-        .iter()
-        .chain(&vw)
-        .chain(&t.command.pose)
-        .chain(&s.pose)
-        .chain(&s.specific_force_raw)
-        .chain(&s.angular_velocity_raw)
-        .chain(&idf)
-        .chain(&idw)
-        .chain(&t.perceived_vehicle)
-        .chain(&t.perceived_head)
-        .chain(&t.perceived_ideal)
-    {
-        write!(w, ",{x}")?;
-    }
-    write!(w, ",{}", t.limits)?;
-    for x in s.theta().iter().chain(s.target()) {
-        write!(w, ",{x}")?;
-    }
-    writeln!(w)
+    number::push_cells(
+        row,
+        vf.iter()
+            .chain(&vw)
+            .chain(&t.command.pose)
+            .chain(&s.pose)
+            .chain(&s.specific_force_raw)
+            .chain(&s.angular_velocity_raw)
+            .chain(&idf)
+            .chain(&idw)
+            .chain(&t.perceived_vehicle)
+            .chain(&t.perceived_head)
+            .chain(&t.perceived_ideal),
+    );
+    write!(row, ",{}", t.limits)?;
+    number::push_cells(row, s.theta().iter().chain(s.target()));
+    row.push(b'\n');
+    w.write_all(row)
 }
 
 /// The commanded pose with the axes the machine cannot move held at 0 (a guide's), and its
@@ -313,12 +319,15 @@ where
         if cmd.tilt_rate[0].abs() > th[3] || cmd.tilt_rate[1].abs() > th[4] {
             tilt_above += 1;
         }
-        let reachable = match kin.inverse(&cmd.pose) {
-            Ok(q) => {
-                sim.set_targets(&q)?;
+        // One IK serves both machines: the ideal one takes it whatever the travel, the
+        // simulated one only within it (`Kinematics::inverse` is exactly this check).
+        let ideal_q = kin.inverse_unchecked(&cmd.pose);
+        let reachable = match &ideal_q {
+            Ok(q) if kin.check_travel(q).is_ok() => {
+                sim.set_targets(q)?;
                 true
             }
-            Err(_) => {
+            _ => {
                 lim |= limits::UNREACHABLE;
                 false
             }
@@ -341,7 +350,6 @@ where
             machine_limited,
         );
         ideal_scores.add(&perceived_vehicle, &perceived_ideal);
-        let ideal_q = kin.inverse_unchecked(&cmd.pose);
         ideal_scores.machine(
             ideal_q
                 .as_ref()
@@ -392,9 +400,10 @@ pub fn cue_to_writer_and<W: Write>(
     let rate = platform.file.controller.rate_hz;
     writeln!(out, "{}", header(platform.actuator_count()))?;
     let every = every.max(1);
+    let mut row = Vec::with_capacity(4096);
     simulate(platform, vehicle, |t| {
         if t.snapshot.tick % every == 0 {
-            write_row(out, rate, t)?;
+            write_row(out, &mut row, rate, t)?;
         }
         also(t);
         Ok(())

@@ -54,9 +54,10 @@ impl Runner for CueRunner {
         if let Some(w) = record.as_mut() {
             writeln!(w, "{}", cue::header(platform.actuator_count()))?;
         }
+        let mut row = Vec::new();
         let result = cue::simulate(platform, &v, |t| {
             if let Some(w) = record.as_mut() {
-                cue::write_row(w, rate, t)?;
+                cue::write_row(w, &mut row, rate, t)?;
             }
             if t.snapshot.tick % 1000 == 999 {
                 progress(1000);

@@ -14,6 +14,7 @@
 //!   the line and the column ([`RecordingError`]); [`Rows`], the same reader row by row (for
 //!   `vmp view`, which keeps only part of a long file).
 
+pub mod number;
 mod read;
 
 use std::io::{self, Write};
@@ -92,31 +93,29 @@ pub fn header(n: usize) -> String {
 /// Write one snapshot as a row (the columns of [`header`]). Numbers are written in their
 /// shortest round-trip form, so the file is deterministic and lossless.
 pub fn write_row<W: Write>(w: &mut W, s: &Snapshot, rate: f64) -> io::Result<()> {
-    write!(w, "{}", s.tick as f64 / rate)?;
-    for x in s
-        .theta()
-        .iter()
-        .chain(s.measured())
-        .chain(s.torque())
-        .chain(&s.pose)
-    {
-        write!(w, ",{x}")?;
-    }
-    for x in s.target().iter().chain(s.speed()) {
-        write!(w, ",{x}")?;
-    }
+    let mut row = Vec::with_capacity(2048);
+    number::push_f64(&mut row, s.tick as f64 / rate);
+    number::push_cells(
+        &mut row,
+        s.theta()
+            .iter()
+            .chain(s.measured())
+            .chain(s.torque())
+            .chain(&s.pose)
+            .chain(s.target())
+            .chain(s.speed()),
+    );
     for f in s.flags() {
-        write!(w, ",{f}")?;
+        write!(row, ",{f}")?;
     }
-    write!(w, ",{}", s.rod_error)?;
-    for x in s
-        .specific_force
-        .iter()
-        .chain(&s.angular_velocity)
-        .chain(&s.specific_force_raw)
-        .chain(&s.angular_velocity_raw)
-    {
-        write!(w, ",{x}")?;
-    }
-    writeln!(w)
+    number::push_cells(
+        &mut row,
+        std::iter::once(&s.rod_error)
+            .chain(&s.specific_force)
+            .chain(&s.angular_velocity)
+            .chain(&s.specific_force_raw)
+            .chain(&s.angular_velocity_raw),
+    );
+    row.push(b'\n');
+    w.write_all(&row)
 }
