@@ -124,16 +124,20 @@ pub struct CueReport {
 impl CueReport {
     /// Every score as a named column: the washout's, then the simulated machine's (`cue_`),
     /// then the ideal one's (`ideal_`).
-    pub fn columns(&self) -> Vec<(String, f64)> {
+    /// `None`: no value (a delay not found), whose cell is `none` ([`super::score::cell`]).
+    pub fn columns(&self) -> Vec<(String, Option<f64>)> {
         let mut out = vec![
             (
                 "cue_washout_limited_ticks".to_string(),
-                self.washout_limited_ticks as f64,
+                Some(self.washout_limited_ticks as f64),
             ),
-            ("cue_tilt_rate_pct".to_string(), self.tilt_rate_above_pct),
+            (
+                "cue_tilt_rate_pct".to_string(),
+                Some(self.tilt_rate_above_pct),
+            ),
             (
                 "cue_machine_limited_ticks".to_string(),
-                self.machine.machine_limited_ticks as f64,
+                Some(self.machine.machine_limited_ticks as f64),
             ),
         ];
         out.extend(self.machine.columns("cue_"));
@@ -178,10 +182,13 @@ impl std::fmt::Display for CueReport {
                 ""
             )?;
             for (axis, a) in super::score::AXES.iter().zip(&s.axes) {
+                let delay = a
+                    .delay_s
+                    .map_or_else(|| super::score::NONE.to_string(), |d| format!("{d:.3}"));
                 writeln!(
                     f,
-                    "{:>9}   {axis:<5} {:>9.4} {:>9.3} {:>9.3} {:>9.2} {:>10.2}",
-                    "", a.rms, a.corr, a.delay_s, a.false_pct, a.missing_pct
+                    "{:>9}   {axis:<5} {:>9.4} {:>9.3} {delay:>9} {:>9.2} {:>10.2}",
+                    "", a.rms, a.corr, a.false_pct, a.missing_pct
                 )?;
             }
         }

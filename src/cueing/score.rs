@@ -8,7 +8,11 @@
 //! - `corr`: their correlation coefficient (NaN where either is constant);
 //! - `delay`: the lag of the delivered behind the vehicle's that maximises their
 //!   cross-correlation, searched over 0..=1 s on the signals taken every 10 ms, refined by a
-//!   parabola through the peak, s;
+//!   parabola through the peak, s; **none** ("no delay found") where the largest value is at
+//!   the window's far edge (the cross-correlation still rising at 1 s: the peak, if there is
+//!   one, lies beyond the window, and the edge is not a delay), where the correlation
+//!   coefficient at the peak is below [`DELAY_MIN_CORR`] (no delayed copy of the vehicle's
+//!   motion in the delivered), or where either signal is constant;
 //! - `false`: the % of ticks both are above the axis's threshold with opposite signs (a cue
 //!   the wrong way: the SimHub complaint of a motion "from 0° to −3°");
 //! - `missing`: the % of ticks the vehicle's is above the threshold and the delivered not.
@@ -25,6 +29,14 @@ pub const AXES: [&str; 6] = ["surge", "sway", "heave", "roll", "pitch", "yaw"];
 pub const DELAY_STEP_S: f64 = 0.01;
 /// … lags 0..=this.
 pub const DELAY_MAX_S: f64 = 1.0;
+/// The smallest correlation coefficient at the cross-correlation's peak (the peak over both
+/// signals' standard deviations) that is a delay: below it the vehicle's motion, delayed,
+/// explains under 4 % (ρ²) of the delivered motion's variance, and the peak is not told from
+/// the wiggles of two unrelated signals.
+pub const DELAY_MIN_CORR: f64 = 0.2;
+
+/// What a summary's cell reads where a score has no value (a delay not found).
+pub const NONE: &str = "none";
 
 #[derive(Debug, Clone, Default)]
 struct Axis {
@@ -62,7 +74,8 @@ pub struct Scorer {
 pub struct AxisScore {
     pub rms: f64,
     pub corr: f64,
-    pub delay_s: f64,
+    /// None: no delay found (see the module's doc).
+    pub delay_s: Option<f64>,
     pub false_pct: f64,
     pub missing_pct: f64,
 }
@@ -179,15 +192,19 @@ impl Scorer {
 }
 
 /// The lag of `d` behind `v` on axis `i` (series sampled every `step_s`) that maximises their
-/// cross-correlation (means removed) over 0..=[`DELAY_MAX_S`], refined by a parabola; NaN
-/// where either is constant.
-fn delay(v: &[[f64; 6]], d: &[[f64; 6]], i: usize, step_s: f64) -> f64 {
+/// cross-correlation (means removed) over 0..=[`DELAY_MAX_S`], refined by a parabola; `None`
+/// where either is constant, where the largest value is at the window's far edge or where
+/// the correlation coefficient there is below [`DELAY_MIN_CORR`].
+fn delay(v: &[[f64; 6]], d: &[[f64; 6]], i: usize, step_s: f64) -> Option<f64> {
     let n = v.len().min(d.len());
     if n < 3 {
-        return f64::NAN;
+        return None;
     }
     let mean = |s: &[[f64; 6]]| s[..n].iter().map(|r| r[i]).sum::<f64>() / n as f64;
     let (mv, md) = (mean(v), mean(d));
+    let var =
+        |s: &[[f64; 6]], m: f64| s[..n].iter().map(|r| (r[i] - m).powi(2)).sum::<f64>() / n as f64;
+    let scale = (var(v, mv) * var(d, md)).sqrt();
     let max_lag = ((DELAY_MAX_S / step_s).round() as usize).min(n - 2);
     let xc: Vec<f64> = (0..=max_lag)
         .map(|lag| {
@@ -206,40 +223,114 @@ fn delay(v: &[[f64; 6]], d: &[[f64; 6]], i: usize, step_s: f64) -> f64 {
             (0, f64::NEG_INFINITY),
             |b, (k, x)| if x > b.1 { (k, x) } else { b },
         );
-    if !(peak.is_finite() && peak > 0.0) {
-        return f64::NAN;
+    let strong = scale > 1e-300 && peak / scale >= DELAY_MIN_CORR;
+    if !(peak.is_finite() && strong) || best == max_lag {
+        return None;
     }
     let mut lag = best as f64;
-    if best > 0 && best < max_lag {
+    if best > 0 {
         let (a, b, c) = (xc[best - 1], xc[best], xc[best + 1]);
         let den = a - 2.0 * b + c;
         if den < 0.0 {
             lag += 0.5 * (a - c) / den;
         }
     }
-    lag * step_s
+    Some(lag * step_s)
+}
+
+/// A summary's cell of a score: its shortest round-trip number, or [`NONE`].
+pub fn cell(x: Option<f64>) -> String {
+    x.map_or_else(|| NONE.to_string(), |x| x.to_string())
 }
 
 impl Scores {
     /// The scores as named columns (what `vmp sweep` writes and `vmp cue` prints): overall
     /// first, then per axis; `prefix` says the machine (`cue_` simulated, `ideal_` ideal).
-    pub fn columns(&self, prefix: &str) -> Vec<(String, f64)> {
+    /// `None`: no value (a delay not found; its cell is [`NONE`], see [`cell`]).
+    pub fn columns(&self, prefix: &str) -> Vec<(String, Option<f64>)> {
         let mut out = vec![
-            (format!("{prefix}false_pct"), self.false_pct),
-            (format!("{prefix}missing_pct"), self.missing_pct),
-            (format!("{prefix}workspace_pct"), self.workspace_pct),
+            (format!("{prefix}false_pct"), Some(self.false_pct)),
+            (format!("{prefix}missing_pct"), Some(self.missing_pct)),
+            (format!("{prefix}workspace_pct"), Some(self.workspace_pct)),
             (
                 format!("{prefix}unreachable_ticks"),
-                self.unreachable_ticks as f64,
+                Some(self.unreachable_ticks as f64),
             ),
         ];
         for (name, a) in AXES.iter().zip(&self.axes) {
-            out.push((format!("{prefix}{name}_rms"), a.rms));
-            out.push((format!("{prefix}{name}_corr"), a.corr));
+            out.push((format!("{prefix}{name}_rms"), Some(a.rms)));
+            out.push((format!("{prefix}{name}_corr"), Some(a.corr)));
             out.push((format!("{prefix}{name}_delay_s"), a.delay_s));
-            out.push((format!("{prefix}{name}_false_pct"), a.false_pct));
-            out.push((format!("{prefix}{name}_missing_pct"), a.missing_pct));
+            out.push((format!("{prefix}{name}_false_pct"), Some(a.false_pct)));
+            out.push((format!("{prefix}{name}_missing_pct"), Some(a.missing_pct)));
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic random signal at 100 Hz through a first-order low-pass of time
+    /// constant `tau` s (its autocorrelation falls off as e^(−|lag|/tau)).
+    fn noise(seed: u64, n: usize, tau: f64) -> Vec<f64> {
+        let mut x = seed;
+        let a = (-0.01 / tau).exp();
+        let mut y = 0.0;
+        (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                let u = (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                y = a * y + (1.0 - a) * u;
+                y
+            })
+            .collect()
+    }
+
+    /// The surge delay the scorer finds for `d` against `v` (both at 100 Hz).
+    fn surge_delay(v: &[f64], d: &[f64]) -> Option<f64> {
+        let mut s = Scorer::new([0.1; 6], 100.0);
+        for (x, y) in v.iter().zip(d) {
+            s.add(
+                &[*x, 0.0, 0.0, 0.0, 0.0, 0.0],
+                &[*y, 0.0, 0.0, 0.0, 0.0, 0.0],
+            );
+        }
+        s.finish().axes[0].delay_s
+    }
+
+    #[test]
+    fn a_delayed_copy_gives_its_delay() {
+        let v = noise(1, 12_000, 0.5);
+        for lag in [0usize, 7, 25, 60] {
+            let d: Vec<f64> = (0..v.len()).map(|t| v[t.saturating_sub(lag)]).collect();
+            let got = surge_delay(&v, &d).expect("a delay");
+            assert!(
+                (got - lag as f64 * 0.01).abs() < 0.002,
+                "delayed {lag} samples: {got} s"
+            );
+        }
+    }
+
+    #[test]
+    fn an_uncorrelated_signal_or_a_peak_beyond_the_window_gives_none() {
+        let v = noise(1, 12_000, 0.5);
+        let other = noise(99, 12_000, 0.5);
+        assert_eq!(surge_delay(&v, &other), None, "an unrelated signal");
+        // Delayed by 1.5 s: the cross-correlation rises all through 0..1 s, its largest value
+        // the window's edge, which is not a delay.
+        let late: Vec<f64> = (0..v.len()).map(|t| v[t.saturating_sub(150)]).collect();
+        assert_eq!(surge_delay(&v, &late), None, "a peak beyond the window");
+        // The same copy 0.9 s late is inside: found.
+        let inside: Vec<f64> = (0..v.len()).map(|t| v[t.saturating_sub(90)]).collect();
+        let got = surge_delay(&v, &inside).expect("a delay inside the window");
+        assert!((got - 0.9).abs() < 0.002, "{got}");
+        // A constant delivered signal: none, and its cell is the marker.
+        assert_eq!(surge_delay(&v, &vec![0.3; v.len()]), None);
+        assert_eq!(cell(None), NONE);
+        assert_eq!(cell(Some(0.25)), "0.25");
     }
 }

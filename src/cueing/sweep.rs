@@ -5,6 +5,7 @@
 use std::io::Write;
 
 use super::cue;
+use super::score;
 use super::vehicle;
 use crate::batch::sweep::spec::Input;
 use crate::batch::sweep::{Runner, RunnerError};
@@ -73,7 +74,7 @@ impl Runner for CueRunner {
         let cells = report
             .columns()
             .into_iter()
-            .map(|(_, x)| x.to_string())
+            .map(|(_, x)| score::cell(x))
             .collect();
         Ok((cells, report.ticks))
     }

@@ -5,7 +5,7 @@ use crate::common;
 use common::*;
 
 use vmp::config::{self, builtin};
-use vmp::cueing::{cue, vehicle};
+use vmp::cueing::{cue, score, vehicle};
 
 /// A braking step (−3 m/s² from 0.5 s) for 4 s at 100 Hz.
 fn brake_log() -> String {
@@ -100,7 +100,7 @@ fn a_sweep_over_cueing_keys_has_the_cue_scores_as_columns() {
     let report = cue::simulate(&platform, &v, |_| Ok(())).unwrap();
     assert_eq!(num(b, "ticks") as u64, report.ticks);
     for (name, x) in report.columns() {
-        assert_eq!(b[col(&name)], x.to_string(), "{name}");
+        assert_eq!(b[col(&name)], score::cell(x), "{name}");
     }
 }
 
@@ -129,4 +129,29 @@ fn a_cue_sweep_refuses_an_unknown_score_and_a_bad_log_before_any_run() {
     assert!(err.contains("2 of 2 variants are invalid"), "{err}");
     assert!(err.contains("brake.vehicle.csv:5"), "{err}");
     assert!(!out.exists(), "nothing ran");
+}
+
+#[test]
+fn a_delay_not_found_is_none_and_no_where_condition_holds_on_it() {
+    use vmp::batch::sweep::{find_min, parse_where, Table};
+    // Variant 0's surge delay was found (0.12 s), variant 1's not.
+    let t = Table::parse(
+        "# vmp sweep: sweep=s fingerprint=0 variants=2 inputs=1\n\
+         variant,cueing.surge.gain,input,status,ticks,cue_surge_delay_s\n\
+         0,0.3,car,ok,10,0.12\n\
+         1,0.2,car,ok,10,none\n",
+        "s.csv",
+    )
+    .unwrap();
+    for (cond, best) in [
+        ("cue_surge_delay_s < 0.5", Some(0)),
+        ("cue_surge_delay_s >= 0", Some(0)),
+        ("cue_surge_delay_s != 7", Some(0)),
+        ("cue_surge_delay_s > 0.5", None),
+    ] {
+        let f = find_min(&t, "cueing.surge.gain", &parse_where(cond).unwrap()).unwrap();
+        assert_eq!(f.best.map(|(_, v)| v), best, "{cond}");
+        assert_eq!(f.qualifying, usize::from(best.is_some()), "{cond}");
+    }
+    assert_eq!(score::cell(None), "none");
 }
