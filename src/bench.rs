@@ -20,8 +20,8 @@
 //!    right after engaging and at the end.
 //!
 //! With `--flood KIND` the benchmark measures instead what a flood from another peer costs
-//! the commanding host, next to a no-flood baseline ([`flood`]); with `--through-shadow` what
-//! `vmp shadow` adds to a host's round trip ([`shadow`]).
+//! the commanding host, next to a no-flood baseline (`flood`); with `--through-shadow` what
+//! `vmp shadow` adds to a host's round trip (`shadow`).
 //!
 //! Printed: the dialect measured, p50/p99/max of both round trips and the added p99, the lateness figures, the RSS,
 //! and the load average before and after (the machine may be shared).
@@ -74,7 +74,7 @@ pub struct BenchSettings {
     pub physics_cpu: Option<usize>,
     /// Skip the pacer baseline phase.
     pub no_baseline: bool,
-    /// Platform file (default: the built-in T3R3). Its [server] table is ignored.
+    /// Platform file (default: the built-in T3R3). Its `[server]` table is ignored.
     pub config: Option<PathBuf>,
     /// Run the latency phase a second time with the live view on and this many pages reading
     /// its stream (`vmp::web::client::LiveClients`), and print both (0: once, no live view).
@@ -94,7 +94,7 @@ pub struct BenchSettings {
     /// The daemon's `udp_peer_rate_hz` (0: no budget; default: the setting's default).
     pub udp_peer_rate_hz: Option<f64>,
     /// Measure instead what `vmp shadow` adds: a host straight to a daemon and a host through
-    /// a shadow to a second daemon, interleaved in the same run ([`shadow`]).
+    /// a shadow to a second daemon, interleaved in the same run (`shadow`).
     pub through_shadow: bool,
     /// With --through-shadow: the shadow's `--spin-us`.
     pub shadow_spin_us: u64,
@@ -139,7 +139,7 @@ pub enum BenchDialect {
     /// The Moog 6DOF2000E real-time Ethernet interface.
     Moog6dof2000e,
     /// A motion program's output string (`protocol/output-string.md`): open loop, so it has a
-    /// benchmark of its own ([`strings`]).
+    /// benchmark of its own (`strings`).
     OutputString,
 }
 

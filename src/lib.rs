@@ -9,7 +9,7 @@
 //! - [`server`]: the real-time daemon (`vmp serve`).
 //! - [`shadow`]: `vmp shadow`, a relay to a real controller with the model compared beside it.
 //! - [`client`]: hosts of the daemon's dialects (the benchmark's and the tests').
-//! - [`bench`]: `vmp bench-serve`, the daemon's latency and memory on this machine.
+//! - [`bench`](mod@bench): `vmp bench-serve`, the daemon's latency and memory on this machine.
 //! - [`error`]: what the rooms' errors share (an error with its causes in one line).
 //! - [`telemetry`]: what a running platform shows (the [`telemetry::LiveSource`] the daemon
 //!   implements and `web` serves), the page's scene, the Prometheus format.

@@ -6,37 +6,37 @@
 //!         --output FITTED.toml
 //! ```
 //!
-//! - The recording ([`recording`]): a `vmp run` output, a `vmp serve --record` file, a shadow
+//! - The recording (`recording`): a `vmp run` output, a `vmp serve --record` file, a shadow
 //!   recording, or a plain CSV of a real controller's log — `t`, the commands (targets or
 //!   poses) and what was measured. What does not fit the platform is refused with the file and
 //!   the line.
 //! - The free parameters are the sweep's parameter paths (`plate.mass`, `plate.inertia[0]`,
 //!   `actuators.viscous_friction`, `controller.kp`, …), each a real number in the platform
 //!   file (its default filled in when the file does not write it).
-//! - The model ([`model`]): the recorded commands replayed through the platform with the
+//! - The model (`model`): the recorded commands replayed through the platform with the
 //!   parameters set, each from its row's time plus the command delay (`--delay`, [`Delay`]:
 //!   found with `auto`), scored by the NRMSE of the positions and the pose (efforts and speeds
 //!   with `--channels`) from `--from` on; the misfit is Σ NRMSE². `docs/fit.md` has the method
 //!   and what limits a fit to a live machine.
-//! - The search ([`solve`]): Levenberg–Marquardt with a finite-difference Jacobian, its
+//! - The search (`solve`): Levenberg–Marquardt with a finite-difference Jacobian, its
 //!   model runs in parallel on a rayon pool as a sweep's variants are (`--jobs`).
 //! - Before the search, a parameter whose 10 % change moves the misfit less than
 //!   [`NO_EFFECT`] has no effect on this recording: it is left at its start and said so.
 //!   After it, two parameters whose estimates correlate beyond [`TOLD_APART`] cannot be told
 //!   apart, and a parameter whose uncertainty exceeds [`POORLY_DETERMINED`] of its value is
 //!   poorly determined: both are warnings.
-//! - The rows scored ([`rows`]): from `--from` on, and only those where the recording's
+//! - The rows scored (`rows`): from `--from` on, and only those where the recording's
 //!   `state` is the controller's engaged state, the 0.5 s of settling after it came back or
 //!   after a pause left out too (`--all-states`: every row); the report counts them by reason.
 //! - The fitted values are rounded to 6 significant digits, and the "after" figures are those
 //!   of the rounded values. The "before" and "after" figures are both taken at the end, on the
 //!   same rows with the same delay and phase, and the verdict compares the two √ΣNRMSE² printed.
-//! - The verdict ([`verdict`]): a channel left over [`verdict::NOT_REPRODUCED`] times what the
+//! - The verdict (`verdict`): a channel left over `verdict::NOT_REPRODUCED` times what the
 //!   recording's noise and rounding explain does not reproduce the recording (its worst spans
 //!   of time named, and what to try); the 1-σ uncertainties are scaled by the residuals'
 //!   effective sample size. `--output` gets the platform file with only the fitted values
-//!   changed ([`output`]), written only when the search converged (no move the recording can
-//!   tell apart from its noise is left: [`solve`]), the model reproduces the recording and the
+//!   changed (`output`), written only when the search converged (no move the recording can
+//!   tell apart from its noise is left: `solve`), the model reproduces the recording and the
 //!   misfit went down.
 //!
 //! Exit status: 0 fitted (and written), 1 the search did not converge, the model does not
@@ -98,7 +98,7 @@ pub struct FitReport {
     /// The channels after the fit against what the recording's noise and rounding explain.
     pub assessment: verdict::Assessment,
     /// The covariance of the searched parameters' estimates (solver units), the correlation of
-    /// the residuals accounted for ([`verdict`]).
+    /// the residuals accounted for (`verdict`).
     pub covariance: DMatrix<f64>,
     /// The parameters searched (indices into [`FitReport::estimates`]).
     pub active: Vec<usize>,
@@ -264,7 +264,7 @@ fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f
 /// Delays tried, each with its √ΣNRMSE² (%).
 type Scan = Vec<(f64, f64)>;
 
-/// Phases [`best_phase`] tries, over one tick.
+/// Phases `best_phase` tries, over one tick.
 pub const PHASES: usize = 16;
 
 /// The best of [`best_phase`]'s phases.
@@ -277,7 +277,7 @@ struct Phase {
     scan: Scan,
 }
 
-/// Phases either side of the current one [`best_phase`] tries once the rows are on the ticks.
+/// Phases either side of the current one `best_phase` tries once the rows are on the ticks.
 pub const NEAR_PHASES: usize = 2;
 
 /// The rows put on the controller's ticks at each of [`PHASES`] phases over one tick (or, with

@@ -8,7 +8,7 @@
 //! vmp sweep FILE.sweep.toml --output t.csv --find-min actuators.torque_peak --where "saturated_pct < 1"
 //! ```
 //!
-//! - The sweep file: [`spec`] (base config, inputs, `[[vary]]` parameters by config path,
+//! - The sweep file: `spec` (base config, inputs, `[[vary]]` parameters by config path,
 //!   `grid` or `one-at-a-time`).
 //! - Every variant is checked first — config validation, the actuator count, every input
 //!   parsed (IK for pose inputs) — and if any is invalid the sweep lists them by name
@@ -17,7 +17,7 @@
 //!   and deterministic, so the summary is the same whatever the thread count (apart from
 //!   `wall_s`; `--no-timing` leaves that column out and the file is then byte for byte
 //!   reproducible).
-//! - The summary columns: [`metrics`]; the file format, `merge` and `--find-min`: [`table`].
+//! - The summary columns: `metrics`; the file format, `merge` and `--find-min`: `table`.
 //! - `--shard I/N` runs the variants with index ≡ I (mod N), 0 ≤ I < N (shard 0 of 4 runs
 //!   variants 0, 4, 8, …); every shard still validates every variant, so all shards refuse
 //!   the same bad sweep.

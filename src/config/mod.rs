@@ -21,7 +21,7 @@
 //! - `[sensor]` the sensing point (head or IMU) for specific force and angular velocity;
 //! - `[park]` optional: how far below home the machine parks (`heave`, m); absent, it parks at
 //!   [`DEFAULT_PARK_FRACTION`] of the lowest heave it reaches;
-//! - `[cueing]` optional: the motion cueing of `vmp cue` and `vmp omct` ([`cueing`]);
+//! - `[cueing]` optional: the motion cueing of `vmp cue` and `vmp omct` (`cueing`);
 //! - `[server]` the daemon's settings ([`ServerSettings`]): used by `vmp serve`, validated
 //!   by every command that loads the file.
 //!

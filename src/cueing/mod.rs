@@ -4,9 +4,9 @@
 //! Plain, clock-free Rust like the dialects: every part is stepped one controller tick at a
 //! time with its input passed in, so that a live feed could drive it as a log does.
 //!
-//! - [`filter`]: transfer functions, discretised exactly for a held input (zero-order hold).
-//! - [`washout`]: the classical washout, per axis, with tilt coordination.
-//! - [`perception`]: the semicircular canals and the otoliths, with thresholds.
+//! - `filter`: transfer functions, discretised exactly for a held input (zero-order hold).
+//! - `washout`: the classical washout, per axis, with tilt coordination.
+//! - `perception`: the semicircular canals and the otoliths, with thresholds.
 //! - [`score`]: RMS perceived error, correlation, delay, false and missing cues, workspace.
 //! - [`vehicle`]: the vehicle log.
 //! - [`cue`]: `vmp cue`, the washout driving the simulated machine and an ideal one.

@@ -8,7 +8,7 @@
 //! takes the even one and `Display` the one away from zero (`1.34876251220703125`, an encoder
 //! reading: `ryu` 1.3487625122070312, `Display` 1.3487625122070313). Such a tie needs `x`'s
 //! exact decimal expansion to be one digit longer than the shortest form, which
-//! [`away_from_zero`] checks exactly in integers. And the notation differs: `ryu` writes
+//! `away_from_zero` checks exactly in integers. And the notation differs: `ryu` writes
 //! `1e-7`, `1.0` and `-0.0` where `Display` writes `0.0000001`, `1` and `-0`, so its text is
 //! taken apart into sign, digits and decimal exponent and written out again in `Display`'s
 //! notation. The tests check the result against `format!` over every binary exponent, on

@@ -44,7 +44,7 @@ pub struct Counters {
     /// (`udp_peer_rate_hz`): dropped before the dialect.
     pub rate_limited: u64,
     /// Rate-rule violations (`command_rate`, `declared_rate`) not charged to the host: the
-    /// kernel had dropped datagrams just before ([`super::driver::RATE_EXCUSE_MIN_NS`]).
+    /// kernel had dropped datagrams just before (`super::driver::RATE_EXCUSE_MIN_NS`).
     pub rate_excused: u64,
     /// TCP connections closed to make room for a new one (the least recently active that did
     /// not command).

@@ -11,7 +11,7 @@
 //! Lines a host can cause at any rate (refusals, rule violations, faults, denied peers, I/O
 //! errors) go through a [`Limiter`]: at most one line per second per kind, the rest counted and
 //! mentioned in the next (`(+N similar suppressed)`). Physics overruns are summarised at most
-//! once a minute ([`super::pacing`]). A state transition is never suppressed: each one is a
+//! once a minute (`super::pacing`). A state transition is never suppressed: each one is a
 //! line.
 
 use std::fmt;

@@ -8,19 +8,19 @@
 //!                 events ─▶ conformance report, log              └─▶ bounded channel ─▶ recorder
 //! ```
 //!
-//! - [`settings`]: the `[server]` table ([`ServerSettings`]).
-//! - [`platform`]: [`PlatformInfo`](vmp_protocol::PlatformInfo) and the
+//! - `settings`: the `[server]` table ([`ServerSettings`]).
+//! - `platform`: [`vmp_protocol::PlatformInfo`] and the
 //!   [`Reach`](vmp_protocol::Reach) of a platform.
-//! - [`worker`]: the paced physics thread; [`pacing`]: what its pacing can promise here (logged
+//! - [`worker`]: the paced physics thread; `pacing`: what its pacing can promise here (logged
 //!   at start-up) and the overrun summaries.
-//! - [`driver`]: the tokio side, between the transports and the dialect ([`driver::Driver`]).
-//! - The transports, one room each: [`udp`], [`tcp`], [`serial`] (pseudo-terminals).
-//! - [`timer`]: the driver's microsecond timer (a Linux timerfd).
-//! - [`counters`], [`stop`]: what the driver counts; how a server is asked to stop.
+//! - `driver`: the tokio side, between the transports and the dialect (`driver::Driver`).
+//! - The transports, one room each: `udp`, `tcp`, `serial` (pseudo-terminals).
+//! - `timer`: the driver's microsecond timer (a Linux timerfd).
+//! - `counters`, `stop`: what the driver counts; how a server is asked to stop.
 //! - [`log`]: the log (`tracing`; human lines or JSON), with its rate limits.
-//! - [`live`]: the live view's port, the state the worker and driver publish for it, and the
+//! - `live`: the live view's port, the state the worker and driver publish for it, and the
 //!   page it is handed ([`ServeOptions::page`]; `[server] http`).
-//! - [`recorder`], [`report`]: the CSV recorder and the host conformance report.
+//! - `recorder`, `report`: the CSV recorder and the host conformance report.
 //! - [`output_string`]: what `vmp check` prints of an output-string `[server]`.
 //!
 //! The benchmark client `vmp bench-serve` is [`crate::bench`], its hosts [`crate::client`].

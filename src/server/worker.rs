@@ -6,7 +6,7 @@
 //!   tick is never skipped and the deadlines never move: after a stall the worker runs the
 //!   missed ticks back to back until it is on time again, so simulated time cannot drift.
 //! - A tick that starts more than one period after its deadline is an *overrun* (counted, with
-//!   the stalls they come in; the driver logs a summary of them, [`super::pacing`]: the worker
+//!   the stalls they come in; the driver logs a summary of them, `super::pacing`: the worker
 //!   does no I/O). Its first ticks measure what the pacing can promise here (the pacing floor).
 //! - Setpoints come in through a triple buffer (latest value wins, wait-free on both sides) and
 //!   snapshots go out through another one: nothing the network holds can stall the physics.

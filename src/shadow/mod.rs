@@ -11,10 +11,10 @@
 //! ```
 //!
 //! - [`relay`]: the transports (UDP, TCP, a pseudo-terminal in front of a serial device).
-//! - [`model`]: the shadow's copy of the dialect and the physics, driven by the timestamps.
-//! - [`decode`]: the real controller's replies → [`decode::Observation`]s.
-//! - [`record`]: the rows of both sides (`--record`), in memory and in files.
-//! - [`report`]: the sliding window, silences and disagreements, the final report.
+//! - `model`: the shadow's copy of the dialect and the physics, driven by the timestamps.
+//! - `decode`: the real controller's replies → `decode::Observation`s.
+//! - `record`: the rows of both sides (`--record`), in memory and in files.
+//! - `report`: the sliding window, silences and disagreements, the final report.
 //!
 //! It never invents a reply: the host only ever gets the real controller's bytes, and the
 //! model's transmits are discarded.

@@ -39,9 +39,9 @@
 //! What remains wrong is the transverse inertia m_r·(l − l_mid)² about the base joint, zero at
 //! mid-stroke and small beside the plate's (see `config/moog-6dof2000e.toml`).
 //!
-//! Timing: at tick k (t = k·Δt) the controller reads the true state, computes τ[k] from the
+//! Timing: at tick k (t = k·Δt) the controller reads the true state, computes τ\[k\] from the
 //! latest target, the snapshot of tick k is taken, and then the physics steps over
-//! [t_k, t_k+1) with τ[k].
+//! [t_k, t_k+1) with τ\[k\].
 
 pub(crate) mod actuator;
 mod mechanism;

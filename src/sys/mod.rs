@@ -5,13 +5,13 @@
 //!   timer slack, nice values, the RT-throttling check.
 //! - [`resource`]: resource limits and usage (descriptors, CPU time, the page size, the
 //!   wall clock in ns).
-//! - [`signal`]: SIGINT and SIGTERM blocked and waited for.
-//! - [`pty`]: pseudo-terminals published as a symlink, raw mode on a terminal.
-//! - [`timer`]: a one-shot timerfd with microsecond resolution, for tokio.
-//! - [`poll`]: `poll(2)` on a set of descriptors.
-//! - [`socket`]: socket options, `recvmmsg` batches with the kernel's drop counter, the ICMP
+//! - `signal`: SIGINT and SIGTERM blocked and waited for.
+//! - `pty`: pseudo-terminals published as a symlink, raw mode on a terminal.
+//! - `timer`: a one-shot timerfd with microsecond resolution, for tokio.
+//! - `poll`: `poll(2)` on a set of descriptors.
+//! - `socket`: socket options, `recvmmsg` batches with the kernel's drop counter, the ICMP
 //!   error queue.
-//! - [`packet`]: an `AF_PACKET` tap with a socket filter and kernel timestamps.
+//! - `packet`: an `AF_PACKET` tap with a socket filter and kernel timestamps.
 //!
 //! Set-up calls (a priority, a pin, a lock, a signal mask) return [`Error`]; calls on the
 //! I/O path (reads, writes, receives, socket options) return [`std::io::Error`], whose kind

@@ -5,7 +5,7 @@
 //! The interface between `server` (which implements [`LiveSource`]) and `web` (which serves
 //! any [`LiveSource`], and a recording's frames): neither names the other's internals.
 //!
-//! - [`scene`]: the platform description the page draws ([`Scene`], `GET /api/describe`).
+//! - `scene`: the platform description the page draws ([`Scene`], `GET /api/describe`).
 //! - [`metrics`]: the Prometheus text format ([`Exposition`]) and the lock-free histograms
 //!   the physics worker records its timings in.
 

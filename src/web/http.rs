@@ -13,7 +13,7 @@
 //!   [`HttpConfig::max_connections_per_source`] from one source address; a newcomer past
 //!   either bound takes the place of the oldest connection that has not sent its request head
 //!   yet (of its own source first), so idle or slow connections never keep `/health` out
-//!   ([`super::table`]); when there is none, a 503 with `Retry-After` is written without
+//!   (`super::table`); when there is none, a 503 with `Retry-After` is written without
 //!   waiting, and the connection closed. At most [`HttpConfig::max_streams`] live streams, and
 //!   [`HttpConfig::max_streams_per_source`] from one source (503 with `Retry-After` and a line
 //!   saying why).

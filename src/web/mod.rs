@@ -12,7 +12,7 @@
 //!   and live clients, timeouts. It only reads: nothing it serves can command the platform.
 //! - [`replay`]: a `vmp run` output or a `vmp serve`/`vmp shadow` `--record` file as frames
 //!   ([`Recording`]), each channel the file's, derived (labelled) or absent.
-//! - [`page`]: the page itself (`web/`), embedded in the binary.
+//! - `page`: the page itself (`web/`), embedded in the binary.
 //! - [`view`]: `vmp view`; [`probe`]: `vmp health`, the container's health check.
 //! - `table`: the HTTP port's connection table (per-source bounds, which connection a full
 //!   table gives up).

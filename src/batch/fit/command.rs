@@ -40,9 +40,9 @@ pub struct FitSettings {
     /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
     pub max_gap: Option<f64>,
     /// Score the rows where the controller reports a state the replay does not model (parked,
-    /// parking, a fault, …) and their settling too ([`rows`]).
+    /// parking, a fault, …) and their settling too (`rows`).
     pub all_states: bool,
-    /// Multiple shooting when two nearby models part ways ([`super::shooting`]).
+    /// Multiple shooting when two nearby models part ways (`super::shooting`).
     pub windows: bool,
 }
 

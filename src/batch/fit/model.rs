@@ -98,7 +98,7 @@ pub struct Problem<'a> {
     /// The command delay, s: a row's command takes effect at the first tick at or after its
     /// time plus this.
     pub delay: f64,
-    /// The scored rows, increasing (the others are replayed, not scored: [`super::rows`]).
+    /// The scored rows, increasing (the others are replayed, not scored: `super::rows`).
     pub rows: Vec<usize>,
     /// The base platform's controller rate, Hz.
     rate: f64,
@@ -109,7 +109,7 @@ pub struct Problem<'a> {
     times: Vec<f64>,
     /// Model runs so far.
     runs: std::sync::atomic::AtomicUsize,
-    /// Multiple shooting ([`super::shooting`]): the scored rows cut into windows, each replayed
+    /// Multiple shooting (`super::shooting`): the scored rows cut into windows, each replayed
     /// from the recording's state at its first row. `None`: one free run from home.
     pub windows: Option<Vec<std::ops::Range<usize>>>,
 }
@@ -204,7 +204,7 @@ impl<'a> Problem<'a> {
     /// (q/R_c)²/12, q the encoder's quantum (rad or m) and R_c the channel's range. A recorded
     /// count is the position rounded to q, off it by an error spread evenly over ±q/2 (variance
     /// q²/12); a change of the misfit smaller than that is one the recording's resolution cannot
-    /// show ([`super::solve::minimise`] stops there). 0 without an encoder channel.
+    /// show (`super::solve::minimise` stops there). 0 without an encoder channel.
     pub fn rounding_floor(&self, values: &[f64]) -> Result<f64, ConfigError> {
         Ok(self.rounding(values)?.iter().map(|x| x * x).sum())
     }

@@ -205,7 +205,7 @@ impl FitRecording {
     }
 
     /// Read and check a recording, a step in `t` longer than `max_gap` s (when given) being a
-    /// gap instead of [`GAP_FACTOR`] median steps.
+    /// gap instead of `GAP_FACTOR` median steps.
     pub fn read_with(
         path: &Path,
         n: usize,

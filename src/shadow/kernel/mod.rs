@@ -8,11 +8,11 @@
 //!          tap thread: IPv4/UDP/TCP parsed, TCP reassembled → the same TapEvents as the relay
 //! ```
 //!
-//! - [`nft`]: the table (`table ip vmp_shadow_<first listen port>`), installed at start,
+//! - `nft`: the table (`table ip vmp_shadow_<first listen port>`), installed at start,
 //!   deleted on every exit path but SIGKILL (then the next start replaces it).
-//! - [`capture`]: the `AF_PACKET` socket and its thread, which sleeps ~1 ms and then drains
+//! - `capture`: the `AF_PACKET` socket and its thread, which sleeps ~1 ms and then drains
 //!   what the kernel queued without blocking (its wake-ups are not on the traffic's path).
-//! - [`packet`]: checked views of the headers; [`stream`]: the TCP reassembly.
+//! - `packet`: checked views of the headers; `stream`: the TCP reassembly.
 //!
 //! Linux only; it needs `CAP_NET_ADMIN` (the table) and `CAP_NET_RAW` (the tap), and `nft`.
 //! IPv4 only (the table is an `ip` one).

@@ -3,11 +3,11 @@
 //! the model side through a bounded queue ([`Tap`]) that never blocks them: when the queue is
 //! full the copy is dropped and counted ([`RelayCounters::tap_drops`]).
 //!
-//! - [`udp`]: one listening socket per configured address; one upstream socket (and its
+//! - `udp`: one listening socket per configured address; one upstream socket (and its
 //!   reading thread) per host source address, so the real controller sees distinct hosts as
 //!   distinct peers.
-//! - [`tcp`]: one upstream connection per accepted host connection, two pump threads each.
-//! - [`serial`]: a published pseudo-terminal in front of a serial device (SMC3).
+//! - `tcp`: one upstream connection per accepted host connection, two pump threads each.
+//! - `serial`: a published pseudo-terminal in front of a serial device (SMC3).
 //!
 //! Every thread polls its stop flag at least every [`POLL`]; a blocking read that times out
 //! costs the relayed traffic nothing (a datagram wakes the read at once).
@@ -74,7 +74,7 @@ pub struct RelayCounters {
     pub send_errors: AtomicU64,
     /// UDP host sources given an upstream socket of their own.
     pub upstreams: AtomicU64,
-    /// Datagrams from new sources beyond [`udp::MAX_UPSTREAMS`], not relayed.
+    /// Datagrams from new sources beyond `udp::MAX_UPSTREAMS`, not relayed.
     pub sources_refused: AtomicU64,
     /// TCP connections accepted, and those closed because the real side could not be reached.
     pub tcp_connections: AtomicU64,
