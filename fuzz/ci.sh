@@ -35,7 +35,10 @@ elapsed() { echo "$(( $(date +%s) - start )) s"; }
 # Inputs per target in CI: about 5 s of CPU each at the rates measured here (inputs per CPU
 # second over the first ~40 000 inputs, ASan build: vmp_datagram 6 500, vmp_stream 3 800,
 # moog_datagram 6 000, moog_packet 71 000, smc3_stream 4 500), so well under 30 s per target
-# even on a shared core; a target missing here gets 20000.
+# even on a shared core; a target missing here gets 20000. output_string_stream runs at about
+# 66 inputs a second (20000 took 302 s in CI on the idle machine): its 64 kB garbage seed is fed
+# in reads of 1-13 bytes and every read pays allocations, so it gets
+# 2000 (~30 s) until that cost is cut; the replay still runs every seed and corpus entry whole.
 ci_runs() {
     case "$1" in
         vmp_datagram) echo 30000 ;;
@@ -43,7 +46,7 @@ ci_runs() {
         moog_datagram) echo 30000 ;;
         moog_packet) echo 300000 ;;
         smc3_stream) echo 20000 ;;
-        output_string_stream) echo 20000 ;;
+        output_string_stream) echo 2000 ;;
         *) echo 20000 ;;
     esac
 }
