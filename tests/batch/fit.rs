@@ -306,3 +306,225 @@ fn rows_timed_by_the_command_they_answer_are_put_back_on_the_ticks() {
         "on the ticks {on_ticks} %, at the rows' times {at_times} %\n{auto}"
     );
 }
+
+/// The three parameters of issue 24's tests, by their paths.
+const THREE: &str = "plate.mass,actuators.viscous_friction,actuators.reflected_inertia";
+
+/// `config` with each `key = old` line (the first) made `key = new`, and `drop` lines removed:
+/// the "real machine" the fitter is not told about.
+fn real_platform(
+    config: &str,
+    name: &str,
+    changes: &[(&str, &str)],
+    drop: &[&str],
+) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(root().join(config)).unwrap();
+    let mut changed = text.clone();
+    for (old, new) in changes {
+        assert!(changed.contains(old), "{config}: no `{old}`");
+        changed = changed.replacen(old, new, 1);
+    }
+    let changed: String = changed
+        .lines()
+        .filter(|l| !drop.iter().any(|d| l.starts_with(d)))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let path = tmp(name);
+    std::fs::write(&path, changed).unwrap();
+    path
+}
+
+/// Set A from 1.5 s on, its times less 1.5 s, up to `seconds`: 0.5 s still (the machine
+/// settles on its drives), then the smooth motion on every axis that starts at 2 s. The still
+/// start is what a model run spends most of its time on and tells the parameters apart least.
+fn set_a_input(input: &str, seconds: f64, name: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(root().join(input)).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for line in lines {
+        let (t, rest) = line.split_once(',').unwrap();
+        let t: f64 = t.parse::<f64>().unwrap() - 1.5;
+        if (0.0..=seconds + 1e-9).contains(&t) {
+            out.push_str(&format!("{t:.2},{rest}\n"));
+        }
+    }
+    let path = tmp(name);
+    std::fs::write(&path, out).unwrap();
+    path
+}
+
+/// What `vmp run` records of `config` playing set A's `input` from 1.5 s on for `seconds`.
+fn recording_of(
+    config: &std::path::Path,
+    input: &str,
+    seconds: f64,
+    name: &str,
+) -> std::path::PathBuf {
+    let rec = tmp(name);
+    let trimmed = set_a_input(input, seconds, &format!("{name}.input.csv"));
+    vmp_run(config, &trimmed, &rec, &["--quiet"]);
+    rec
+}
+
+/// The value at `table.key` of a platform file.
+fn value_at(file: &std::path::Path, path: &str) -> f64 {
+    let text = std::fs::read_to_string(file).unwrap();
+    let tree: toml::Value = toml::from_str(&text).unwrap();
+    let (table, key) = path.split_once('.').unwrap();
+    tree[table][key]
+        .as_float()
+        .unwrap_or_else(|| panic!("{}: no number at {path}", file.display()))
+}
+
+/// Set A (smooth, within the drives' torque and speed) on `config` with the payload, the
+/// friction and the reflected inertia changed by +3 %, +6 % and −5 % (each more than the 2 %
+/// asserted: the shipped values would fail), recorded for `seconds` ([`set_a_input`]), fitted from the shipped file: each of the three within 2 %, the
+/// fitted file written. Returns the fit's stdout.
+fn set_a_fits_within_2_pct(
+    config: &str,
+    input: &str,
+    seconds: f64,
+    real: [(&str, f64); 3],
+) -> String {
+    let name = config
+        .trim_start_matches("config/")
+        .trim_end_matches(".toml");
+    let changes: Vec<(String, String)> = real
+        .iter()
+        .map(|(key, v)| {
+            let old = std::fs::read_to_string(root().join(config))
+                .unwrap()
+                .lines()
+                .find(|l| l.starts_with(&format!("{key} = ")))
+                .unwrap_or_else(|| panic!("{config}: no `{key} = `"))
+                .split('#')
+                .next()
+                .unwrap()
+                .trim()
+                .to_string();
+            (old, format!("{key} = {v:?}"))
+        })
+        .collect();
+    let changes: Vec<(&str, &str)> = changes
+        .iter()
+        .map(|(a, b)| (a.as_str(), b.as_str()))
+        .collect();
+    let real_file = real_platform(config, &format!("fit_real_{name}_a.toml"), &changes, &[]);
+    let rec = recording_of(&real_file, input, seconds, &format!("fit_{name}_a.csv"));
+    let out = tmp(&format!("fit_{name}_a_fitted.toml"));
+    let _ = std::fs::remove_file(&out);
+    let (code, stdout, stderr) = vmp_fit_of(
+        &root().join(config),
+        &rec,
+        THREE,
+        &["--jobs", "2", "--output", out.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+    let paths = [
+        "plate.mass",
+        "actuators.viscous_friction",
+        "actuators.reflected_inertia",
+    ];
+    for ((path, (_, want)), start) in paths
+        .iter()
+        .zip(real)
+        .zip(paths.map(|p| value_at(&root().join(config), p)))
+    {
+        let got = value_at(&out, path);
+        let err = (got - want).abs() / want;
+        eprintln!(
+            "{name} set A: {path} {start} → {got} (real {want}, {:+.3} %)",
+            100.0 * (got - want) / want
+        );
+        assert!(
+            err < 0.02,
+            "{name}: {path} fitted {got}, real {want} ({:.2} % off)\n{stdout}",
+            100.0 * err
+        );
+    }
+    stdout
+}
+
+#[test]
+fn set_a_on_a_t3r3_gives_back_its_payload_friction_and_inertia_within_2_pct() {
+    set_a_fits_within_2_pct(
+        "config/t3r3.toml",
+        "tests/data/validation/t3r3_a.input.csv",
+        3.5,
+        [
+            ("mass", 206.0),
+            ("viscous_friction", 1.06),
+            ("reflected_inertia", 0.2375),
+        ],
+    );
+}
+
+/// The T1R2's guide holds x, y and yaw at 0: by default they are not scored (what they show
+/// is the solver's slop), and the fit is of the axes it moves.
+#[test]
+fn set_a_on_a_t1r2_gives_back_the_three_within_2_pct_its_guides_axes_not_scored() {
+    let stdout = set_a_fits_within_2_pct(
+        "config/t1r2.toml",
+        "tests/data/validation/t1r2_a.input.csv",
+        3.5,
+        [
+            ("mass", 154.5),
+            ("viscous_friction", 1.06),
+            ("reflected_inertia", 0.2375),
+        ],
+    );
+    assert!(
+        stdout.contains("note: not scored by default: x, y, yaw (this platform's heave-pitch-roll guide holds them"),
+        "{stdout}"
+    );
+    let scored: Vec<&str> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("| "))
+        .filter_map(|l| l.split(" |").next())
+        .filter(|c| ["x", "y", "yaw", "z", "roll", "pitch"].contains(c))
+        .collect();
+    assert_eq!(scored, ["z", "roll", "pitch"], "{stdout}");
+}
+
+/// A model that cannot be the machine — its rods 5 % longer than the real ones, the rod length
+/// not freed — is not fitted by moving the payload, the friction and the inertia: the fit says
+/// it does not reproduce the recording, and what to try, and writes nothing.
+#[test]
+fn a_model_with_the_wrong_rod_length_does_not_reproduce_the_recording() {
+    let real = real_platform(
+        "config/t3r3.toml",
+        "fit_real_t3r3_rods.toml",
+        &[("rod_length = 0.60", "rod_length = 0.63")],
+        &["home_height"],
+    );
+    let rec = recording_of(
+        &real,
+        "tests/data/validation/t3r3_a.input.csv",
+        2.5,
+        "fit_t3r3_rods.csv",
+    );
+    let out = tmp("fit_t3r3_rods_fitted.toml");
+    let _ = std::fs::remove_file(&out);
+    let (code, stdout, stderr) = vmp_fit_of(
+        &root().join("config/t3r3.toml"),
+        &rec,
+        THREE,
+        &["--jobs", "2", "--output", out.to_str().unwrap()],
+    );
+    eprintln!("{stdout}");
+    assert_eq!(code, Some(1), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("does not reproduce the recording"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("nothing written"), "{stdout}");
+    assert!(
+        stdout.contains("what to try:")
+            && stdout.contains("free the parameters this machine differs in"),
+        "{stdout}"
+    );
+    assert!(
+        !out.exists(),
+        "nothing written for a model that does not reproduce"
+    );
+}

@@ -117,7 +117,8 @@ pub struct Problem<'a> {
 impl<'a> Problem<'a> {
     /// Set up a fit of `paths` in `platform` to the recording's channels that `channels`
     /// selects (when `None`: the positions and the pose, `theta*` left out when `thetam*` is
-    /// there; efforts and speeds only when the recording has neither).
+    /// there, the pose axes the platform's kind holds fixed left out; efforts and speeds only
+    /// when the recording has neither).
     ///
     /// Only the rows `rows` (increasing indices) are scored; the others are replayed. The
     /// command delay starts at 0.
@@ -135,7 +136,8 @@ impl<'a> Problem<'a> {
         let free = free_parameters(&base, paths)?;
         let rate = platform.file.controller.rate_hz;
         let rows: Vec<usize> = rows.into_iter().filter(|&k| k < rec.t.len()).collect();
-        let (scored, notes) = scored_channels(rec, channels, &rows);
+        let held = held_axes(platform);
+        let (scored, notes) = scored_channels(rec, channels, &rows, &held);
         Ok((
             Problem {
                 base,
@@ -509,12 +511,32 @@ fn free_parameters(base: &toml::Value, paths: &[String]) -> Result<Vec<Free>, Fr
     Ok(out)
 }
 
+/// The pose axes `platform`'s kind holds fixed (a centre guide's: the T1R2's holds x, y and
+/// yaw at 0), with what holds them: by default not scored, for what they show is the
+/// solver's slop (a few µm or µrad), whose NRMSE over so small a range is noise that would
+/// dominate the misfit.
+fn held_axes(platform: &Platform) -> Vec<(usize, String)> {
+    let Some(guide) = platform.kinematics.guide() else {
+        return Vec::new();
+    };
+    platform
+        .kinematics
+        .free_axes()
+        .iter()
+        .enumerate()
+        .filter(|(_, free)| !**free)
+        .map(|(i, _)| (i, format!("this platform's {} guide", guide.name())))
+        .collect()
+}
+
 /// The channels to score (`patterns`: `vmp compare`'s), and a note for each left out.
-/// Only the rows `rows` are scored.
+/// Only the rows `rows` are scored; by default not the pose axes `held` (index, what holds
+/// it) names.
 fn scored_channels(
     rec: &FitRecording,
     patterns: Option<&[String]>,
     rows: &[usize],
+    held: &[(usize, String)],
 ) -> (Vec<Scored>, Vec<String>) {
     let has_encoder = rec.channels.iter().any(|c| c.signal == Signal::Encoder);
     let has_position = rec
@@ -524,6 +546,7 @@ fn scored_channels(
     let mut notes = Vec::new();
     let mut out = Vec::new();
     let mut left_out = Vec::new();
+    let mut fixed: Vec<(&str, &str)> = Vec::new();
     for (i, c) in rec.channels.iter().enumerate() {
         let chosen = match patterns {
             Some(p) => p
@@ -535,6 +558,13 @@ fn scored_channels(
                     left_out.push(c.name.clone());
                     false
                 }
+                Signal::Pose => match held.iter().find(|(axis, _)| *axis == c.index) {
+                    Some((_, by)) => {
+                        fixed.push((&c.name, by));
+                        false
+                    }
+                    None => true,
+                },
                 _ => true,
             },
         };
@@ -572,6 +602,13 @@ fn scored_channels(
             range,
             smoothing_s,
         });
+    }
+    if let Some((_, by)) = fixed.first() {
+        let names: Vec<&str> = fixed.iter().map(|f| f.0).collect();
+        notes.push(format!(
+            "not scored by default: {} ({by} holds them: what they show is the solver's slop, not the machine's motion; --channels scores them)",
+            names.join(", ")
+        ));
     }
     if !left_out.is_empty() {
         notes.push(format!(
@@ -620,6 +657,63 @@ mod tests {
         // A negative delay never goes before the start.
         let c = replay(&t[..3], &rows[..3], 1000.0, -0.002);
         assert_eq!(c.ticks, [0, 1, 2]);
+    }
+
+    #[test]
+    fn the_pose_axes_a_guide_holds_are_not_scored_unless_named() {
+        // A T1R2 recording with every pose axis moving a little (x, y and yaw by the solver's
+        // slop), and a T3R3 one: the T1R2's guide holds x, y and yaw, the T3R3 holds none.
+        let mut text = String::from(
+            "t,thetam1,thetam2,thetam3,x,y,z,roll,pitch,yaw,target1,target2,target3\n",
+        );
+        for k in 0..50 {
+            let s = (k % 2) as f64;
+            let slop = 1e-5 * s;
+            text.push_str(&format!(
+                "{},{s},{s},{s},{slop},{slop},{},{},{},{slop},0,0,0\n",
+                k as f64 / 100.0,
+                0.01 * s,
+                0.02 * s,
+                0.03 * s
+            ));
+        }
+        let rec = FitRecording::parse(&text, "r.csv", 3).unwrap();
+        let t1r2 = config::load(std::path::Path::new("config/t1r2.toml")).unwrap();
+        let names =
+            |p: &Problem<'_>| -> Vec<String> { p.scored.iter().map(|s| s.name.clone()).collect() };
+        let free = ["plate.mass".to_string()];
+        let (p, notes) = Problem::new(&t1r2, &free, &rec, None, (0..50).collect()).unwrap();
+        assert_eq!(
+            names(&p),
+            ["thetam1", "thetam2", "thetam3", "z", "roll", "pitch"]
+        );
+        assert!(
+            notes.iter().any(|n| n.starts_with("not scored by default: x, y, yaw (this platform's heave-pitch-roll guide holds them")),
+            "{notes:?}"
+        );
+        // Named, they are scored.
+        let named: Vec<String> = vec!["x".into(), "yaw".into()];
+        let (p, _) = Problem::new(&t1r2, &free, &rec, Some(&named), (0..50).collect()).unwrap();
+        assert_eq!(names(&p), ["x", "yaw"]);
+        // A platform without a guide scores every pose axis.
+        let mut text6 = String::from(
+            "t,x,y,z,roll,pitch,yaw,target1,target2,target3,target4,target5,target6\n",
+        );
+        for k in 0..50 {
+            let s = 1e-3 * (k % 2) as f64;
+            text6.push_str(&format!(
+                "{},{s},{s},{s},{s},{s},{s},0,0,0,0,0,0\n",
+                k as f64 / 100.0
+            ));
+        }
+        let rec6 = FitRecording::parse(&text6, "r6.csv", 6).unwrap();
+        let t3r3 = config::load(std::path::Path::new("config/t3r3.toml")).unwrap();
+        let (p, notes) = Problem::new(&t3r3, &free, &rec6, None, (0..50).collect()).unwrap();
+        assert_eq!(
+            names(&p),
+            ["x", "y", "z", "roll", "pitch", "yaw"],
+            "{notes:?}"
+        );
     }
 
     #[test]
