@@ -595,9 +595,11 @@ async fn connection(mut stream: TcpStream, ctx: &Ctx, ticket: Ticket) {
 }
 
 fn route(ctx: &Ctx, req: &Request) -> Response {
+    if let Some(script) = page::script(req.path) {
+        return Response::new(200, "text/javascript; charset=utf-8", script);
+    }
     match (req.path, &ctx.content) {
         ("/" | "/index.html", _) => Response::new(200, "text/html; charset=utf-8", page::INDEX),
-        ("/view.js", _) => Response::new(200, "text/javascript; charset=utf-8", page::SCRIPT),
         ("/view.css", _) => Response::new(200, "text/css; charset=utf-8", page::STYLE),
         ("/favicon.svg" | "/favicon.ico", _) => Response::new(200, "image/svg+xml", page::ICON),
         ("/api/describe", _) => Response::json(ctx.describe.clone()),

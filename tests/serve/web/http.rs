@@ -74,14 +74,21 @@ fn the_page_and_the_api_are_served() {
     assert!(page
         .head
         .contains("Content-Security-Policy: default-src 'self'"));
-    for asset in ["/", "/view.js", "/view.css"] {
-        let body = get(addr, asset).body;
+    const SCRIPTS: [&str; 4] = ["/view.js", "/scene.js", "/charts.js", "/common.js"];
+    for asset in ["/", "/view.css"].into_iter().chain(SCRIPTS) {
+        let r = get(addr, asset);
+        assert_eq!(r.status, 200, "{asset}");
         assert!(
-            !body.contains("http://") && !body.contains("https://"),
+            !r.body.contains("http://") && !r.body.contains("https://"),
             "{asset} links elsewhere"
         );
     }
-    assert!(get(addr, "/view.js").head.contains("text/javascript"));
+    for script in SCRIPTS {
+        assert!(
+            get(addr, script).head.contains("text/javascript"),
+            "{script}"
+        );
+    }
 
     let d: serde_json::Value =
         serde_json::from_str(&get(addr, "/api/describe").body).expect("json");
