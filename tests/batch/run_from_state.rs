@@ -100,24 +100,13 @@ fn with_cell(column: &str, value: &str) -> (std::path::PathBuf, usize) {
 
 /// `vmp run` of the T1R2 from `rec`'s state at `at` (s), which must be refused: its stderr.
 fn refused(rec: &std::path::Path, at: &str) -> String {
-    let out = vmp()
-        .args([
-            "run",
-            "--config",
-            root().join(T1R2).to_str().unwrap(),
-            "--input",
-            root().join(INPUT).to_str().unwrap(),
-            "--output",
-            tmp("from_state_never.csv").to_str().unwrap(),
-            "--from-state",
-            rec.to_str().unwrap(),
-            "--at",
-            at,
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "refused with exit code 2");
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    let state = rec.to_str().unwrap();
+    vmp_run_refused(
+        &root().join(T1R2),
+        &root().join(INPUT),
+        &tmp("from_state_never.csv"),
+        &["--from-state", state, "--at", at],
+    )
 }
 
 #[test]

@@ -7,20 +7,12 @@ use common::*;
 fn run_err(input: &str) -> String {
     let path = tmp(&format!("in_{}.csv", input.len()));
     std::fs::write(&path, input).unwrap();
-    let out = vmp()
-        .args([
-            "run",
-            "--config",
-            root().join("config/t1r2.toml").to_str().unwrap(),
-            "--input",
-            path.to_str().unwrap(),
-            "--output",
-            tmp("never.csv").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "refused with exit code 2");
-    String::from_utf8_lossy(&out.stderr).to_string()
+    vmp_run_refused(
+        &root().join("config/t1r2.toml"),
+        &path,
+        &tmp("never.csv"),
+        &[],
+    )
 }
 
 #[test]

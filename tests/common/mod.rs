@@ -127,8 +127,13 @@ pub fn tmp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-/// `vmp run --config CONFIG --input INPUT --output OUTPUT EXTRA…`, which must succeed.
-pub fn vmp_run(config: &Path, input: &Path, output: &Path, extra: &[&str]) -> Output {
+/// The arguments of `vmp run --config CONFIG --input INPUT --output OUTPUT EXTRA…`.
+fn vmp_run_args<'a>(
+    config: &'a Path,
+    input: &'a Path,
+    output: &'a Path,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
     let mut args = vec![
         "run",
         "--config",
@@ -139,5 +144,21 @@ pub fn vmp_run(config: &Path, input: &Path, output: &Path, extra: &[&str]) -> Ou
         output.to_str().expect("a UTF-8 path"),
     ];
     args.extend_from_slice(extra);
-    run_ok(&args)
+    args
+}
+
+/// `vmp run --config CONFIG --input INPUT --output OUTPUT EXTRA…`, which must succeed.
+pub fn vmp_run(config: &Path, input: &Path, output: &Path, extra: &[&str]) -> Output {
+    run_ok(&vmp_run_args(config, input, output, extra))
+}
+
+/// `vmp run --config CONFIG --input INPUT --output OUTPUT EXTRA…`, which must refuse (exit
+/// code 2): its stderr.
+pub fn vmp_run_refused(config: &Path, input: &Path, output: &Path, extra: &[&str]) -> String {
+    let out = vmp()
+        .args(vmp_run_args(config, input, output, extra))
+        .output()
+        .expect("the vmp binary runs");
+    assert_eq!(out.status.code(), Some(2), "refused with exit code 2");
+    String::from_utf8_lossy(&out.stderr).into_owned()
 }
