@@ -167,15 +167,16 @@ impl Scorer {
             let cov = a.sxy / n - (a.sx / n) * (a.sy / n);
             let vx = a.sxx / n - (a.sx / n).powi(2);
             let vy = a.syy / n - (a.sy / n).powi(2);
-            let corr = if vx > 1e-300 && vy > 1e-300 {
-                (cov / (vx * vy).sqrt()).clamp(-1.0, 1.0)
+            // The product of the two standard deviations; NaN where either is constant.
+            let scale = if vx > 1e-300 && vy > 1e-300 {
+                (vx * vy).sqrt()
             } else {
                 f64::NAN
             };
             AxisScore {
                 rms: (a.sum_sq_err / n).sqrt(),
-                corr,
-                delay_s: delay(&self.vehicle, &self.delivered, i, self.step_s),
+                corr: (cov / scale).clamp(-1.0, 1.0),
+                delay_s: delay(&self.vehicle, &self.delivered, i, self.step_s, scale),
                 false_pct: pct(a.false_ticks, a.n),
                 missing_pct: pct(a.missing_ticks, a.n),
             }
@@ -194,17 +195,15 @@ impl Scorer {
 /// The lag of `d` behind `v` on axis `i` (series sampled every `step_s`) that maximises their
 /// cross-correlation (means removed) over 0..=[`DELAY_MAX_S`], refined by a parabola; `None`
 /// where either is constant, where the largest value is at the window's far edge or where
-/// the correlation coefficient there is below [`DELAY_MIN_CORR`].
-fn delay(v: &[[f64; 6]], d: &[[f64; 6]], i: usize, step_s: f64) -> Option<f64> {
+/// the correlation coefficient there (against `scale`, the product of the two signals'
+/// standard deviations over every tick, as for `corr`) is below [`DELAY_MIN_CORR`].
+fn delay(v: &[[f64; 6]], d: &[[f64; 6]], i: usize, step_s: f64, scale: f64) -> Option<f64> {
     let n = v.len().min(d.len());
     if n < 3 {
         return None;
     }
     let mean = |s: &[[f64; 6]]| s[..n].iter().map(|r| r[i]).sum::<f64>() / n as f64;
     let (mv, md) = (mean(v), mean(d));
-    let var =
-        |s: &[[f64; 6]], m: f64| s[..n].iter().map(|r| (r[i] - m).powi(2)).sum::<f64>() / n as f64;
-    let scale = (var(v, mv) * var(d, md)).sqrt();
     let max_lag = ((DELAY_MAX_S / step_s).round() as usize).min(n - 2);
     let xc: Vec<f64> = (0..=max_lag)
         .map(|lag| {
@@ -223,7 +222,7 @@ fn delay(v: &[[f64; 6]], d: &[[f64; 6]], i: usize, step_s: f64) -> Option<f64> {
             (0, f64::NEG_INFINITY),
             |b, (k, x)| if x > b.1 { (k, x) } else { b },
         );
-    let strong = scale > 1e-300 && peak / scale >= DELAY_MIN_CORR;
+    let strong = peak / scale >= DELAY_MIN_CORR;
     if !(peak.is_finite() && strong) || best == max_lag {
         return None;
     }
