@@ -1,6 +1,7 @@
 //! `vmp fit`'s speed and its uncertainties' coverage (issue 24, docs/fit.md "Speed" and
 //! "Uncertainties that mean what they say"). `cargo bench --bench fit` runs both;
-//! `-- --speed` or `-- --coverage` one of them, `-- --cases N` sets the coverage's cases (20).
+//! `-- --speed` or `-- --coverage` one of them, `-- --cases N` sets the coverage's cases (20),
+//! `-- --case K` fits only case K of them (its iterations printed as the search goes).
 //!
 //! - **Speed**: a T3R3 with its viscous friction +8 %, reflected inertia −6 % and payload +3 %
 //!   plays set A (tests/data/validation/t3r3_a.input.csv, 22 s smooth) as `vmp run` does; the
@@ -166,19 +167,22 @@ impl Seeded {
     }
 }
 
-fn coverage(base: &Platform, root: &Path, cases: usize) {
+fn coverage(base: &Platform, root: &Path, cases: usize, only: Option<usize>) {
     let input = root.join("tests/data/validation/t3r3_a.input.csv");
     let mut rng = Seeded(24);
     println!(
         "\n## Coverage: {cases} seeded T3R3s (each of the three −5 … +5 %), set A's first 8 s\n"
     );
-    println!("| case | friction | inertia | payload | error/σ friction | inertia | payload | runs | iterations | converged |");
-    println!("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |");
+    println!("| case | friction | inertia | payload | error/σ friction | inertia | payload | wall s | runs | iterations | converged |");
+    println!("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |");
     let (mut inside, mut total) = (0usize, 0usize);
     let mut ratio_sum = [0.0; 3];
     let started = Instant::now();
     for case in 0..cases {
         let change: [f64; 3] = std::array::from_fn(|_| 0.1 * rng.next() - 0.05);
+        if only.is_some_and(|k| k != case) {
+            continue;
+        }
         let truth = truth_of(base, change);
         let text = record(&changed(base, change), &input, Some(8.0));
         let f = fit_once(base, &text, None);
@@ -196,19 +200,20 @@ fn coverage(base: &Platform, root: &Path, cases: usize) {
             }
         }
         println!(
-            "| {case} | {:+.2} % | {:+.2} % | {:+.2} % | {:.2} | {:.2} | {:.2} | {} | {} | {} |",
+            "| {case} | {:+.2} % | {:+.2} % | {:+.2} % | {:.2} | {:.2} | {:.2} | {:.1} | {} | {} | {} |",
             100.0 * change[0],
             100.0 * change[1],
             100.0 * change[2],
             ratios[0],
             ratios[1],
             ratios[2],
+            f.wall_s,
             f.runs,
             f.iterations,
             f.converged
         );
     }
-    let n = cases.max(1) as f64;
+    let n = (total / 3).max(1) as f64;
     println!(
         "\ntruth within 2σ: {inside} of {total} ({:.0} %); mean |error|/σ: friction {:.2}, inertia {:.2}, payload {:.2}; {:.0} s, load {}",
         100.0 * inside as f64 / total.max(1) as f64,
@@ -220,19 +225,24 @@ fn coverage(base: &Platform, root: &Path, cases: usize) {
     );
 }
 
+/// The number after the flag `name` in `args`, if it is there.
+fn number_after(args: &[String], name: &str) -> Option<usize> {
+    let k = args.iter().position(|a| a == name)?;
+    let n = args
+        .get(k + 1)
+        .unwrap_or_else(|| fail(format!("{name}: a number")));
+    Some(
+        n.parse()
+            .unwrap_or_else(|_| fail(format!("{name} {n}: a number"))),
+    )
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let only_speed = args.iter().any(|a| a == "--speed");
     let only_coverage = args.iter().any(|a| a == "--coverage");
-    let cases = args
-        .iter()
-        .position(|a| a == "--cases")
-        .and_then(|k| args.get(k + 1))
-        .map(|n| {
-            n.parse()
-                .unwrap_or_else(|_| fail(format!("--cases {n}: a number")))
-        })
-        .unwrap_or(20);
+    let cases = number_after(&args, "--cases").unwrap_or(20);
+    let only = number_after(&args, "--case");
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let base = config::load(&root.join("config/t3r3.toml")).unwrap_or_else(|e| fail(e));
     println!("load average before: {}", loadavg());
@@ -240,7 +250,7 @@ fn main() {
         speed(&base, root);
     }
     if !only_speed {
-        coverage(&base, root, cases);
+        coverage(&base, root, cases, only);
     }
     println!("\nload average after: {}", loadavg());
 }

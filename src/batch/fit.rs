@@ -181,19 +181,24 @@ impl std::str::FromStr for Delay {
     }
 }
 
-/// The command delays `--delay auto` tries, s: 0 … 3 whole ticks when every row is on the
-/// controller's tick grid (a per-tick file: 0; a vmp controller's replies, timed by its own
+/// The command delays `--delay auto` tries first, s: 0 … 3 whole ticks when every row is on
+/// the controller's tick grid (a per-tick file: 0; a vmp controller's replies, timed by its own
 /// clock: 2, the drive's fixed latency after the tick a reply reports; a controller with a
-/// tick more), else −1 … +3 ticks in quarter ticks (rows timed by their arrival: the sample
-/// was taken before the row's time, and the command took effect a tick or two after it).
+/// tick more), else −1 … +3 whole ticks, refined by [`best_delay`] to [`DELAY_RESOLUTION`] of a
+/// tick around the best (rows timed by their arrival: the sample was taken before the row's
+/// time, and the command took effect a tick or two after it).
 pub fn delay_candidates(t: &[f64], rate: f64) -> Vec<f64> {
     let dt = 1.0 / rate;
-    if on_tick_grid(t, rate) {
-        (0..=3).map(|k| f64::from(k) * dt).collect()
-    } else {
-        (-4..=12).map(|q| f64::from(q) * dt / 4.0).collect()
-    }
+    let first = if on_tick_grid(t, rate) { 0 } else { -1 };
+    (first..=3).map(|k| f64::from(k) * dt).collect()
 }
+
+/// Off the tick grid the delay scan halves its step from half a tick down to this fraction of
+/// a tick around the best delay: the search then fits the delay with the parameters, so it
+/// needs a start, not the answer (the misfit is smooth in the delay, one minimum over −1 … +3
+/// ticks; 5 whole ticks and 3 pairs of refinements: 11 runs, where 17 quarter ticks and
+/// refinements to 1/32 took 23).
+pub const DELAY_RESOLUTION: f64 = 1.0 / 8.0;
 
 /// Every time a whole number of ticks at `rate` (to 1e-6 tick).
 pub fn on_tick_grid(t: &[f64], rate: f64) -> bool {
@@ -225,11 +230,12 @@ fn misfits(
     Ok(out)
 }
 
-/// The delay with the lowest misfit at `values`: the best of [`delay_candidates`] (whole ticks
-/// for rows on the tick grid), refined off the grid by halving steps around it to 1/32 tick;
+/// The delay with the lowest misfit at `values`: the best of [`delay_candidates`] (whole ticks),
+/// refined off the grid by halving steps around it from half a tick to [`DELAY_RESOLUTION`];
 /// every delay tried with its √ΣNRMSE² (%).
 fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f64)>), EvalError> {
     let rate = problem.rate_hz();
+    let dt = 1.0 / rate;
     let candidates = delay_candidates(problem.times(), rate);
     let mut tried = misfits(problem, values, &candidates)?;
     let best_of = |tried: &[(f64, f64)]| {
@@ -239,14 +245,10 @@ fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f
             .copied()
             .unwrap_or((0.0, f64::INFINITY))
     };
-    let step = candidates
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .fold(f64::INFINITY, f64::min);
     // Rows on the tick grid took effect at whole ticks: no refinement.
     let on_grid = on_tick_grid(problem.times(), rate);
-    let mut h = 0.5 * step;
-    while !on_grid && step.is_finite() && h >= step / 8.0 - 1e-15 {
+    let mut h = 0.5 * dt;
+    while !on_grid && h >= DELAY_RESOLUTION * dt - 1e-15 {
         let (b, _) = best_of(&tried);
         let more: Vec<f64> = [b - h, b + h]
             .into_iter()
@@ -264,8 +266,14 @@ fn best_delay(problem: &Problem<'_>, values: &[f64]) -> Result<(f64, Vec<(f64, f
 /// Delays tried, each with its √ΣNRMSE² (%).
 type Scan = Vec<(f64, f64)>;
 
-/// Phases `best_phase` tries, over one tick.
+/// The phases `best_phase` tells apart, over one tick.
 pub const PHASES: usize = 16;
+
+/// The phases the first scan tries, every [`PHASES`] / this of a tick; then the two either
+/// side of the best. The misfit over the phases is one valley (the rows each on their sample's
+/// tick at the right phase, ever more of them a tick off either way from it), so the best of
+/// the coarse phases is next to its floor: 10 phases, where trying all 16 took 64 runs.
+pub const COARSE_PHASES: usize = 8;
 
 /// The best of [`best_phase`]'s phases.
 struct Phase {
@@ -278,29 +286,64 @@ struct Phase {
 }
 
 /// Phases either side of the current one `best_phase` tries once the rows are on the ticks.
-pub const NEAR_PHASES: usize = 2;
+pub const NEAR_PHASES: usize = 1;
 
-/// The rows put on the controller's ticks at each of [`PHASES`] phases over one tick (or, with
-/// `near`, the [`NEAR_PHASES`] either side of that one: the phase moves little as the fitted
-/// values do), each with its best whole-tick delay at `values`: the best phase. Leaves the
-/// problem on it.
+/// The rows put on the controller's ticks at [`COARSE_PHASES`] phases over one tick and the
+/// two of [`PHASES`] either side of the best (or, with `near`, the [`NEAR_PHASES`] either side
+/// of that one: the phase moves little as the fitted values do), each with its best whole-tick
+/// delay at `values`: the best phase. Leaves the problem on it.
 fn best_phase(
     problem: &mut Problem<'_>,
     values: &[f64],
     near: Option<f64>,
 ) -> Result<Phase, EvalError> {
     let dt = 1.0 / problem.rate_hz();
-    let quarters: Vec<usize> = match near {
-        None => (0..PHASES).collect(),
-        Some(ph) => {
-            let q0 = (ph / dt * PHASES as f64).round() as usize;
-            (0..=2 * NEAR_PHASES)
-                .map(|i| (q0 + PHASES + i - NEAR_PHASES) % PHASES)
-                .collect()
-        }
+    let around = |q0: usize, k: usize| -> Vec<usize> {
+        (0..=2 * k)
+            .map(|i| (q0 + PHASES + i - k) % PHASES)
+            .collect()
     };
-    let mut best: Option<Phase> = None;
-    for q in quarters {
+    let mut best: Option<(usize, Phase)> = None;
+    let mut tried = Vec::new();
+    match near {
+        None => {
+            let coarse = (0..PHASES).step_by(PHASES / COARSE_PHASES).collect();
+            try_phases(problem, values, coarse, &mut tried, &mut best)?;
+            let q0 = best.as_ref().map_or(0, |b| b.0);
+            let fine = around(q0, PHASES / COARSE_PHASES / 2);
+            try_phases(problem, values, fine, &mut tried, &mut best)?;
+        }
+        Some(ph) => {
+            let q0 = (ph / dt * PHASES as f64).round() as usize % PHASES;
+            try_phases(
+                problem,
+                values,
+                around(q0, NEAR_PHASES),
+                &mut tried,
+                &mut best,
+            )?;
+        }
+    }
+    let (_, best) = best.ok_or_else(|| EvalError::Run("no phase to try".into()))?;
+    problem.set_phase(Some(best.phase));
+    Ok(best)
+}
+
+/// The phases `qs` (in [`PHASES`] of a tick) not yet `tried`, each with its best whole-tick
+/// delay at `values`; `best` (its phase index) kept the lowest misfit's.
+fn try_phases(
+    problem: &mut Problem<'_>,
+    values: &[f64],
+    qs: Vec<usize>,
+    tried: &mut Vec<usize>,
+    best: &mut Option<(usize, Phase)>,
+) -> Result<(), EvalError> {
+    let dt = 1.0 / problem.rate_hz();
+    for q in qs {
+        if tried.contains(&q) {
+            continue;
+        }
+        tried.push(q);
         let phase = q as f64 * dt / PHASES as f64;
         problem.set_phase(Some(phase));
         let (delay, scan) = best_delay(problem, values)?;
@@ -308,18 +351,17 @@ fn best_phase(
             .iter()
             .find(|x| x.0 == delay)
             .map_or(f64::INFINITY, |x| x.1);
-        if best.as_ref().is_none_or(|b| misfit < b.misfit) {
-            best = Some(Phase {
+        if best.as_ref().is_none_or(|b| misfit < b.1.misfit) {
+            let phase = Phase {
                 phase,
                 delay,
                 misfit,
                 scan,
-            });
+            };
+            *best = Some((q, phase));
         }
     }
-    let best = best.ok_or_else(|| EvalError::Run("no phase to try".into()))?;
-    problem.set_phase(Some(best.phase));
-    Ok(best)
+    Ok(())
 }
 
 /// A delay in ms, with its ticks.
@@ -393,7 +435,7 @@ pub fn fit(
         let best = best_phase(problem, &fitted, None)?;
         on_ticks = best.misfit < at_times;
         notes.push(format!(
-            "--delay auto: at the fitted values, on the ticks (each row at the latest tick {:.4} ms or more before it, the best of {PHASES} phases) {} (√ΣNRMSE² {:.4} %), against {at_times:.4} % at their own times: {}",
+            "--delay auto: at the fitted values, on the ticks (each row at the latest tick {:.4} ms or more before it, the best of {COARSE_PHASES} phases and the two either side, to 1/{PHASES} tick) {} (√ΣNRMSE² {:.4} %), against {at_times:.4} % at their own times: {}",
             1e3 * best.phase,
             fmt_delay(best.delay, rate),
             best.misfit,

@@ -34,8 +34,8 @@ pub struct FitSettings {
     /// live session's start: parked, engaging).
     pub from: f64,
     /// When a row's command takes effect: at the first tick at or after its time plus this
-    /// many seconds, or `auto`: the best of 0 … 3 ticks (rows on the tick grid) or −1 … +3
-    /// ticks in quarters (rows timed by their arrival).
+    /// many seconds, or `auto`: the best of 0 … 3 ticks (rows on the tick grid) or of −1 … +3
+    /// ticks to an eighth, then fitted with the parameters (rows timed by their arrival).
     pub delay: Delay,
     /// A step in `t` up to this long (s) is not a gap (default: up to 3 median steps).
     pub max_gap: Option<f64>,
