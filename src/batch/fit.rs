@@ -400,7 +400,7 @@ pub fn fit(
     let (d, scan) = match delay {
         Delay::Fixed(d) => {
             problem.delay = d;
-            let mut report = search(problem, max_iterations, &vec![0.0; p], false)?;
+            let mut report = search(problem, max_iterations, &vec![0.0; p], (false, false))?;
             report.delay = d;
             finalize(problem, &mut report)?;
             report.notes.insert(
@@ -422,11 +422,12 @@ pub fn fit(
     )];
     let mut on_ticks = false;
     let mut report = if on_tick_grid(problem.times(), rate) {
-        search(problem, max_iterations, &vec![0.0; p], false)?
+        let report = search(problem, max_iterations, &vec![0.0; p], (false, true))?;
+        probed(problem, report, max_iterations, &mut notes)?
     } else {
         // Off the grid the misfit is a continuous function of the delay: searched for with
         // the parameters (a delay and a friction or an inertia can stand in for each other).
-        let mut report = search(problem, max_iterations, &vec![0.0; p], true)?;
+        let mut report = search(problem, max_iterations, &vec![0.0; p], (true, false))?;
         problem.delay = report.delay;
         let fitted: Vec<f64> = report.estimates.iter().map(|e| e.fitted).collect();
         let at_times = misfits(problem, &fitted, &[problem.delay])?
@@ -498,6 +499,25 @@ pub fn fit(
     Ok(report)
 }
 
+/// After a probing search (`search`'s `probe`): when it found a better whole-tick delay, the
+/// note and the search resumed with that delay; else its report.
+fn probed(
+    problem: &mut Problem<'_>,
+    report: FitReport,
+    max_iterations: usize,
+    notes: &mut Vec<String>,
+) -> Result<FitReport, EvalError> {
+    if report.delay == problem.delay {
+        return Ok(report);
+    }
+    notes.push(format!(
+        "--delay auto: {} after {PROBE_ITERATIONS} iterations (the whole ticks either side tried): the search goes on with it",
+        fmt_delay(report.delay, problem.rate_hz())
+    ));
+    problem.delay = report.delay;
+    resume(problem, report, max_iterations)
+}
+
 /// The search again, from where `report`'s stopped (with the problem's delay and phase as
 /// they are now); the model runs of both counted.
 fn resume(
@@ -511,10 +531,39 @@ fn resume(
         .zip(&report.estimates)
         .map(|(f, e)| (e.fitted - f.start) / f.scale)
         .collect();
-    let mut next = search(problem, max_iterations, &init, false)?;
+    let mut next = search(problem, max_iterations, &init, (false, false))?;
     next.evaluations += report.evaluations;
     next.iterations += report.iterations;
     Ok(next)
+}
+
+/// The iterations after which a search from a delay chosen at the start values tries the
+/// whole ticks either side (`search`'s `probe`): by then the misfit is mostly what the delay
+/// leaves. Measured on a live vmp session (tests/serve/fit_live.rs, the shipped file 13–20 %
+/// off): 3 ticks looked best at the start values, the search at them took 22 iterations, and
+/// only then did 2 ticks show.
+pub const PROBE_ITERATIONS: usize = 3;
+
+/// The whole-tick delay either side of the problem's (within [`delay_candidates`]) that
+/// lowers the misfit ‖r‖² `cost` at `values`, if one does: one round of two runs.
+fn probe_delay(problem: &Problem<'_>, values: &[f64], cost: f64) -> Option<f64> {
+    let rate = problem.rate_hz();
+    let candidates = delay_candidates(problem.times(), rate);
+    let (lo, hi) = (
+        candidates[0] - 1e-12,
+        candidates[candidates.len() - 1] + 1e-12,
+    );
+    let near: Vec<f64> = [problem.delay - 1.0 / rate, problem.delay + 1.0 / rate]
+        .into_iter()
+        .filter(|d| (lo..=hi).contains(d))
+        .collect();
+    let here = 100.0 * cost.sqrt();
+    misfits(problem, values, &near)
+        .ok()?
+        .into_iter()
+        .filter(|x| x.1 < here)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|x| x.0)
 }
 
 /// Screen the parameters, search, estimate the uncertainty, score before and after, at the
@@ -523,12 +572,15 @@ fn resume(
 /// The search starts from `init` (solver coordinates: 0 is the start values, where the
 /// "before" figures are taken).
 /// With `free_delay` the command delay is searched for with the parameters (from the
-/// problem's, in ticks), and reported in the notes with its uncertainty.
+/// problem's, in ticks), and reported in the notes with its uncertainty. With `probe` (a
+/// whole-tick delay chosen at the start values, where the parameters' error can hide it), the
+/// whole ticks either side are tried after [`PROBE_ITERATIONS`]: when one is better the search
+/// stops there, not converged, with that delay as the report's (the caller goes on with it).
 fn search(
     problem: &Problem<'_>,
     max_iterations: usize,
     init: &[f64],
-    free_delay: bool,
+    (free_delay, probe): (bool, bool),
 ) -> Result<FitReport, EvalError> {
     let residuals_all = |u: &[f64]| problem.residuals(&problem.values(u)).ok();
     let (r0, j0, runs) = match solve::residuals_and_jacobian(&residuals_all, init) {
@@ -562,6 +614,7 @@ fn search(
         }
     };
     let f = |ua: &[f64]| problem.residuals_with(&values_of(ua), delay_of(ua)).ok();
+    let moved = std::cell::Cell::new(None);
     let (status, ua, jac, cost, iterations, evaluations) = if active.is_empty() {
         (
             Status::NotConverged("no free parameter has an effect on the recording".into()),
@@ -586,11 +639,16 @@ fn search(
             (r0.clone(), j_active),
             max_iterations,
             floor,
-            |k, cost, step| {
+            |k, cost, step, ua| {
                 eprintln!(
                     "iteration {k}: misfit √ΣNRMSE² {:.5} %, largest step {step:.2e} of the start values",
                     100.0 * cost.sqrt()
-                )
+                );
+                if !(probe && k == PROBE_ITERATIONS) {
+                    return true;
+                }
+                moved.set(probe_delay(problem, &values_of(ua), cost));
+                moved.get().is_none()
             },
         )
         .map_err(|e| EvalError::Run(e.to_string()))?;
@@ -605,7 +663,7 @@ fn search(
     };
     let cov = solve::covariance(&jac, cost);
     let estimates = estimates_of(problem, &active, &values_of(&ua), &cov);
-    let delay = delay_of(&ua);
+    let delay = moved.get().unwrap_or_else(|| delay_of(&ua));
     if free_delay {
         let k = active.len();
         let sigma = if cov.nrows() > k {

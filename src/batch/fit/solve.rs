@@ -219,15 +219,19 @@ pub enum SolveError {
     Shape,
 }
 
+/// How a search that its caller stopped ends ([`minimise`]'s `progress` returned false).
+pub const STOPPED: &str = "stopped by the caller";
+
 /// Levenberg–Marquardt from u = 0, where the residuals and the Jacobian are `start`, at most
 /// `max_iterations` Jacobians; `floor` is the part of ‖r‖² the recording's rounding puts there
-/// (0: none known).
+/// (0: none known). After each step, `progress` gets the iteration, ‖r‖², the largest |δ_j|
+/// and u; when it returns false the search stops there, not converged ([`STOPPED`]).
 pub fn minimise<R: Residuals>(
     f: &R,
     start: (Vec<f64>, DMatrix<f64>),
     max_iterations: usize,
     floor: f64,
-    mut progress: impl FnMut(usize, f64, f64),
+    mut progress: impl FnMut(usize, f64, f64, &[f64]) -> bool,
 ) -> Result<Outcome, SolveError> {
     let (mut r, j0) = start;
     let p = j0.ncols();
@@ -296,7 +300,7 @@ pub fn minimise<R: Residuals>(
         r = rr;
         c = cc;
         last_j = None;
-        progress(iterations, c, largest);
+        let go_on = progress(iterations, c, largest, &u);
         if largest < TINY_STEP {
             break Status::Converged(
                 "the last step moved every parameter by less than 0.01 % of its start value".into(),
@@ -304,6 +308,9 @@ pub fn minimise<R: Residuals>(
         }
         if gain <= RELATIVE_DECREASE * (c + gain) && largest < SMALL_STEP {
             break Status::Converged("the last step gained less than 1e-6 of the misfit".into());
+        }
+        if !go_on {
+            break Status::NotConverged(STOPPED.into());
         }
     };
     let jacobian = match last_j.or(first) {
@@ -461,7 +468,7 @@ mod tests {
         let u = vec![0.0; p];
         let r = f.residuals(&u).unwrap();
         let (j, _) = jacobian(f, &u, &r);
-        minimise(f, (r, j), max_iterations, 0.0, |_, _, _| {}).unwrap()
+        minimise(f, (r, j), max_iterations, 0.0, |_, _, _, _| true).unwrap()
     }
 
     #[test]
@@ -502,6 +509,28 @@ mod tests {
             "{:?}",
             out.u
         );
+    }
+
+    #[test]
+    fn a_search_its_caller_stops_ends_there_not_converged() {
+        // Rosenbrock's valley again: the caller stops it after its second step (as `vmp fit`
+        // does to try the delays either side), and it ends there, where the caller saw it.
+        let f = |u: &[f64]| -> Option<Vec<f64>> {
+            let (x, y) = (u[0] - 1.2, u[1] + 1.0);
+            Some(vec![10.0 * (y - x * x), 1.0 - x])
+        };
+        let u = vec![0.0; 2];
+        let r = f.residuals(&u).unwrap();
+        let (j, _) = jacobian(&f, &u, &r);
+        let mut seen = Vec::new();
+        let out = minimise(&f, (r, j), 200, 0.0, |k, _, _, u| {
+            seen = u.to_vec();
+            k < 2
+        })
+        .unwrap();
+        assert_eq!(out.status, Status::NotConverged(STOPPED.into()));
+        assert_eq!(out.iterations, 2);
+        assert_eq!(out.u, seen);
     }
 
     #[test]
@@ -552,7 +581,7 @@ mod tests {
             let u = vec![0.0; 3];
             let r = f.residuals(&u).unwrap();
             let (j, _) = jacobian(&f, &u, &r);
-            minimise(&f, (r, j), 100, floor, |_, _, _| {}).unwrap()
+            minimise(&f, (r, j), 100, floor, |_, _, _, _| true).unwrap()
         };
         let truth = [0.3, -0.2, -0.2];
         // With it: converged at the truth. (With a forward-difference Jacobian the search
