@@ -277,7 +277,20 @@ impl VmpLive {
     }
 }
 
-/// Drive the controller at `addr`: validate, engage, hold neutral for 1 s, then
+/// The motion of a vmp session, s. Each of a fit's model runs replays the whole recording:
+/// its length is the fit's cost. 3.5 s (7 s until the fits took most of the serve tests'
+/// time) brings the three back within 0.3 %.
+const VMP_MOTION_S: f64 = 3.5;
+
+/// The motion of a Moog session, s: the base reports only its pose, at 60 Hz, in rows timed by
+/// their arrival. With 3.5 s the friction's 1-σ was 3.7 % and one fit of three came back
+/// 10 % off.
+const MOOG_MOTION_S: f64 = 7.0;
+
+/// The neutral hold between engaged and the motion, s.
+const NEUTRAL_S: f64 = 0.5;
+
+/// Drive the controller at `addr`: validate, engage, hold neutral for [`NEUTRAL_S`], then
 /// `seconds` of motion on every axis (pose commands, which the controller turns into targets)
 /// and a 0.5 s hold. Commands at 100 Hz.
 fn vmp_session(addr: SocketAddr, n: usize, seconds: f64) -> VmpLive {
@@ -306,10 +319,10 @@ fn vmp_session(addr: SocketAddr, n: usize, seconds: f64) -> VmpLive {
     let mut sent = [0.0; 6];
     loop {
         let since = t_engaged.elapsed().as_secs_f64();
-        if since > 1.0 + seconds + 0.5 {
+        if since > NEUTRAL_S + seconds + 0.5 {
             break;
         }
-        let tau = since - 1.0;
+        let tau = since - NEUTRAL_S;
         let want: Vec<f64> = (0..6)
             .map(|i| {
                 if (0.0..=seconds).contains(&tau) {
@@ -368,16 +381,26 @@ fn same_rows(host: &Path, shadow: &Path, channels: &[&str]) -> usize {
     common
 }
 
-/// A vmp session through the shadow against the "real" T3R3 daemon: (shipped config, real
-/// config, the shadow's recording, the daemon's own `--record`).
-fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+/// What a vmp session leaves: (shipped config, real config, the shadow's recording, the
+/// daemon's own `--record`).
+type VmpSession = (PathBuf, PathBuf, PathBuf, PathBuf);
+
+/// The one vmp session both vmp tests read, recorded by whichever runs first (with [`LIVE`]
+/// held): a second session would only repeat the first's checks.
+fn vmp_live() -> &'static VmpSession {
+    static SESSION: std::sync::OnceLock<VmpSession> = std::sync::OnceLock::new();
+    SESSION.get_or_init(|| vmp_live_session(&tmpdir("fit-live-vmp")))
+}
+
+/// A vmp session through the shadow against the "real" T3R3 daemon.
+fn vmp_live_session(dir: &Path) -> VmpSession {
     let t_test = Instant::now();
     let (shipped, real) = t3r3_configs(dir);
     let truth = dir.join("truth.csv");
     let d = Daemon::start(&real, &["--record", truth.to_str().unwrap()]);
     let rec = dir.join("shadow.csv");
     let sh = shadow(&shipped, d.udp, &rec, &[]);
-    let live = vmp_session(sh.udp.expect("the shadow's udp"), 6, 7.0);
+    let live = vmp_session(sh.udp.expect("the shadow's udp"), 6, VMP_MOTION_S);
     let (st, _, err) = sh.stop();
     assert!(st.success(), "{err}");
     d.signal(libc::SIGTERM);
@@ -411,7 +434,7 @@ fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
         "new target in force this many ticks after the first row reporting it: {lags:?}; \
          the daemon applied {late} demand(s) late"
     );
-    assert!(total > 300, "{lags:?}");
+    assert!(total as f64 > 40.0 * VMP_MOTION_S, "{lags:?}");
     assert!(
         lags.range(..2).next().is_none() && total - on_time <= late as usize,
         "{lags:?}, {late} late"
@@ -423,13 +446,12 @@ fn vmp_live_session(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
 fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ticks_late() {
     let _live = live_test();
     let t_test = Instant::now();
-    let dir = tmpdir("fit-live-vmp-truth");
-    let (_, real, rec, _) = vmp_live_session(&dir);
+    let (_, real, rec, _) = vmp_live();
     // The latency check: a reply reports the tick k of its snapshot and the setpoint it has just
     // taken, which the drive applies from tick k + 2 on (DEMAND_DELAY_TICKS); with the real
     // machine's own file the recording is reproduced best two ticks after its rows (nothing
     // fitted: the figures "before"), and better than one tick or three after.
-    let (code, out, err) = fit_real_file(&real, &rec, &[]);
+    let (code, out, err) = fit_real_file(real, rec, &[]);
     assert_eq!(code, Some(1), "nothing fitted: {out}\n{err}");
     assert!(
         out.contains("commands take effect 2.0000 ms (2.000 ticks) after their rows"),
@@ -462,11 +484,11 @@ fn a_live_vmp_controller_through_the_shadow_is_reproduced_by_its_own_file_two_ti
 fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within_5_pct() {
     let _live = live_test();
     let t_test = Instant::now();
-    let dir = tmpdir("fit-live-vmp");
-    let (shipped, real, rec, _) = vmp_live_session(&dir);
+    let (shipped, real, rec, _) = vmp_live();
+    let dir = rec.parent().expect("the session's directory");
     // Scored from 0.2 s after the engaging ramp (its setpoints come from the controller's own
     // timer: a reply reports each only after it took effect, so the replay has them late).
-    let table = Table::read(&rec);
+    let table = Table::read(rec);
     let (t, state) = (table.col("t"), table.col("state"));
     let engaged = (0..t.len())
         .find(|&k| state[k] == 2.0)
@@ -474,12 +496,12 @@ fn fit_recovers_a_live_vmp_controllers_friction_rotor_inertia_and_payload_within
         .expect("engaged in the recording");
     let from = format!("{}", engaged + 0.2);
     // The floor: the real machine's own file on this recording.
-    let at_truth = real_file_floor(&real, &rec, &from);
+    let at_truth = real_file_floor(real, rec, &from);
     let fitted = dir.join("fitted.toml");
     let t_fit = Instant::now();
     let stdout = fit_from_shipped(
-        &shipped,
-        &rec,
+        shipped,
+        rec,
         "plate.mass,actuators.reflected_inertia,actuators.viscous_friction",
         &from,
         &fitted,
@@ -631,10 +653,10 @@ fn moog_configs(dir: &Path) -> (PathBuf, PathBuf) {
     write_pair(dir, "moog", (platform, &real), MOOG_SERVER)
 }
 
-/// A Moog session at 60 Hz: engage, hold neutral 1 s, `seconds` of motion on every axis, hold
-/// 0.5 s. Each feedback is a row at the host's clock of its arrival; the targets are the
-/// commanded pose's (the f32 values on the wire, through the platform's inverse kinematics, as
-/// the base's dialect demands them). Returns the recording and the excitation's start (s).
+/// A Moog session at 60 Hz: engage, hold neutral [`NEUTRAL_S`], `seconds` of motion on every
+/// axis, hold 0.5 s. Each feedback is a row at the host's clock of its arrival; the targets are
+/// the commanded pose's (the f32 values on the wire, through the platform's inverse kinematics,
+/// as the base's dialect demands them). Returns the recording and the excitation's start (s).
 /// `t0` is the clock of the rows.
 fn moog_session(
     addr: SocketAddr,
@@ -657,7 +679,7 @@ fn moog_session(
     // Within the drives (0.2 % of the ticks torque-saturated in a `vmp run` of the motion).
     let amplitude = [0.025, 0.02, 0.015, 0.025, 0.025, 0.02];
     let t_engaged = t0.elapsed().as_secs_f64();
-    let start = t_engaged + 1.0;
+    let start = t_engaged + NEUTRAL_S;
     let mut sent = [0.0; 6];
     let mut buf = [0u8; 128];
     let mut k = 0u64;
@@ -736,7 +758,12 @@ fn moog_live_session(
     let sh = shadow(shipped, d.udp, rec, &["--model-boot", "2"]);
     let t_shadow = Instant::now();
     // The host's rows on (about) the shadow's clock: from the moment it announced itself.
-    let (live, start) = moog_session(sh.udp.expect("the shadow's udp"), shipped, 7.0, t_shadow);
+    let (live, start) = moog_session(
+        sh.udp.expect("the shadow's udp"),
+        shipped,
+        MOOG_MOTION_S,
+        t_shadow,
+    );
     let (st, _, err) = sh.stop();
     assert!(st.success(), "{err}");
     d.signal(libc::SIGTERM);

@@ -118,20 +118,20 @@ fn session(addr: std::net::SocketAddr) -> Vec<MachineState> {
         sent: [0.0; 6],
     };
     s.engage();
-    s.motion(3.0, 0.0);
+    s.motion(2.0, 0.0);
     // Out of the envelope: refused, FAULT 1, parked by the base itself, then IDLE.
     s.frame(Mcw::NewPosition, [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]);
     s.until(MachineState::Idle, Mcw::NewPosition);
     s.until(MachineState::Idle, Mcw::Reset);
     s.pause(1.2);
     s.engage();
-    s.motion(3.0, 4.0);
+    s.motion(2.0, 4.0);
     // Silent while engaged: the watchdog's FAULT 2 and its park; RESET when it is over.
     s.pause(1.4);
     s.until(MachineState::Fault2, Mcw::NewPosition);
     s.until(MachineState::Idle, Mcw::Reset);
     s.engage();
-    s.motion(2.5, 8.0);
+    s.motion(2.0, 8.0);
     s.until(MachineState::Idle, Mcw::Park);
     for _ in 0..20 {
         s.frame(Mcw::NewPosition, [0.0; 6]);
