@@ -16,10 +16,15 @@
 //!   speed), so that its first tick's speed and derivative term are those of a run that went
 //!   through them.
 //!
+//! - The virtual IMU: given its readings before the filter at the ticks before (a `vmp run`
+//!   output's `accel_raw_*`, `gyro_raw_*`), its filter is run over them, as the run through
+//!   them left it, and the sensor's velocity a tick before is the one that gives the start
+//!   tick's recorded specific force. Without them the filter starts from rest, settled on the
+//!   first tick's reading, which is gravity's alone.
+//!
 //! Not carried over, and why the first ticks of a resumed run are not bit-identical to the run
 //! it resumes: rapier's internal state (the joints' warm-start impulses, the solver's position
-//! corrections in the bodies' velocities), which no recording shows; the virtual IMU's filter
-//! (it starts from rest, and the first tick's specific force is gravity's alone).
+//! corrections in the bodies' velocities), which no recording shows.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -53,8 +58,16 @@ pub struct State {
     pub previous_measured: Option<Vec<f64>>,
     /// The plate's pose as recorded (the forward kinematics' first guess, and a check).
     pub pose: Option<Pose>,
+    /// The plate's recorded poses one tick before and one tick after, when known: its
+    /// velocity is their central difference (else the forward kinematics' along the speeds).
+    pub pose_around: Option<[Pose; 2]>,
     /// The controller's integrators before this tick's update (`None`: 0).
     pub integral: Option<Vec<f64>>,
+    /// The IMU's readings before its filter (specific force, then angular velocity, sensor
+    /// frame) at the ticks before this one and at it, one tick apart, oldest first: the filter
+    /// is run over the ones before, and the first tick's specific force is the last one.
+    /// `None`: the filter starts from rest and the first tick reads gravity alone.
+    pub imu_raw: Option<Vec<[f64; 6]>>,
     /// The targets in force.
     pub targets: Vec<f64>,
 }
@@ -76,6 +89,8 @@ pub enum StateError {
     },
     #[error("the recorded pose's `{axis}` is not finite ({value})")]
     PoseNotFinite { axis: &'static str, value: f64 },
+    #[error("an IMU reading before the filter is not finite ({value})")]
+    ImuNotFinite { value: f64 },
     #[error(
         "actuator {actuator}: position {value} is outside its travel {lo} … {hi} (the end stops)"
     )]
@@ -130,7 +145,12 @@ impl State {
                 });
             }
         }
-        if let Some(p) = &self.pose {
+        let imu = self.imu_raw.iter().flatten();
+        if let Some(value) = imu.flatten().find(|x| !x.is_finite()) {
+            return Err(StateError::ImuNotFinite { value: *value });
+        }
+        let poses = self.pose.iter().chain(self.pose_around.iter().flatten());
+        for p in poses {
             if let Some((k, &value)) = p.iter().enumerate().find(|(_, x)| !x.is_finite()) {
                 return Err(StateError::PoseNotFinite {
                     axis: AXES[k],
@@ -200,7 +220,13 @@ impl Sim {
                 .collect();
             kin.forward(&q, &pose).map_err(StateError::NoPose)
         };
-        let (ahead, behind) = (at(FK_STEP_S)?, at(-FK_STEP_S)?);
+        // The recorded poses either side, when there: the plate's own motion, which the
+        // actuators' speeds give only through the kinematics' Jacobian (ill-conditioned near a
+        // singular pose, where a speed off by rounding is a plate velocity off by far more).
+        let (ahead, behind, h) = match (&state.pose_around, &state.pose) {
+            (Some([before, after]), Some(_)) => (*after, *before, sim.dt),
+            _ => (at(FK_STEP_S)?, at(-FK_STEP_S)?, FK_STEP_S),
+        };
         let frame = |p: &Pose| (kin.translation(p), kinematics::rotation(p[3], p[4], p[5]));
         // The recorded pose, when there is one, is where the plate is: the rods' stretch
         // against it (a few µm at 1e10 N/m) is the load they carry. The solved one has every
@@ -209,13 +235,12 @@ impl Sim {
         let (pt, pr) = frame(&placed);
         let (ta, ra) = frame(&ahead);
         let (tb, rb) = frame(&behind);
-        let velocity = (ta - tb) / (2.0 * FK_STEP_S);
-        let spin =
-            UnitQuaternion::from_matrix(&(ra * rb.transpose())).scaled_axis() / (2.0 * FK_STEP_S);
+        let velocity = (ta - tb) / (2.0 * h);
+        let spin = UnitQuaternion::from_matrix(&(ra * rb.transpose())).scaled_axis() / (2.0 * h);
         let rates: Vec<f64> = ahead
             .iter()
             .zip(&behind)
-            .map(|(a, b)| (a - b) / (2.0 * FK_STEP_S))
+            .map(|(a, b)| (a - b) / (2.0 * h))
             .collect();
         place_body(
             &mut sim.world,
@@ -274,6 +299,16 @@ impl Sim {
         let sensor_world = pt + pr * self.plate.sensor;
         let v_sensor = super::na(body.velocity_at_point(super::v(sensor_world)));
         self.plate.prev_sensor_velocity = Some(v_sensor);
+        if let Some((now, before)) = state.imu_raw.as_ref().and_then(|r| r.split_last()) {
+            // The filter as the ticks before left it; the sensor's velocity a tick before, the
+            // one that gives this tick's specific force f: a = R·f + g, v[k−1] = v[k] − a·Δt.
+            for r in before {
+                self.plate.imu.step([r[0], r[1], r[2]], [r[3], r[4], r[5]]);
+            }
+            let f = Vector3::new(now[0], now[1], now[2]);
+            let a = pr * f + self.plate.gravity;
+            self.plate.prev_sensor_velocity = Some(v_sensor - a * dt);
+        }
         let c = &mut self.control;
         let params = c.params;
         c.targets.copy_from_slice(&state.targets);

@@ -1,6 +1,6 @@
 //! `vmp run --from-state REC --at T`: a run started from the state its own output shows at T
-//! follows the whole run's rows after T; a state the machine cannot be in is refused with the
-//! file and the line.
+//! follows the whole run's rows after T, its IMU's readings too; a state the machine cannot be
+//! in is refused with the file and the line.
 //!
 //! Not bit-identical: rapier keeps what no recording shows (the joints' warm-start impulses,
 //! the solver's corrections in the bodies' velocities), so the resumed run's first step differs
@@ -39,10 +39,11 @@ fn worst_share(a: &[f64], b: &[f64]) -> f64 {
     worst / (hi - lo)
 }
 
-#[test]
-fn a_run_from_its_own_output_at_t_follows_the_whole_run() {
+/// The run from the state the whole run's output shows at 3 s: the whole run's table, the
+/// resumed one's, and its stderr.
+fn resumed_at_3_s(name: &str) -> (Table, Table, String) {
     let whole_path = whole();
-    let part_path = tmp("from_state_part.csv");
+    let part_path = tmp(name);
     let out = vmp_run(
         &root().join(T1R2),
         &root().join(INPUT),
@@ -55,13 +56,18 @@ fn a_run_from_its_own_output_at_t_follows_the_whole_run() {
             "3",
         ],
     );
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    (Table::read(&whole_path), Table::read(&part_path), err)
+}
+
+#[test]
+fn a_run_from_its_own_output_at_t_follows_the_whole_run() {
+    let (whole, part, err) = resumed_at_3_s("from_state_part.csv");
     assert!(
         err.contains("starting at t = 3 s from")
             && err.contains("integrators estimated from the recorded efforts"),
         "{err}"
     );
-    let (whole, part) = (Table::read(&whole_path), Table::read(&part_path));
     let t = part.col("t");
     let skip = whole.col("t").iter().position(|&x| x == 3.0).unwrap();
     assert_eq!(t.len() + skip, whole.rows.len(), "every row from 3 s on");
@@ -82,6 +88,40 @@ fn a_run_from_its_own_output_at_t_follows_the_whole_run() {
         (theta[skip] - theta[0]).abs() > 0.05,
         "the state at 3 s is not home"
     );
+}
+
+#[test]
+fn a_resumed_runs_imu_reads_on_from_the_recorded_one() {
+    let (whole, part, err) = resumed_at_3_s("from_state_imu.csv");
+    assert!(
+        err.contains("the IMU's filter run over the readings before it of the 1000 ticks before"),
+        "{err}"
+    );
+    let skip = whole.col("t").iter().position(|&x| x == 3.0).unwrap();
+    for c in ["accel_x", "accel_y", "accel_z"] {
+        let (w, p) = (whole.col(c), part.col(c));
+        let range = w.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x))
+            - w.iter().fold(f64::INFINITY, |m, &x| m.min(x));
+        // The filter as the run left it and the first tick's specific force the recorded
+        // one: the first reading is the recorded one, to rounding.
+        assert!(
+            (p[0] - w[skip]).abs() < 1e-9 * range,
+            "{c} at 3 s: {} against the recorded {}",
+            p[0],
+            w[skip]
+        );
+        // From rest, the filter would read gravity alone there: the plate is accelerating.
+        let gravity_only = if c == "accel_z" { 9.81 } else { 0.0 };
+        assert!(
+            (w[skip] - gravity_only).abs() > 0.1,
+            "{c} at 3 s is {}: gravity's alone",
+            w[skip]
+        );
+        // After it, the servo chatter (which no recording lets a resumed run reproduce tick
+        // for tick) through the filter: within 5 % of the range (measured worst: 3.6 %, `accel_y`).
+        let share = worst_share(&w[skip..], &p);
+        assert!(share < 0.05, "{c}: worst {share:.2e} of its range");
+    }
 }
 
 /// The whole run's output with one cell of the row at 3 s replaced.

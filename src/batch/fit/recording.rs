@@ -105,7 +105,21 @@ pub struct FitRecording {
     /// The controller's state code on each row (the `state` column of a shadow recording:
     /// vmp's wire state, Moog's machine state), when the file has one.
     pub state: Option<Vec<f64>>,
+    /// The virtual IMU's readings before its filter on each row, specific force then angular
+    /// velocity (`accel_raw_x..z`, `gyro_raw_x..z` of a `vmp run` output), when the file has
+    /// all six: what a run resumed at a row warms its filter on (`crate::batch::run::state`).
+    pub imu_raw: Option<Vec<[f64; 6]>>,
 }
+
+/// The columns of [`FitRecording::imu_raw`], in its order.
+pub const IMU_RAW_COLUMNS: [&str; 6] = [
+    "accel_raw_x",
+    "accel_raw_y",
+    "accel_raw_z",
+    "gyro_raw_x",
+    "gyro_raw_y",
+    "gyro_raw_z",
+];
 
 /// Why a recording does not fit the platform.
 #[derive(Debug, thiserror::Error)]
@@ -265,6 +279,12 @@ impl FitRecording {
         }
         check_gaps(&rec.t, origin, at, max_gap)?;
         let state = rec.channel("state").map(<[f64]>::to_vec);
+        let imu: Option<Vec<&[f64]>> = IMU_RAW_COLUMNS.iter().map(|c| rec.channel(c)).collect();
+        let imu_raw = imu.map(|cols| {
+            (0..rec.t.len())
+                .map(|k| std::array::from_fn(|i| cols[i].get(k).copied().unwrap_or(0.0)))
+                .collect()
+        });
         Ok(FitRecording {
             origin: origin.to_string(),
             t: rec.t,
@@ -273,6 +293,7 @@ impl FitRecording {
             command_prefix,
             channels,
             state,
+            imu_raw,
         })
     }
 

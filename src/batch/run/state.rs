@@ -20,7 +20,12 @@
 //!   the controller does (its `anti_windup = "none"`). A recording of every tick (a `vmp run`
 //!   output, `vmp serve --record`) gives it exactly, to rounding. Without efforts (a Moog
 //!   shadow recording: the pose only) the integrators start at 0, and what that leaves (the
-//!   integral term is slow: Ki·e·Δt a tick) settles over the first tenths of a second.
+//!   integral term is slow: Ki·e·Δt a tick) settles over the first tenths of a second;
+//! - the plate's poses a tick before and after (rows one tick apart), whose difference is its
+//!   velocity;
+//! - the IMU's readings before its filter (`accel_raw_*`, `gyro_raw_*`) of up to
+//!   [`IMU_HISTORY`] ticks before the start and at it, rows one tick apart: its filter is run
+//!   over them (a filtered reading alone does not give a filter's state).
 
 use crate::batch::fit::recording::{Commands, FitInputError, FitRecording, Signal};
 use crate::config::Platform;
@@ -30,6 +35,9 @@ use crate::sim::{controller_params, State, StateError};
 
 /// How far back (rows) the integrators' estimate looks for a row within the drive's limits.
 const LOOK_BACK: usize = 2_000;
+/// How many ticks before the start the IMU's filter is run over (at most): its memory, for
+/// an order-4 filter at 5 Hz on a 1 kHz tick, has fallen below 1e-5 by then.
+const IMU_HISTORY: usize = 1_000;
 
 /// Why a recording gives no state to start from.
 #[derive(Debug, thiserror::Error)]
@@ -297,6 +305,21 @@ pub fn state_at(
         }
         .to_string(),
     );
+    let imu_raw = rec.imu_raw.as_ref().map(|raw| {
+        let mut j = r;
+        while j > 0 && r - j < IMU_HISTORY && src.one_tick(j - 1, j) {
+            j -= 1;
+        }
+        raw[j..=r.min(raw.len().saturating_sub(1))].to_vec()
+    });
+    notes.push(match &imu_raw {
+        Some(h) if h.len() > 1 => format!(
+            "the IMU's filter run over the readings before it of the {} ticks before",
+            h.len() - 1
+        ),
+        Some(_) => "the IMU's filter settled on the recorded reading before it".to_string(),
+        None => "the IMU's filter from rest (no `accel_raw_*`, `gyro_raw_*` recorded)".to_string(),
+    });
     let state = State {
         tick,
         position,
@@ -304,7 +327,14 @@ pub fn state_at(
         previous,
         previous_measured,
         pose: pose_of(rec, r),
+        pose_around: match (r.checked_sub(1), r + 1 < rec.t.len()) {
+            (Some(a), true) if src.one_tick(a, r) && src.one_tick(r, r + 1) => pose_of(rec, a)
+                .zip(pose_of(rec, r + 1))
+                .map(|(b, f)| [b, f]),
+            _ => None,
+        },
         integral,
+        imu_raw,
         targets: src.targets(r)?,
     };
     Ok((state, notes))
