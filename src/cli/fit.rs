@@ -75,9 +75,10 @@ pub struct FitArgs {
     /// (default: replayed, not scored).
     #[arg(long)]
     all_states: bool,
-    /// Multiple shooting: fit in windows replayed from the recording's state at their start,
-    /// when two nearby models part ways within the recording (the window length is chosen
-    /// from that; default: one free replay from home).
+    /// Multiple shooting: fit in windows replayed from the recording's state at their start
+    /// (0.2 … 0.5 s, chosen from how fast two nearby models part ways; default: one free
+    /// replay from home). For a recording that saturates, which the free replay does not
+    /// reproduce.
     #[arg(long)]
     windows: bool,
 }

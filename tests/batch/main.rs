@@ -12,6 +12,7 @@ mod cue;
 mod cue_omct;
 mod cue_sweep;
 mod fit;
+mod fit_saturating;
 mod run_from_state;
 mod run_input;
 mod sweep_record;

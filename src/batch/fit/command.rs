@@ -42,7 +42,7 @@ pub struct FitSettings {
     /// Score the rows where the controller reports a state the replay does not model (parked,
     /// parking, a fault, …) and their settling too (`rows`).
     pub all_states: bool,
-    /// Multiple shooting when two nearby models part ways (`super::shooting`).
+    /// Multiple shooting: the recording fitted in windows (`super::shooting`).
     pub windows: bool,
 }
 
@@ -370,12 +370,17 @@ fn not_reproducing(a: &Assessment, args: &FitSettings) -> String {
     }
     let _ = write!(
         s,
-        "\nwhat to try: compare the two there (`vmp view`, `vmp compare`); free the parameters this machine differs in (--free); check that {} is this machine (its geometry, its travel, its controller); fix the command delay (--delay); score only what the model can follow (--from, --channels{})",
+        "\nwhat to try: compare the two there (`vmp view`, `vmp compare`); free the parameters this machine differs in (--free); check that {} is this machine (its geometry, its travel, its controller); fix the command delay (--delay); score only what the model can follow (--from, --channels{}){}",
         args.config.display(),
         if args.all_states {
             "; without --all-states the rows of other states are left out"
         } else {
             ""
+        },
+        if args.windows {
+            ""
+        } else {
+            "; a recording that saturates, or of a machine whose motion is sensitive to its parameters: fit it in windows (--windows)"
         }
     );
     s

@@ -1,4 +1,4 @@
-//! Multiple shooting: when to fit the recording in windows, and how long they are.
+//! Multiple shooting: the recording fitted in windows, and how long they are.
 //!
 //! A free replay from home follows the whole recording with one trajectory. On a recording that
 //! saturates (the drives at their torque or speed limits) or of a mechanism whose motion is
@@ -11,11 +11,26 @@
 //! of all windows together, in the rows' order: the verdict and the uncertainties take them as
 //! they take a free run's). The windows' runs go side by side on the rayon pool.
 //!
-//! The window length is read from the recording: the free replay with the start values and
-//! with every free parameter [`PERTURBATION`] higher, and the time from the first scored row
-//! until a scored channel of the two parts by [`DIVERGENCE`] of its range. When they never do,
-//! the free replay is kept (one window: the whole recording, from home); else the windows are
-//! that long (at least [`MIN_WINDOW_S`]). The report says which, and the length.
+//! Whether to cut, and how long the windows are, is read from the recording: the free replay
+//! with the start values and with every free parameter [`PERTURBATION`] higher, and the time
+//! from the first scored row until a scored channel of the two parts by [`DIVERGENCE`] of its
+//! range: the windows are that long, within [`MIN_WINDOW_S`] … [`MAX_WINDOW_S`] (the longest
+//! when the two never part that far). The report says how many, how long, and why.
+//!
+//! Windows are asked for (`--windows`), not chosen: the free replay is the better fit when it
+//! follows the recording (it has no start to get wrong, and the model's own recording it
+//! reproduces exactly), the windows when it does not (a saturating T3R3: the free replay's
+//! search stalls at friction +350 %, the windows' comes within 3 %). Whether it does shows in
+//! the free replay's verdict, whose advice names `--windows` (`docs/fit.md`).
+//!
+//! The upper bound is there because a window is started from a state the recording shows only
+//! in part (not rapier's warm-start impulses, a rod's stretch), and on a saturating machine that
+//! difference grows as a parameter's does: a T3R3 on set C (18 % of ticks torque-saturated)
+//! replayed with its true parameters from the recorded state parts from its own recording by
+//! 0.05 % √ΣNRMSE² in windows of 0.5 or 1 s, below the encoder's 0.07 %, but by 0.34 % in
+//! windows of 1.5 s; and the start values' windows of 1.5 s are as far from it (22 %) as their
+//! free replay (26 %): they have parted ways too. 0.5 s is the longest measured to fit
+//! (`docs/fit.md`, "Multiple shooting").
 
 use std::ops::Range;
 
@@ -28,9 +43,12 @@ pub const PERTURBATION: f64 = 1e-2;
 pub const DIVERGENCE: f64 = 5e-3;
 /// The shortest window, s.
 pub const MIN_WINDOW_S: f64 = 0.2;
+/// The longest window, s (the module's documentation: how far a window started from the
+/// recorded state follows the recording with the true parameters).
+pub const MAX_WINDOW_S: f64 = 0.5;
 
-/// Decide between the free replay and windows for `problem` (setting
-/// [`Problem::windows`]); the note the report prints.
+/// Cut `problem`'s scored rows into windows (setting [`Problem::windows`]); the note the
+/// report prints.
 pub fn choose(problem: &mut Problem<'_>) -> Result<String, EvalError> {
     problem.windows = None;
     let p = problem.free.len();
@@ -48,21 +66,31 @@ pub fn choose(problem: &mut Problem<'_>) -> Result<String, EvalError> {
             .map(|(_, sc)| (k, sc.name.clone()))
     });
     let first = times.first().copied().unwrap_or(0.0);
-    let Some((k, channel)) = parted else {
-        return Ok(format!(
-            "one free replay from home: with every free parameter {:.0} % higher the model stays within {:.1} % of every channel's range over the scored rows",
-            100.0 * PERTURBATION,
-            100.0 * DIVERGENCE
-        ));
+    let (length, why) = match parted {
+        Some((k, channel)) => {
+            let parted_s = times[k] - first;
+            (
+                parted_s.clamp(MIN_WINDOW_S, MAX_WINDOW_S),
+                format!(
+                    "with every free parameter {:.0} % higher the model parts from the start's by {:.1} % of `{channel}`'s range {parted_s:.3} s after the first scored row",
+                    100.0 * PERTURBATION,
+                    100.0 * DIVERGENCE
+                ),
+            )
+        }
+        None => (
+            MAX_WINDOW_S,
+            format!(
+                "with every free parameter {:.0} % higher the model stays within {:.1} % of every channel's range over the scored rows",
+                100.0 * PERTURBATION,
+                100.0 * DIVERGENCE
+            ),
+        ),
     };
-    let parted_s = times[k] - first;
-    let length = parted_s.max(MIN_WINDOW_S);
     let windows = cut(&times, length);
     let note = format!(
-        "multiple shooting: {} windows of {length:.3} s, each replayed from the recording's state at its start (with every free parameter {:.0} % higher the model parts from the start's by {:.1} % of `{channel}`'s range {parted_s:.3} s after the first scored row)",
+        "multiple shooting: {} windows of {length:.3} s, each replayed from the recording's state at its start ({why}; windows of {MIN_WINDOW_S} … {MAX_WINDOW_S} s)",
         windows.len(),
-        100.0 * PERTURBATION,
-        100.0 * DIVERGENCE
     );
     problem.windows = Some(windows);
     Ok(note)
