@@ -1,6 +1,7 @@
 //! `vmp run --from-state REC --at T`: a run started from the state its own output shows at T
-//! follows the whole run's rows after T, its IMU's readings too; a state the machine cannot be
-//! in is refused with the file and the line.
+//! follows the whole run's rows after T, its IMU's readings too, a controller with anti-windup
+//! resumed in saturation too; a state the machine cannot be in is refused with the file and the
+//! line.
 //!
 //! Not bit-identical: rapier keeps what no recording shows (the joints' warm-start impulses,
 //! the solver's corrections in the bodies' velocities), so the resumed run's first step differs
@@ -121,6 +122,56 @@ fn a_resumed_runs_imu_reads_on_from_the_recorded_one() {
         // for tick) through the filter: within 5 % of the range (measured worst: 3.6 %, `accel_y`).
         let share = worst_share(&w[skip..], &p);
         assert!(share < 0.05, "{c}: worst {share:.2e} of its range");
+    }
+}
+
+#[test]
+fn a_controller_with_anti_windup_resumes_in_saturation_with_its_integral_held() {
+    // A T3R3 whose integrators hold while the torque is limited, on set C's first 6 s:
+    // actuator 1 is at its limits from 5.16 to 5.278 s. Resumed at 5.25 s, the integrator is
+    // estimated at 5.159 s and carried over the limited rows, held as the controller held it.
+    let text = std::fs::read_to_string(root().join("config/t3r3.toml")).unwrap();
+    assert_eq!(text.matches("kd = 100.0\n").count(), 1);
+    let config = tmp("from_state_anti_windup.toml");
+    let held = text.replacen(
+        "kd = 100.0\n",
+        "kd = 100.0\nanti_windup = \"conditional\"\n",
+        1,
+    );
+    std::fs::write(&config, held).unwrap();
+    let input = tmp("from_state_anti_windup.input.csv");
+    let set_c = std::fs::read_to_string(root().join("tests/data/validation/t3r3_c.input.csv"));
+    let rows: Vec<&str> = set_c.as_ref().unwrap().lines().take(602).collect();
+    std::fs::write(&input, rows.join("\n") + "\n").unwrap();
+    let (whole_path, part_path) = (
+        tmp("from_state_aw_whole.csv"),
+        tmp("from_state_aw_part.csv"),
+    );
+    vmp_run(&config, &input, &whole_path, &["--quiet"]);
+    let at = [
+        "--quiet",
+        "--from-state",
+        whole_path.to_str().unwrap(),
+        "--at",
+        "5.25",
+    ];
+    vmp_run(&config, &input, &part_path, &at);
+    let (whole, part) = (Table::read(&whole_path), Table::read(&part_path));
+    let skip = whole.col("t").iter().position(|&x| x == 5.25).unwrap();
+    let flags = whole.col("flags1");
+    assert!(
+        flags[skip - 80..=skip + 20].iter().all(|&f| f != 0.0),
+        "actuator 1 is limited from 80 ticks before the start to 20 after"
+    );
+    // Integrated through the limited ticks instead, the integrator is wound up by what the
+    // controller held back: the cranks then part from the whole run by 2.4e-2 of their
+    // range and the pose by 4.2e-2 (x) over the next 0.3 s; held, 7.1e-4 and 1.1e-3 (measured).
+    let n = 300.min(part.rows.len());
+    for c in [
+        "theta1", "theta2", "theta3", "x", "y", "z", "roll", "pitch", "yaw",
+    ] {
+        let share = worst_share(&whole.col(c)[skip..skip + n], &part.col(c)[..n]);
+        assert!(share < 3e-3, "{c}: worst {share:.2e} of its range");
     }
 }
 

@@ -17,7 +17,9 @@
 //!   the torque–speed curve), the PID's output equation gives the integral, I = τ − Kp·e +
 //!   Kd·ω_m (e = target − encoder, ω_m the encoder's speed over the tick before); from there it
 //!   is carried to the start row with the recorded errors, I += Ki·e·Δt clamped to the peak, as
-//!   the controller does (its `anti_windup = "none"`). A recording of every tick (a `vmp run`
+//!   the controller does (with `anti_windup = "conditional"` held on the rows whose error
+//!   pushes the demand further into the limit: every row after the one within the limits is
+//!   limited). A recording of every tick (a `vmp run`
 //!   output, `vmp serve --record`) gives it exactly, to rounding. Without efforts (a Moog
 //!   shadow recording: the pose only) the integrators start at 0, and what that leaves (the
 //!   integral term is slow: Ki·e·Δt a tick) settles over the first tenths of a second;
@@ -28,7 +30,7 @@
 //!   over them (a filtered reading alone does not give a filter's state).
 
 use crate::batch::fit::recording::{Commands, FitInputError, FitRecording, Signal};
-use crate::config::Platform;
+use crate::config::{AntiWindup, Platform};
 use crate::kinematics::{IkError, Pose};
 use crate::sim::actuator::{Actuator, ActuatorParams};
 use crate::sim::{controller_params, State, StateError};
@@ -227,21 +229,32 @@ impl Source<'_> {
                 let q = self.targets(j)?;
                 Ok(q.get(i).copied().unwrap_or(0.0) - self.measured(&p, j, i))
             };
-            let wm = if j > 0 && self.one_tick(j - 1, j) {
-                (self.measured(&p, j, i) - self.measured(&p, j - 1, i)) / p.dt
-            } else if j == 0 && self.rec.t[0] * self.rate < 0.5 {
-                0.0
-            } else {
-                speed(j)?
+            // The encoder's speed over the tick before row `k`, as the derivative term had it.
+            let wm = |k: usize| -> Result<f64, FromStateError> {
+                Ok(if k > 0 && self.one_tick(k - 1, k) {
+                    (self.measured(&p, k, i) - self.measured(&p, k - 1, i)) / p.dt
+                } else if k == 0 && self.rec.t[0] * self.rate < 0.5 {
+                    0.0
+                } else {
+                    speed(k)?
+                })
             };
-            let mut integral = effort[i][j] - p.kp * e(j)? + p.kd * wm;
+            let mut integral = effort[i][j] - p.kp * e(j)? + p.kd * wm(j)?;
             if j == r {
                 integral -= p.ki * e(r)? * p.dt;
             }
+            // The rows after `j` are all limited: with conditional anti-windup the integral
+            // holds on those whose error pushes the demand further into the limit.
             for k in (j + 1)..r {
                 let ticks = ((self.rec.t[k] - self.rec.t[k - 1]) * self.rate).round();
-                integral = (integral + p.ki * e(k)? * p.dt * ticks.max(1.0))
+                let ek = e(k)?;
+                let next = (integral + p.ki * ek * p.dt * ticks.max(1.0))
                     .clamp(-p.torque_peak, p.torque_peak);
+                let demand = p.kp * ek + next - p.kd * wm(k)?;
+                let hold = p.anti_windup == AntiWindup::Conditional && ek * demand > 0.0;
+                if !hold {
+                    integral = next;
+                }
             }
             *slot = integral;
         }
