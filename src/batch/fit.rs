@@ -515,7 +515,14 @@ fn probed(
         fmt_delay(report.delay, problem.rate_hz())
     ));
     problem.delay = report.delay;
-    resume(problem, report, max_iterations)
+    // From the start values again: the steps at the other delay traded the parameters for it
+    // (coverage case 0 of benches/fit.rs: the friction 98 % low after 3 iterations a tick
+    // late), and a search from there crawled back in 24 short Gauss–Newton steps.
+    let start = vec![0.0; problem.free.len()];
+    let mut next = search(problem, max_iterations, &start, (false, false))?;
+    next.evaluations += report.evaluations;
+    next.iterations += report.iterations;
+    Ok(next)
 }
 
 /// The search again, from where `report`'s stopped (with the problem's delay and phase as

@@ -420,6 +420,10 @@ fn set_a_fits_within_2_pct(
         &["--jobs", "2", "--output", out.to_str().unwrap()],
     );
     assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+    let runs = stdout
+        .lines()
+        .find(|l| l.contains(" model runs (the delay"));
+    eprintln!("{name} set A: {}", runs.unwrap_or("no count of model runs"));
     let paths = [
         "plate.mass",
         "actuators.viscous_friction",
