@@ -270,17 +270,17 @@ fn parked_moog_base_reads_the_bottom_of_the_heave_stroke_in_both_conventions() {
                     let f = if k <= steps { k } else { 2 * steps - k } as f32 / steps as f32;
                     v[axis] = neutral[axis] + f * (end - neutral[axis]);
                     if k == steps {
-                        // Hold at the end of the range until the plate is there (1.5 s on an
-                        // idle machine; a loaded one's debug physics takes longer: held on
-                        // for up to 15 s).
+                        // Hold at the end of the range until the plate is there (under 1.5 s
+                        // on an idle machine; a loaded one's debug physics takes longer: held
+                        // on for up to 15 s), a quarter of a second at a time.
                         let hold = Instant::now();
-                        let mut held = stream(&host, NEW_POSITION, v, 1.5);
+                        let mut held = stream(&host, NEW_POSITION, v, 0.25);
                         while held
                             .last()
                             .is_some_and(|fb| (fb.values[axis] - end).abs() >= tol)
                             && hold.elapsed() < Duration::from_secs(15)
                         {
-                            held = stream(&host, NEW_POSITION, v, 0.5);
+                            held = stream(&host, NEW_POSITION, v, 0.25);
                         }
                         let fb = held.last().expect("replies");
                         assert_eq!(fb.faults, 0, "at {axis} = {end}: {fb:?}");
