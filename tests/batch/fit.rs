@@ -490,14 +490,13 @@ fn set_a_on_a_t1r2_gives_back_the_three_within_2_pct_its_guides_axes_not_scored(
     assert_eq!(scored, ["z", "roll", "pitch"], "{stdout}");
 }
 
-/// A model that cannot be the machine — its rods 5 % longer than the real ones, the rod length
-/// not freed — is not fitted by moving the payload, the friction and the inertia: the fit says
-/// it does not reproduce the recording, and what to try, and writes nothing.
-#[test]
-fn a_model_with_the_wrong_rod_length_does_not_reproduce_the_recording() {
+/// A T3R3 with rods 5 % longer than the shipped file's (the rod length not freed) plays the
+/// first 2.5 s of set A; the shipped file is fitted to it for the three with `extra`:
+/// (exit code, stdout, stderr, whether a fitted file was written).
+fn fit_with_the_wrong_rods(tag: &str, extra: &[&str]) -> (Option<i32>, String, String, bool) {
     let real = real_platform(
         "config/t3r3.toml",
-        "fit_real_t3r3_rods.toml",
+        &format!("fit_real_t3r3_rods{tag}.toml"),
         &[("rod_length = 0.60", "rod_length = 0.63")],
         &["home_height"],
     );
@@ -505,16 +504,22 @@ fn a_model_with_the_wrong_rod_length_does_not_reproduce_the_recording() {
         &real,
         "tests/data/validation/t3r3_a.input.csv",
         2.5,
-        "fit_t3r3_rods.csv",
+        &format!("fit_t3r3_rods{tag}.csv"),
     );
-    let out = tmp("fit_t3r3_rods_fitted.toml");
+    let out = tmp(&format!("fit_t3r3_rods{tag}_fitted.toml"));
     let _ = std::fs::remove_file(&out);
-    let (code, stdout, stderr) = vmp_fit_of(
-        &root().join("config/t3r3.toml"),
-        &rec,
-        THREE,
-        &["--jobs", "2", "--output", out.to_str().unwrap()],
-    );
+    let mut args = extra.to_vec();
+    args.extend(["--jobs", "2", "--output", out.to_str().unwrap()]);
+    let (code, stdout, stderr) = vmp_fit_of(&root().join("config/t3r3.toml"), &rec, THREE, &args);
+    (code, stdout, stderr, out.exists())
+}
+
+/// A model that cannot be the machine — its rods 5 % longer than the real ones, the rod length
+/// not freed — is not fitted by moving the payload, the friction and the inertia: the fit says
+/// it does not reproduce the recording, and what to try, and writes nothing.
+#[test]
+fn a_model_with_the_wrong_rod_length_does_not_reproduce_the_recording() {
+    let (code, stdout, stderr, written) = fit_with_the_wrong_rods("", &[]);
     eprintln!("{stdout}");
     assert_eq!(code, Some(1), "{stdout}\n{stderr}");
     assert!(
@@ -528,7 +533,34 @@ fn a_model_with_the_wrong_rod_length_does_not_reproduce_the_recording() {
         "{stdout}"
     );
     assert!(
-        !out.exists(),
+        !written,
         "nothing written for a model that does not reproduce"
+    );
+}
+
+/// The same wrong model fitted in windows (`--windows`): a window starts from the recorded
+/// actuator positions and pose, which the model's longer rods cannot have at once. Regression:
+/// the fit stopped with "the model does not run with the start values: the run stopped: the
+/// start state is not one of this platform", exit 2, the cause cut off and no verdict.
+#[test]
+fn a_model_with_the_wrong_rod_length_does_not_reproduce_the_recording_in_windows_either() {
+    let (code, stdout, stderr, written) = fit_with_the_wrong_rods("_w", &["--windows"]);
+    assert_eq!(code, Some(1), "{stdout}\n{stderr}");
+    let verdict = stdout
+        .lines()
+        .find(|l| l.starts_with("does not reproduce the recording: the window from t = "))
+        .unwrap_or_else(|| panic!("no verdict\n{stdout}\n{stderr}"));
+    // The cause is whole: which axis of the recorded pose, how far from the model's.
+    assert!(
+        verdict.contains("the recorded pose's `") && verdict.contains("nothing written"),
+        "{verdict}"
+    );
+    assert!(
+        stdout.contains("what to try: check that") && stdout.contains("its geometry"),
+        "{stdout}"
+    );
+    assert!(
+        !written,
+        "nothing written for a model that is not the machine"
     );
 }

@@ -268,14 +268,19 @@ pub fn run(args: &FitSettings) -> Result<ExitCode, FitRunError> {
         b = b.num_threads(j as usize);
     }
     let pool = b.build().map_err(FitRunError::Jobs)?;
-    let mut report = pool
-        .install(|| {
-            if args.windows {
-                notes.push(super::shooting::choose(&mut problem)?);
-            }
-            fit(&mut problem, args.max_iterations, args.delay)
-        })
-        .map_err(FitRunError::Start)?;
+    let fitted = pool.install(|| {
+        if args.windows {
+            notes.push(super::shooting::choose(&mut problem)?);
+        }
+        fit(&mut problem, args.max_iterations, args.delay)
+    });
+    let mut report = match fitted {
+        Err(EvalError::NotThisMachine { t, reason }) => {
+            println!("{}", not_this_machine(t, &reason, args));
+            return Ok(ExitCode::from(1));
+        }
+        r => r.map_err(FitRunError::Start)?,
+    };
     notes.append(&mut report.notes);
     report.notes = notes;
     print!("{}", render(&report, &rec));
@@ -336,6 +341,17 @@ fn check_output_dir(out: &std::path::Path) -> Result<(), FitRunError> {
         }),
         _ => Ok(()),
     }
+}
+
+/// The verdict of a fit in windows whose model cannot start a window from the recorded state:
+/// the machine's geometry is not the file's (a rod, a crank, a joint's place), and no value of
+/// the free parameters makes up for it.
+fn not_this_machine(t: f64, reason: &str, args: &FitSettings) -> String {
+    format!(
+        "does not reproduce the recording: the window from t = {t:.3} s cannot start from the recorded state ({reason}): {} does not have the recorded pose at the recorded actuator positions; nothing written\nwhat to try: check that {} is this machine (its geometry: rod and crank lengths, the joints' places, the home height), or free the geometry it differs in (--free); `vmp fit` without --windows shows where the free replay parts from the recording",
+        args.config.display(),
+        args.config.display()
+    )
 }
 
 /// The verdict of a fit that does not reproduce the recording: by how much, the channels and

@@ -86,6 +86,11 @@ pub enum EvalError {
     },
     #[error("the run stopped: {0}")]
     Run(String),
+    /// A window's start (multiple shooting): the recorded state is not one this platform
+    /// can be in (its pose is not the one the platform's geometry gives the recorded actuator
+    /// positions). The model cannot be the machine, whatever the free parameters.
+    #[error("the window from t = {t:.3} s cannot start from the recorded state: {reason}")]
+    NotThisMachine { t: f64, reason: String },
 }
 
 /// The fit problem: the base tree, the free parameters, the recording and the scored channels.
@@ -298,6 +303,13 @@ impl<'a> Problem<'a> {
                     .map(|&k| self.times[k])
                     .collect();
                 self.sampled(platform, commands, (first, last + 1), Some(&state), &at)
+                    .map_err(|e| match e {
+                        EvalError::NotThisMachine { reason, .. } => EvalError::NotThisMachine {
+                            t: self.times[first],
+                            reason,
+                        },
+                        e => e,
+                    })
             })
             .collect();
         let mut out: Vec<Vec<f64>> = vec![Vec::with_capacity(self.rows.len()); self.scored.len()];
@@ -348,7 +360,13 @@ impl<'a> Problem<'a> {
             }
             Ok(())
         })
-        .map_err(|e| EvalError::Run(e.to_string()))?;
+        .map_err(|e| match e {
+            run::RunError::State(state) => EvalError::NotThisMachine {
+                t: f64::NAN,
+                reason: crate::error::chain(&state),
+            },
+            e => EvalError::Run(crate::error::chain(&e)),
+        })?;
         Ok(series
             .iter()
             .zip(&self.scored)
