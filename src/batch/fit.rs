@@ -733,6 +733,9 @@ fn finalize(problem: &Problem<'_>, report: &mut FitReport) -> Result<(), EvalErr
     }
     let warnings = judge(&report.estimates, &report.active, &report.covariance);
     report.warnings.extend(warnings);
+    if problem.windows.is_some() {
+        report.warnings.push(WINDOWS_SIGMA.into());
+    }
     report.assessment = assessment;
     report.notes.push(format!(
         "{} model runs (the delay and phase scans included), {} iterations",
@@ -741,6 +744,12 @@ fn finalize(problem: &Problem<'_>, report: &mut FitReport) -> Result<(), EvalErr
     ));
     Ok(())
 }
+
+/// What a fit in windows' 1-σ leaves out (`docs/fit.md`, "Multiple shooting"): each window
+/// starts from a recorded state that is a little off the machine's own (not rapier's
+/// warm-start impulses, a rod's stretch), the same way in every window, and that bias is in
+/// none of the residuals' spread.
+const WINDOWS_SIGMA: &str = "in windows the 1-σ is the residuals' spread only, not the bias the windows' recorded start states put in: on a T3R3 on the whole of set C the friction came back 2.8 % off with a 1-σ of 0.4 %; take a fitted value within a few per cent, and where the free replay reproduces the recording, fit without --windows";
 
 /// Screening: the parameters whose 10 % change moves the misfit (Jacobian `j0`) by at least
 /// [`NO_EFFECT`]; a warning for each of the others.

@@ -149,6 +149,11 @@ fn fits_within_5_pct(
     }
     assert_eq!(code, Some(0), "{stdout}\n{stderr}");
     assert!(stdout.contains("\nconverged: "), "{stdout}");
+    // The 1-σ says what it leaves out.
+    assert!(
+        stdout.contains("warning: in windows the 1-σ is the residuals' spread only"),
+        "{stdout}"
+    );
     stdout
 }
 
