@@ -303,13 +303,6 @@ impl<'a> Problem<'a> {
                     .map(|&k| self.times[k])
                     .collect();
                 self.sampled(platform, commands, (first, last + 1), Some(&state), &at)
-                    .map_err(|e| match e {
-                        EvalError::NotThisMachine { reason, .. } => EvalError::NotThisMachine {
-                            t: self.times[first],
-                            reason,
-                        },
-                        e => e,
-                    })
             })
             .collect();
         let mut out: Vec<Vec<f64>> = vec![Vec::with_capacity(self.rows.len()); self.scored.len()];
@@ -362,7 +355,7 @@ impl<'a> Problem<'a> {
         })
         .map_err(|e| match e {
             run::RunError::State(state) => EvalError::NotThisMachine {
-                t: f64::NAN,
+                t: self.times[rows.0],
                 reason: crate::error::chain(&state),
             },
             e => EvalError::Run(crate::error::chain(&e)),
